@@ -64,9 +64,9 @@ def run_child(kind: str, n: int) -> dict:
 def kernel_throughput(n: int = 1000, numpy_messages: int = 3000) -> dict:
     from sparsectl.plugins.embedders._bp_kernel import openmp_threads
     from sparsectl.plugins.embedders._graph import graph_edges, knn_graph
-    from sparsectl.plugins.embedders.bp import (
+    from sparsectl.plugins.embedders.bp import build_mrf
+    from sparsectl.plugins.embedders.bp_inference import (
         NumpyBackend,
-        build_mrf,
         incoming_sum,
         kernel_backend,
     )

@@ -1,7 +1,7 @@
 # cython: boundscheck=False, wraparound=False, cdivision=True, initializedcheck=False
 """Compiled belief-propagation kernel for seed 000's neighbourhood denoiser.
 
-The same computations as the NumPy reference in ``sparsectl.plugins.embedders.bp``
+The same computations as the NumPy reference in ``sparsectl.plugins.embedders.bp_inference``
 (:class:`NumpyBackend`): the compatibility tables, one asynchronous sweep in a given order, one
 synchronous sweep. Messages are log-probabilities normalised to sum 1; S[e] is the sum of the
 log messages into edge e. Directed message k belongs to MRF edge p = k >> 1; even k go

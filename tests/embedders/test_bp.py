@@ -10,14 +10,8 @@ import pytest
 from embedders_data import add_short_circuits, isometry_error, swiss_roll
 
 from sparsectl.plugins.embedders._graph import edges_to_graph, knn_graph
-from sparsectl.plugins.embedders.bp import (
-    PSI_FLOOR,
-    BPConfig,
-    BPDenoiser,
-    NumpyBackend,
-    build_mrf,
-    kernel_backend,
-)
+from sparsectl.plugins.embedders.bp import BPConfig, BPDenoiser, build_mrf
+from sparsectl.plugins.embedders.bp_inference import PSI_FLOOR, NumpyBackend, kernel_backend
 from sparsectl.plugins.embedders.isomap import BPIsomapEmbedder, IsomapEmbedder
 
 
