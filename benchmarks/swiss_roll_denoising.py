@@ -24,7 +24,12 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "tests" / "embedders"))  # the seeded manifold generators
 
-from embedders_data import add_adjacent_bad_links, add_short_circuits, swiss_roll  # noqa: E402
+from embedders_data import (  # noqa: E402
+    add_adjacent_bad_links,
+    add_short_circuits,
+    graph_geodesics,
+    swiss_roll,
+)
 
 from sparsectl.plugins.embedders._graph import knn_graph  # noqa: E402
 from sparsectl.plugins.embedders.bp import BPDenoiser  # noqa: E402
@@ -38,24 +43,58 @@ from sparsectl.plugins.embedders.metrics import (  # noqa: E402
 from sparsectl.plugins.embedders.mvu import BPMVUEmbedder, MVUEmbedder  # noqa: E402
 from sparsectl.plugins.embedders.pca import PCAEmbedder  # noqa: E402
 
+LAYER_GAP = 2.0 * np.pi  # radial distance between turns of the roll r = t
 
-def table1(seed: int, with_mvu: bool) -> dict:
+
+def squared_distance_error(X: np.ndarray, true_dist: np.ndarray) -> float:
+    """sum_{i<j} (||x_i - x_j||^2 - D_ij^2)^2: the form whose magnitudes match seed 000's Table I
+    (reported for comparison only; the criteria use ground_truth_error)."""
     from scipy.spatial.distance import pdist
 
-    X, U = swiss_roll(1000, seed=seed)
-    G = knn_graph(X, 8)
+    return float(np.sum((pdist(X) ** 2 - true_dist**2) ** 2))
+
+
+def table1_setting(seed: int, n: int = 1000, k: int = 8):
+    """Seed 000's Table I data: the roll, its clean k-NN graph, the graph with three short
+    circuits, the injected edges, and the two ground truths (docs/embedders.md).
+
+    Short circuits ("three noisy non-adjacent edges added between disparate points"): each
+    joins two points at least half the sheet's diagonal apart on the manifold whose Euclidean
+    distance is at most 1.5 layer gaps (so the edge jumps across the roll's gap to the next
+    turn, as a k-NN mistake would); the edge's length is that Euclidean distance.
+    """
+    from scipy.spatial.distance import pdist
+
+    X, U = swiss_roll(n, seed=seed, sampling="area")
+    G = knn_graph(X, k)
+    extent = float(np.hypot(np.ptp(U[:, 0]), np.ptp(U[:, 1])))
     Gb, bad = add_short_circuits(
         X,
         U,
         G,
         3,
         np.random.default_rng(seed),
-        min_geodesic=30.0,
-        min_euclid=10.0,
-        max_euclid=14.0,
+        min_geodesic=0.5 * extent,
+        max_euclid=1.5 * LAYER_GAP,
     )
-    truth = pdist(U)
-    out: dict = {"seed": seed, "injected": bad.tolist(), "errors": {}, "seconds": {}}
+    truth = {"graph": graph_geodesics(U, k), "exact": pdist(U)}
+    return X, U, G, Gb, bad, truth
+
+
+def table1(seed: int, with_mvu: bool) -> dict:
+    X, U, G, Gb, bad, truth = table1_setting(seed)
+    euc = np.linalg.norm(X[bad[:, 0]] - X[bad[:, 1]], axis=1)
+    geo = np.linalg.norm(U[bad[:, 0]] - U[bad[:, 1]], axis=1)
+    out: dict = {
+        "seed": seed,
+        "injected": bad.tolist(),
+        "injected_euclidean": np.round(euc, 2).tolist(),
+        "injected_geodesic": np.round(geo, 1).tolist(),
+        "errors": {},
+        "errors_exact_geodesics": {},
+        "errors_squared_distances": {},
+        "seconds": {},
+    }
     methods = {
         "PCA": (PCAEmbedder(), None),
         "Isomap (clean graph)": (IsomapEmbedder(n_neighbors=8), None),
@@ -69,13 +108,25 @@ def table1(seed: int, with_mvu: bool) -> dict:
         t = time.perf_counter()
         est.fit(X, graph=graph) if graph is not None else est.fit(X)
         out["seconds"][name] = round(time.perf_counter() - t, 3)
-        out["errors"][name] = ground_truth_error(est.embedding_, truth)
+        out["errors"][name] = ground_truth_error(est.embedding_, truth["graph"])
+        out["errors_exact_geodesics"][name] = ground_truth_error(est.embedding_, truth["exact"])
+        out["errors_squared_distances"][name] = squared_distance_error(
+            est.embedding_, truth["graph"]
+        )
         if name == "BP-Isomap":
             out["removed"] = est.removed_edges_.tolist()
             out["removed_pr"] = edge_precision_recall(est.removed_edges_, bad)
-    e = out["errors"]
-    out["bp_over_clean_isomap"] = e["BP-Isomap"] / e["Isomap (clean graph)"]
-    out["noisy_isomap_over_bp"] = e["Isomap"] / e["BP-Isomap"]
+            out["genuine_removed"] = int(
+                est.removed_edges_.shape[0] - out["removed_pr"]["true_positives"]
+            )
+    for key, tag in (
+        ("errors", ""),
+        ("errors_exact_geodesics", "_exact_geodesics"),
+        ("errors_squared_distances", "_squared_distances"),
+    ):
+        e = out[key]
+        out["bp_over_clean_isomap" + tag] = e["BP-Isomap"] / e["Isomap (clean graph)"]
+        out["noisy_isomap_over_bp" + tag] = e["Isomap"] / e["BP-Isomap"]
     return out
 
 
@@ -152,14 +203,25 @@ def main() -> None:
     for s in range(a.seeds):
         runs.append(table1(s, with_mvu=s < a.mvu_seeds))
         print(json.dumps({"table1_run": runs[-1]}), file=sys.stderr, flush=True)
-    crit = {
+    crit: dict = {
         "all_injected_removed": all(r["removed_pr"]["recall"] == 1.0 for r in runs),
-        "no_genuine_removed": all(r["removed_pr"]["precision"] == 1.0 for r in runs),
+        "no_genuine_removed": all(r["genuine_removed"] == 0 for r in runs),
         "bp_within_1.1x_clean_isomap": all(r["bp_over_clean_isomap"] <= 1.1 for r in runs),
         "bp_100x_below_noisy_isomap": all(r["noisy_isomap_over_bp"] >= 100 for r in runs),
-        "noisy_isomap_over_bp_min": min(r["noisy_isomap_over_bp"] for r in runs),
-        "noisy_isomap_over_bp_median": float(np.median([r["noisy_isomap_over_bp"] for r in runs])),
+        "injected_removed_total": int(sum(r["removed_pr"]["true_positives"] for r in runs)),
+        "genuine_removed_total": int(sum(r["genuine_removed"] for r in runs)),
+        "bp_over_clean_isomap_max": max(r["bp_over_clean_isomap"] for r in runs),
     }
+    # the ratio under the criterion's ground truth and, for comparison, under the two others
+    for tag in ("", "_exact_geodesics", "_squared_distances"):
+        ratios = [r["noisy_isomap_over_bp" + tag] for r in runs]
+        crit["noisy_isomap_over_bp" + tag] = {
+            "min": min(ratios),
+            "median": float(np.median(ratios)),
+            "max": max(ratios),
+            "seeds_at_least_100x": int(sum(v >= 100 for v in ratios)),
+            "per_seed": [round(v, 1) for v in ratios],
+        }
     median_errors = {
         m: float(np.median([r["errors"][m] for r in runs if m in r["errors"]]))
         for m in runs[0]["errors"]

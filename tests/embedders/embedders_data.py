@@ -5,20 +5,55 @@ from __future__ import annotations
 import numpy as np
 
 
-def swiss_roll(n: int, seed: int, noise: float = 0.0, height: float = 21.0):
-    """A Swiss roll (sklearn's parameterisation) with its intrinsic 2D coordinates.
+def _spiral_arc(t):
+    """Arc length of the spiral r = t from 0 to t: (t sqrt(1 + t^2) + asinh t) / 2."""
+    return 0.5 * (t * np.sqrt(1.0 + t * t) + np.arcsinh(t))
+
+
+def swiss_roll(n: int, seed: int, noise: float = 0.0, height: float = 21.0, sampling="parameter"):
+    """A Swiss roll (Tenenbaum's / sklearn's roll: t in [1.5 pi, 4.5 pi], X = (t cos t, h,
+    t sin t)) with its intrinsic 2D coordinates.
+
+    ``sampling="parameter"`` draws t uniformly (sklearn's sampling: the outer turns are about
+    3x sparser than the inner ones). ``sampling="area"`` draws the points uniformly on the
+    planar 2D sheet (arc length s, height h) and then rolls the sheet up, so the density is the
+    same everywhere on the manifold (seed 000's "data parameterized by a planar 2D bordered
+    manifold", transformed into the roll).
 
     Returns X (n, 3), U (n, 2) = (arc length along the spiral, height): Euclidean distances in
     U are the true geodesic distances on the roll.
     """
     rng = np.random.default_rng(seed)
-    t = 1.5 * np.pi * (1.0 + 2.0 * rng.random(n))
+    t0, t1 = 1.5 * np.pi, 4.5 * np.pi
+    if sampling == "parameter":
+        t = t0 + (t1 - t0) * rng.random(n)
+        s = _spiral_arc(t)
+    elif sampling == "area":
+        s = _spiral_arc(t0) + (_spiral_arc(t1) - _spiral_arc(t0)) * rng.random(n)
+        t = np.sqrt(2.0 * s)  # s ~ t^2 / 2; Newton on s(t) = s (ds/dt = sqrt(1 + t^2))
+        for _ in range(30):
+            t -= (_spiral_arc(t) - s) / np.sqrt(1.0 + t * t)
+    else:
+        raise ValueError(f"sampling must be 'parameter' or 'area', got {sampling!r}")
     h = height * rng.random(n)
     X = np.column_stack([t * np.cos(t), h, t * np.sin(t)])
     X += noise * rng.standard_normal(X.shape)
-    # arc length of the spiral r = t: s(t) = (t sqrt(1+t^2) + asinh t) / 2
-    s = 0.5 * (t * np.sqrt(1.0 + t * t) + np.arcsinh(t))
     return X, np.column_stack([s, h])
+
+
+def graph_geodesics(U: np.ndarray, k: int) -> np.ndarray:
+    """Condensed (pdist-order) shortest-path distances of the symmetrised k-NN graph of the
+    intrinsic coordinates U: the geodesic distances a k-NN graph measures on the manifold, free
+    of any short circuit (seed 000's Table I ground truth, see docs/embedders.md)."""
+    from scipy.sparse.csgraph import shortest_path
+    from scipy.spatial.distance import squareform
+
+    from sparsectl.plugins.embedders._graph import knn_graph
+
+    D = shortest_path(knn_graph(np.asarray(U, dtype=np.float64), k), directed=False)
+    if not np.isfinite(D).all():
+        raise ValueError("the k-NN graph of the intrinsic coordinates is not connected")
+    return squareform(D, checks=False)
 
 
 def s_curve(n: int, seed: int):
