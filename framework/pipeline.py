@@ -428,7 +428,8 @@ def _recording(pipe: Pipeline) -> Iterator[dict[str, Any]]:
         yield info
     finally:
         if recorder is not None:
-            recorder.close()
+            recorder.close()  # sends the buffered rows, then writes the file's footer
+            info.update(recorder.stats())
 
 
 def execute(

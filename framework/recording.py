@@ -8,18 +8,37 @@ Conventions
 - The file sink is finalised by :meth:`RunRecorder.close` (``disconnect``), also when the run is
   interrupted, so that ``rerun rrd verify`` passes on every run folder.
 
-Rerun's SDK batches and sends on its own thread, so ``log`` returns in microseconds and the
-control loop never waits for disk or a viewer. Time is set lazily: the loop moves the clock each
-tick for free, and the stream's time is only updated on the first log of a tick.
+Cost per tick
+-------------
+A run's recorder (:class:`RunRecorder`) does not hand each ``log`` call to Rerun: it buffers
+the rows of every entity (with their ``tick``, ``sim_time`` and ``log_time``) and sends each
+entity's rows as one chunk with ``send_columns`` (rerun-sdk 0.41: a ``ComponentColumn`` per
+component, partitioned into one sub-batch per row): when an entity has ``max_rows`` rows, when
+``flush_s`` of wall time have passed (checked as the loop moves the clock), on
+:meth:`Recorder.flush` and always on :meth:`RunRecorder.close`. What lands in the file is
+what ``rr.log`` per row would have written (same entities, rows, components, timelines); a
+row costs a few microseconds instead of tens. :meth:`Recorder.row` is the cheapest way in: it
+takes an archetype's raw field values and builds the Arrow arrays once per chunk, not per row.
+
+Order is kept where Rerun can see it: rows of one entity at the same time stay in logging order
+(an entity switching archetype within a tick is flushed first), a recursive ``Clear`` flushes
+everything before it is logged. A plain :class:`Recorder` on a stream (tests, one-shot
+commands) logs directly, as before. Time is set lazily: the loop moves the clock each tick for
+free.
 """
 
 from __future__ import annotations
 
 import os
 import shutil
+import threading
+import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 SLOT_ENTITY = {
     "dataset": "/dataset",
@@ -48,19 +67,224 @@ class _Clock:
     applied: int = -1
 
 
+class RecordingWarning(UserWarning):
+    """Rows that could not be sent to the recording (the run goes on; see ``errors``)."""
+
+
+class _Arrow:
+    """A ready Arrow array in the shape ``rr.ComponentColumn`` expects of a component batch."""
+
+    __slots__ = ("array",)
+
+    def __init__(self, array: Any) -> None:
+        self.array = array
+
+    def as_arrow_array(self) -> Any:
+        return self.array
+
+
+class _Group:
+    """Buffered rows of one entity and one kind (archetype component set or raw fields)."""
+
+    __slots__ = ("path", "cls", "names", "ticks", "sim", "wall", "values", "lengths")
+
+    def __init__(self, path: str, cls: Any, names: tuple[Any, ...]) -> None:
+        self.path = path
+        self.cls = cls  # an archetype class for raw-field rows, None for component batches
+        self.names = names  # field names, or component descriptors
+        self.ticks: list[int] = []
+        self.sim: list[float] = []
+        self.wall: list[int] = []
+        self.values: list[list[Any]] = [[] for _ in names]
+        self.lengths: list[list[int]] = [[] for _ in names]
+
+
+_FIELDS: dict[type, frozenset[str]] = {}
+
+
+def _archetype_fields(cls: type) -> frozenset[str]:
+    names = _FIELDS.get(cls)
+    if names is None:
+        import attrs
+
+        names = _FIELDS[cls] = frozenset(
+            f.name for f in attrs.fields(cls) if "component" in f.metadata
+        )
+    return names
+
+
+class _Batcher:
+    """The row buffers of one run's stream (shared by all its scoped recorders)."""
+
+    def __init__(self, stream: Any, clock: _Clock, max_rows: int, flush_s: float) -> None:
+        self.stream = stream
+        self.clock = clock
+        self.max_rows = max_rows
+        self.flush_s = flush_s
+        self.groups: dict[tuple[Any, ...], _Group] = {}
+        self.last: dict[str, tuple[Any, int, float]] = {}
+        self.lock = threading.RLock()
+        self.last_flush = time.perf_counter()
+        self.rows = 0
+        self.chunks = 0
+        self.errors: list[str] = []
+
+    # -- adding rows
+
+    def _group(self, path: str, key: tuple[Any, ...], cls: Any, names: tuple[Any, ...]) -> _Group:
+        c = self.clock
+        last = self.last.get(path)
+        if last is not None and last[0] != key and last[1] == c.tick and last[2] == c.sim_time:
+            # a second kind of row for this entity at the same time: what came first must
+            # reach Rerun first (a later row at the same time wins in latest-at queries)
+            self.flush_path(path)
+        self.last[path] = (key, c.tick, c.sim_time)
+        g = self.groups.get(key)
+        if g is None:
+            g = self.groups[key] = _Group(path, cls, names)
+        g.ticks.append(c.tick)
+        g.sim.append(c.sim_time)
+        g.wall.append(time.time_ns())
+        return g
+
+    def add_fields(self, path: str, cls: type, fields: dict[str, Any]) -> None:
+        names = tuple(fields)
+        known = _archetype_fields(cls)
+        unknown = [n for n in names if n not in known]
+        if unknown:
+            raise TypeError(
+                f"{cls.__name__} has no field {unknown[0]!r} (fields: {', '.join(sorted(known))})"
+            )
+        arrays = []
+        for v in fields.values():
+            a = np.asarray(v)
+            arrays.append(a.reshape(1) if a.ndim == 0 else a)
+        with self.lock:
+            g = self._group(path, (path, cls, names), cls, names)
+            for k, a in enumerate(arrays):
+                g.values[k].append(a)
+                g.lengths[k].append(len(a))
+            if len(g.ticks) >= self.max_rows:
+                self._send(self.groups.pop(_key_of(g)))
+
+    def add_batches(self, path: str, batches: list[Any]) -> None:
+        descriptors = []
+        arrays = []
+        for b in batches:
+            arr = b.as_arrow_array()
+            if arr is None:  # rr.log skips a component whose conversion failed, so do we
+                continue
+            descriptors.append(b.component_descriptor())
+            arrays.append(arr)
+        names = tuple(descriptors)
+        with self.lock:
+            g = self._group(path, (path, None, names), None, names)
+            for k, a in enumerate(arrays):
+                g.values[k].append(a)
+                g.lengths[k].append(len(a))
+            if len(g.ticks) >= self.max_rows:
+                self._send(self.groups.pop(_key_of(g)))
+
+    # -- sending
+
+    def maybe_flush(self) -> None:
+        if self.groups and time.perf_counter() - self.last_flush >= self.flush_s:
+            self.flush()
+
+    def flush(self) -> None:
+        with self.lock:
+            groups = list(self.groups.values())
+            self.groups.clear()
+            self.last.clear()
+            for g in groups:
+                self._send(g)
+            self.last_flush = time.perf_counter()
+
+    def flush_path(self, path: str) -> None:
+        with self.lock:
+            for key in [k for k, g in self.groups.items() if g.path == path]:
+                self._send(self.groups.pop(key))
+
+    def _send(self, g: _Group) -> None:
+        import rerun as rr
+
+        n = len(g.ticks)
+        if not n:
+            return
+        try:
+            # the same nanoseconds as RecordingStream.set_time(duration=s): round(1e9 * s)
+            sim_ns = np.round(np.asarray(g.sim, float) * 1e9).astype(np.int64)
+            indexes = [
+                rr.TimeColumn("tick", sequence=np.asarray(g.ticks, np.int64)),
+                rr.TimeColumn("sim_time", duration=sim_ns.astype("timedelta64[ns]")),
+                rr.TimeColumn(
+                    "log_time", timestamp=np.asarray(g.wall, np.int64).astype("datetime64[ns]")
+                ),
+            ]
+            columns = self._columns(g)
+            self.stream.send_columns(g.path, indexes=indexes, columns=columns)
+            self.rows += n
+            self.chunks += 1
+        except Exception as exc:  # noqa: BLE001 - a bad row must not take the run down
+            msg = f"{g.path}: {n} rows not recorded ({type(exc).__name__}: {exc})"
+            self.errors.append(msg)
+            warnings.warn(msg, RecordingWarning, stacklevel=2)
+
+    @staticmethod
+    def _columns(g: _Group) -> list[Any]:
+        import pyarrow as pa
+        import rerun as rr
+
+        if g.cls is None:  # component batches of logged archetypes: concatenate the arrays
+            return [
+                rr.ComponentColumn(desc, _Arrow(pa.concat_arrays(vals)), lengths=lens)
+                for desc, vals, lens in zip(g.names, g.values, g.lengths, strict=True)
+            ]
+        cat = {name: np.concatenate(vals) for name, vals in zip(g.names, g.values, strict=True)}
+        inst = g.cls.from_fields(**cat)
+        lengths = dict(zip(g.names, g.lengths, strict=True))
+        columns = []
+        for batch in inst.as_component_batches():
+            desc = batch.component_descriptor()
+            name = desc.component.split(":", 1)[-1]
+            lens = lengths.pop(name)
+            total = len(batch.as_arrow_array())
+            if total != sum(lens):
+                raise ValueError(
+                    f"{g.cls.__name__}.{name}: {total} values for rows of {sum(lens)} "
+                    "(give each field with its instances along the first axis)"
+                )
+            columns.append(rr.ComponentColumn(desc, batch, lengths=lens))
+        if lengths:
+            raise ValueError(f"{g.cls.__name__}: could not convert {', '.join(lengths)}")
+        return columns
+
+
+def _key_of(g: _Group) -> tuple[Any, ...]:
+    """The buffer key of a group (entity, archetype class or None, names)."""
+    return (g.path, g.cls, g.names)
+
+
 class Recorder:
     """Logs to Rerun under an entity prefix. Use :meth:`scoped` to hand a plugin its root."""
 
     enabled = True
 
-    def __init__(self, stream: Any, prefix: str = "/", clock: _Clock | None = None) -> None:
+    def __init__(
+        self,
+        stream: Any,
+        prefix: str = "/",
+        clock: _Clock | None = None,
+        batcher: _Batcher | None = None,
+    ) -> None:
         self._stream = stream
         self.prefix = prefix
         self._clock = clock or _Clock()
+        self._batcher = batcher
 
     def scoped(self, prefix: str) -> Recorder:
         """A recorder for a sub-tree (``prefix`` relative to this one, or absolute)."""
-        return Recorder(self._stream, _join(self.prefix, prefix), self._clock)
+        return Recorder(self._stream, _join(self.prefix, prefix), self._clock, self._batcher)
 
     def entity(self, path: str = "") -> str:
         """The absolute entity path of ``path`` under this recorder."""
@@ -70,6 +294,8 @@ class Recorder:
         """Move the run's clock (cheap: applied to the stream on the next log)."""
         c = self._clock
         c.tick, c.sim_time, c.generation = tick, sim_time, c.generation + 1
+        if self._batcher is not None:
+            self._batcher.maybe_flush()
 
     def _apply_time(self) -> None:
         c = self._clock
@@ -80,21 +306,52 @@ class Recorder:
 
     def log(self, path: str, entity: Any, *, static: bool = False) -> None:
         """Log a Rerun archetype at ``path`` (relative to the prefix) at the current time."""
+        b = self._batcher
+        full = self.entity(path)
+        if b is not None and not static:
+            batches = getattr(entity, "as_component_batches", None)
+            if batches is not None:
+                parts = batches()
+                if not _recursive_clear(parts):
+                    b.add_batches(full, parts)
+                    return
+                b.flush()  # a recursive Clear acts on children: everything before goes first
+            else:
+                b.flush_path(full)
         if not static:
             self._apply_time()
-        self._stream.log(self.entity(path), entity, static=static)
+        self._stream.log(full, entity, static=static)
+
+    def row(self, path: str, archetype: Any, **fields: Any) -> None:
+        """Log one row of ``archetype`` from its raw field values, at the current time.
+
+        The same data as ``log(path, archetype.from_fields(**fields))``, but a run's recorder
+        only buffers the values and builds the archetype once per chunk of rows: use it for
+        what is logged every tick. Give each field with its instances along the first axis
+        (``positions=[[x, y]]``, ``colors=[[r, g, b]]``, ``scalars=q``); a scalar is one instance.
+        """
+        b = self._batcher
+        if b is None or archetype.__name__ == "Clear":
+            self.log(path, archetype.from_fields(**fields))
+            return
+        b.add_fields(self.entity(path), archetype, fields)
+
+    def flush(self) -> None:
+        """Send the buffered rows to the stream now (a run's recorder also does it on its own)."""
+        if self._batcher is not None:
+            self._batcher.flush()
 
     def scalar(self, path: str, value: float) -> None:
         """Log one scalar time series sample."""
         import rerun as rr
 
-        self.log(path, rr.Scalars(float(value)))
+        self.row(path, rr.Scalars, scalars=float(value))
 
     def text(self, path: str, message: str, level: str = "INFO") -> None:
         """Log a line of text (events, state transitions)."""
         import rerun as rr
 
-        self.log(path, rr.TextLog(message, level=level))
+        self.row(path, rr.TextLog, text=str(message), level=str(level))
 
     def send_columns(self, path: str, indexes: Any, columns: Any) -> None:
         """Bulk-log many rows at once (e.g. a whole dataset), see ``rr.send_columns``."""
@@ -105,11 +362,13 @@ class Recorder:
         :meth:`scalar` call per sample: one chunk instead of one row each)."""
         import rerun as rr
 
+        # the same nanoseconds as RecordingStream.set_time(duration=s): round(1e9 * s)
+        sim_ns = np.round(np.asarray(sim_times, float) * 1e9).astype(np.int64)
         self.send_columns(
             path,
             indexes=[
-                rr.TimeColumn("tick", sequence=ticks),
-                rr.TimeColumn("sim_time", duration=sim_times),
+                rr.TimeColumn("tick", sequence=np.asarray(ticks, np.int64)),
+                rr.TimeColumn("sim_time", duration=sim_ns.astype("timedelta64[ns]")),
             ],
             columns=rr.Scalars.columns(scalars=values),
         )
@@ -141,8 +400,21 @@ class NullRecorder(Recorder):
     def send_columns(self, path: str, indexes: Any, columns: Any) -> None:
         pass
 
+    def row(self, path: str, archetype: Any, **fields: Any) -> None:
+        pass
+
+    def flush(self) -> None:
+        pass
+
     def scalar_series(self, path: str, ticks: Any, sim_times: Any, values: Any) -> None:
         pass
+
+
+def _recursive_clear(batches: list[Any]) -> bool:
+    for b in batches:
+        if b.component_descriptor().component == "Clear:is_recursive":
+            return bool(any(b.as_arrow_array().to_pylist()))
+    return False
 
 
 def viewer_available() -> str | None:
@@ -183,7 +455,12 @@ def default_blueprint(slots: list[str]) -> Any:
 
 
 class RunRecorder(Recorder):
-    """The root recorder of a run: owns the stream and its ``.rrd`` file sink."""
+    """The root recorder of a run: owns the stream, its ``.rrd`` file sink and the row buffers.
+
+    Rows are sent in chunks of at most ``max_rows`` per entity, at least every ``flush_s``
+    seconds of wall time (default: 1 s to a file, 0.1 s when a live viewer is spawned), and on
+    :meth:`close`.
+    """
 
     def __init__(
         self,
@@ -193,11 +470,20 @@ class RunRecorder(Recorder):
         recording_id: str | None = None,
         spawn: bool = False,
         slots: list[str] | None = None,
+        max_rows: int = 512,
+        flush_s: float | None = None,
     ) -> None:
         import rerun as rr
 
+        if max_rows < 1:
+            raise ValueError(f"max_rows must be at least 1, got {max_rows}")
         stream = rr.RecordingStream(application_id, recording_id=recording_id)
-        super().__init__(stream, "/")
+        clock = _Clock()
+        live = spawn and viewer_available() is None
+        batcher = _Batcher(
+            stream, clock, max_rows, flush_s if flush_s is not None else (0.1 if live else 1.0)
+        )
+        super().__init__(stream, "/", clock, batcher)
         self.path = Path(path)
         self.spawn_skipped: str | None = None
         blueprint = default_blueprint(slots or [])
@@ -217,5 +503,19 @@ class RunRecorder(Recorder):
         if self._closed:
             return
         self._closed = True
-        self._stream.flush()
-        self._stream.disconnect()
+        try:
+            if self._batcher is not None:
+                self._batcher.flush()
+        finally:
+            self._stream.flush()
+            self._stream.disconnect()
+
+    def stats(self) -> dict[str, Any]:
+        """Rows and chunks sent through the buffers, and rows that could not be recorded."""
+        b = self._batcher
+        if b is None:
+            return {}
+        out: dict[str, Any] = {"batched_rows": b.rows, "chunks": b.chunks}
+        if b.errors:
+            out["errors"] = list(b.errors)
+        return out
