@@ -16,6 +16,7 @@ import json
 import subprocess
 import sys
 import time
+from typing import Any
 
 import numpy as np
 
@@ -61,69 +62,85 @@ def run_child(kind: str, n: int) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def kernel_throughput(n: int = 1000, numpy_messages: int = 3000) -> dict:
+def kernel_throughput(n: int = 1000, numpy_messages: int = 4000, reps: int = 5) -> dict:
+    """One asynchronous sweep of the kernel versus the NumPy reference on the same messages.
+
+    Both start from uniform messages and follow the same random order (the reference runs its
+    first ``numpy_messages`` messages, extrapolated to the sweep); timed ``reps`` times, medians.
+    CPU time (process time) is what is robust on a shared machine; wall time is reported too.
+    """
     from sparsectl.plugins.embedders._bp_kernel import openmp_threads
     from sparsectl.plugins.embedders._graph import graph_edges, knn_graph
     from sparsectl.plugins.embedders.bp import build_mrf
-    from sparsectl.plugins.embedders.bp_inference import (
-        NumpyBackend,
-        incoming_sum,
-        kernel_backend,
-    )
+    from sparsectl.plugins.embedders.bp_inference import NumpyBackend, evidence, kernel_backend
 
     X = _roll(n)
     edges, _ = graph_edges(knn_graph(X, 8))
+    t = time.perf_counter()
     mrf = build_mrf(X, edges)
+    t_mrf = time.perf_counter() - t
     L = 16
     grid = np.linspace(0, 2.5 * float(mrf.y.max()), L)
+    sigma, slope = 1.5, 0.1
     kb, nb = kernel_backend(), NumpyBackend()
-    t = time.perf_counter()
-    psi = kb.build_psi(mrf, grid, 1.5, 0.1, 1.8)
-    t_psi_kernel = time.perf_counter() - t
-    t = time.perf_counter()
-    nb.build_psi(mrf, grid, 1.5, 0.1, 1.8)
-    t_psi_numpy = time.perf_counter() - t
-    logphi = -((grid[None, :] - mrf.y[:, None]) ** 2) / (2 * 1.5**2)
+    t, c = time.perf_counter(), time.process_time()
+    psi_k = kb.build_psi(mrf, grid, sigma, slope, 1.8)
+    t_psi_kernel, c_psi_kernel = time.perf_counter() - t, time.process_time() - c
+    t, c = time.perf_counter(), time.process_time()
+    psi_n = nb.build_psi(mrf, grid, sigma, slope, 1.8)
+    t_psi_numpy, c_psi_numpy = time.perf_counter() - t, time.process_time() - c
+    _, phi = evidence(mrf, grid, sigma)
+    msgs = int(mrf.src.size)
+    rng = np.random.default_rng(0)
 
-    def fresh():
-        logm = np.full((mrf.src.size, L), -np.log(L))
-        return logm, np.exp(logm), incoming_sum(logm, mrf)
+    def uniform() -> np.ndarray:
+        return np.full((msgs, L), 1.0 / L)
 
-    order = np.random.default_rng(0).permutation(mrf.src.size).astype(np.int64)
-    logm, pm, S = fresh()
-    t = time.perf_counter()
-    kb.sweep_async(psi, logphi, logm, pm, S, mrf, order, 0.0)
-    t_kernel = time.perf_counter() - t
-    logm, pm, S = fresh()
-    sub = order[:numpy_messages]
-    t = time.perf_counter()
-    nb.sweep_async(psi, logphi, logm, pm, S, mrf, sub, 0.0)
-    t_numpy = (time.perf_counter() - t) * mrf.src.size / sub.size
-    logm, pm, S = fresh()
-    t = time.perf_counter()
-    kb.sweep_sync(psi, logphi, logm, pm, S, mrf, 0.0)
-    t_kernel_sync = time.perf_counter() - t
-    logm, pm, S = fresh()
-    t = time.perf_counter()
-    nb.sweep_sync(psi, logphi, logm, pm, S, mrf, 0.0)
-    t_numpy_sync = time.perf_counter() - t
-    msgs = mrf.src.size
+    def timed(f: Any, *args: Any) -> tuple[float, float]:
+        t, c = time.perf_counter(), time.process_time()
+        f(*args)
+        return time.perf_counter() - t, time.process_time() - c
+
+    rows: dict[str, list[tuple[float, float]]] = {"k": [], "n": [], "ks": [], "ns": []}
+    for _ in range(reps):
+        order = rng.permutation(msgs).astype(np.int64)
+        sub = order[:numpy_messages]
+        rows["k"].append(timed(kb.sweep_async, psi_k, phi, uniform(), mrf, order, 0.0))
+        rows["n"].append(timed(nb.sweep_async, psi_n, phi, uniform(), mrf, sub, 0.0))
+        rows["ks"].append(timed(kb.sweep_sync, psi_k, phi, uniform(), mrf, 0.0))
+        rows["ns"].append(timed(nb.sweep_sync, psi_n, phi, uniform(), mrf, 0.0))
+    med = {key: np.median(np.array(v), axis=0) for key, v in rows.items()}
+    scale = msgs / min(numpy_messages, msgs)
+    k_wall, k_cpu = med["k"]
+    n_wall, n_cpu = med["n"] * scale
     return {
         "n": n,
         "levels": L,
-        "messages_per_sweep": int(msgs),
+        "messages_per_sweep": msgs,
         "openmp_threads": int(openmp_threads()),
-        "async_sweep_seconds": t_kernel,
-        "async_messages_per_second": msgs / t_kernel,
-        "async_message_entries_per_second": msgs * L / t_kernel,
-        "async_psi_multiply_adds_per_second": msgs * L * L / t_kernel,
-        "numpy_async_sweep_seconds_extrapolated": t_numpy,
-        "async_speedup_vs_numpy": t_numpy / t_kernel,
-        "sync_sweep_seconds": t_kernel_sync,
-        "numpy_sync_sweep_seconds": t_numpy_sync,
-        "sync_speedup_vs_numpy": t_numpy_sync / t_kernel_sync,
+        "reps": reps,
+        "async_sweep_seconds": float(k_wall),
+        "async_sweep_cpu_seconds": float(k_cpu),
+        "async_messages_per_second": msgs / float(k_wall),
+        "async_messages_per_cpu_second": msgs / float(k_cpu),
+        "async_message_entries_per_second": msgs * L / float(k_wall),
+        "async_message_entries_per_cpu_second": msgs * L / float(k_cpu),
+        "numpy_async_sweep_seconds_extrapolated": float(n_wall),
+        "numpy_async_sweep_cpu_seconds_extrapolated": float(n_cpu),
+        "numpy_async_messages_timed": int(min(numpy_messages, msgs)),
+        "async_speedup_vs_numpy": float(n_wall / k_wall),
+        "async_speedup_vs_numpy_cpu": float(n_cpu / k_cpu),
+        "sync_sweep_seconds": float(med["ks"][0]),
+        "sync_sweep_cpu_seconds": float(med["ks"][1]),
+        "numpy_sync_sweep_seconds": float(med["ns"][0]),
+        "numpy_sync_sweep_cpu_seconds": float(med["ns"][1]),
+        "sync_speedup_vs_numpy": float(med["ns"][0] / med["ks"][0]),
         "psi_build_seconds": t_psi_kernel,
+        "psi_build_cpu_seconds": c_psi_kernel,
         "numpy_psi_build_seconds": t_psi_numpy,
+        "numpy_psi_build_cpu_seconds": c_psi_numpy,
+        "psi_table_mb": psi_k.nbytes / 2**20,
+        "build_mrf_seconds": t_mrf,
     }
 
 

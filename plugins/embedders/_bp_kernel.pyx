@@ -2,18 +2,33 @@
 """Compiled belief-propagation kernel for seed 000's neighbourhood denoiser.
 
 The same computations as the NumPy reference in ``sparsectl.plugins.embedders.bp_inference``
-(:class:`NumpyBackend`): the compatibility tables, one asynchronous sweep in a given order, one
-synchronous sweep. Messages are log-probabilities normalised to sum 1; S[e] is the sum of the
-log messages into edge e. Directed message k belongs to MRF edge p = k >> 1; even k go
-a[p] -> b[p] (a function of x_b, summing psi_p over its rows), odd k the other way.
+(:class:`NumpyBackend`): the compatibility tables, the products of incoming messages, one
+asynchronous sweep in a given order, one synchronous sweep.
 
-Typed memoryviews, no Python objects inside the loops (nogil); the table build and the
-synchronous sweep run over messages with OpenMP ``prange`` when the build has OpenMP (setup.py
-falls back to a serial build otherwise: prange then runs as a plain loop).
+Representation (the same in both implementations)
+-------------------------------------------------
+- Directed message k belongs to MRF edge p = k >> 1; even k go a[p] -> b[p], odd k the other
+  way. Messages are probabilities (double precision) normalised to sum 1.
+- psi[p] is an L x L table in single precision. It is symmetric (psi depends on x_a and x_b
+  only through d^2 = x_a^2 + x_b^2 - 2 x_a x_b cos, which is symmetric in floating point too),
+  so both directions of an MRF edge use the same product ``psi[p] @ h``. Single precision halves
+  the memory traffic of the random schedule (one 1 KB table per message at 16 levels, the
+  dominant cost); the arithmetic on messages stays in double precision.
+- S[e] is the product of the messages into edge e, up to a positive factor per edge (only
+  ratios matter, every message is normalised). It is formed afresh at the start of each sweep
+  (rescaled by its largest entry every 16 factors, so the largest entry can never underflow:
+  a message entry is at least PSI_FLOOR / L) and then updated in place as messages change,
+  S[d] *= new / old, rescaled when its largest entry leaves [1e-100, 1e100]. No exp or log in
+  the inner loops.
+
+Typed memoryviews, no Python objects inside the loops (nogil); the table build, the incoming
+products of the synchronous schedule and the synchronous sweep run with OpenMP ``prange`` when
+the build has OpenMP (setup.py falls back to a serial build otherwise: prange then runs as a
+plain loop). The asynchronous sweep is sequential by definition.
 """
 
 from cython.parallel cimport parallel, prange
-from libc.math cimport exp, fabs, log, sqrt
+from libc.math cimport exp, fabs, sqrt
 from libc.stdint cimport int64_t
 from libc.stdlib cimport free, malloc
 
@@ -50,6 +65,17 @@ cdef extern from *:
     void SPARSECTL_PREFETCH(const void* p) noexcept nogil
 
 
+cdef enum:
+    # the largest number of levels the fixed-size scratch buffers hold (BPConfig allows 256)
+    LMAX = 256
+    # factors multiplied into a fresh product between two rescalings
+    GROUP = 16
+
+# rescale an incremental product when its largest entry leaves [S_LO, S_HI]
+cdef double S_LO = 1e-100
+cdef double S_HI = 1e100
+
+
 def build_psi(
     const double[::1] grid,
     const double[::1] cos,
@@ -59,20 +85,25 @@ def build_psi(
     double slope,
     double ratio,
     double floor,
-    double[:, :, ::1] psi,
+    float[:, :, ::1] psi,
 ):
-    """Fill psi[p, u, v] = psi(x_a = grid[u], x_b = grid[v]) of eq. 6 (floored)."""
+    """Fill psi[p, u, v] = psi(x_a = grid[u], x_b = grid[v]) of eq. 6 (floored, float32).
+
+    The value is computed in double precision, floored, then rounded once to single precision;
+    only the upper triangle is evaluated and mirrored (the table is symmetric).
+    """
     cdef Py_ssize_t P = psi.shape[0]
     cdef Py_ssize_t L = grid.shape[0]
     cdef Py_ssize_t p, u, v
     cdef double d2, d, yt, c, val, inv2s2 = 1.0 / (2.0 * sigma * sigma)
+    cdef float f
     if psi.shape[1] != L or psi.shape[2] != L or cos.shape[0] != P:
         raise ValueError("build_psi: inconsistent shapes")
     for p in prange(P, nogil=True, schedule="static"):
         c = cos[p]
         yt = y_third[p]
         for u in range(L):
-            for v in range(L):
+            for v in range(u, L):
                 d2 = (grid[u] * grid[u] + grid[v] * grid[v]) - (2.0 * grid[u] * grid[v]) * c
                 if d2 < 0.0:
                     d2 = 0.0
@@ -83,93 +114,148 @@ def build_psi(
                     val = 1.0 / (1.0 + exp(-slope * (d - ratio * yt)))
                 if val < floor:
                     val = floor
-                psi[p, u, v] = val
+                f = <float> val
+                psi[p, u, v] = f
+                psi[p, v, u] = f
+
+
+cdef inline void _product_into(
+    const double[:, ::1] m,
+    const int64_t[::1] in_ptr,
+    const int64_t[::1] in_msg,
+    double* out,
+    Py_ssize_t e,
+    Py_ssize_t L,
+) noexcept nogil:
+    """out = product of the messages into edge e, in CSR order, rescaled every GROUP factors."""
+    cdef Py_ssize_t t, v, c = 0
+    cdef double mx
+    cdef const double* row
+    for v in range(L):
+        out[v] = 1.0
+    for t in range(in_ptr[e], in_ptr[e + 1]):
+        row = &m[in_msg[t], 0]
+        for v in range(L):
+            out[v] = out[v] * row[v]
+        c = c + 1
+        if c == GROUP:
+            c = 0
+            mx = out[0]
+            for v in range(1, L):
+                mx = out[v] if out[v] > mx else mx
+            for v in range(L):
+                out[v] = out[v] / mx
+
+
+def incoming_product(
+    const double[:, ::1] m,
+    const int64_t[::1] in_ptr,
+    const int64_t[::1] in_msg,
+    double[:, ::1] S,
+):
+    """S[e] = product of the messages into edge e (up to a positive factor per edge)."""
+    cdef Py_ssize_t M = S.shape[0]
+    cdef Py_ssize_t L = S.shape[1]
+    cdef Py_ssize_t e
+    if in_ptr.shape[0] != M + 1 or m.shape[1] != L:
+        raise ValueError("incoming_product: inconsistent shapes")
+    for e in prange(M, nogil=True, schedule="static"):
+        _product_into(m, in_ptr, in_msg, &S[e, 0], e, L)
+
+
+cdef inline void _matvec(const float* ps, const double* h, double* out, Py_ssize_t L) noexcept nogil:
+    """out = psi @ h for one L x L table (row u scaled by h[u], accumulated: vectorisable)."""
+    cdef Py_ssize_t u, v
+    cdef double hu
+    cdef double o[16]
+    if L == 16:
+        # the default number of levels: fixed trip counts let the compiler keep the 16
+        # accumulators in registers instead of reloading out[] for every row
+        for v in range(16):
+            o[v] = 0.0
+        for u in range(16):
+            hu = h[u]
+            for v in range(16):
+                o[v] = o[v] + ps[v] * hu
+            ps = ps + 16
+        for v in range(16):
+            out[v] = o[v]
+        return
+    for v in range(L):
+        out[v] = 0.0
+    for u in range(L):
+        hu = h[u]
+        for v in range(L):
+            out[v] = out[v] + ps[v] * hu
+        ps = ps + L
 
 
 cdef inline double _message(
-    Py_ssize_t k,
     Py_ssize_t L,
-    const double* psi_p,
-    const double* logphi_s,
+    const float* ps,
+    const double* phi_s,
     const double* S_s,
-    const double* logm_r,
-    const double* pm_k,
+    const double* m_rev,
+    const double* m_old,
     double damping,
     double* h,
     double* out,
-    double* pout,
 ) noexcept nogil:
-    """Message k (psi_p: its MRF edge's L x L table, the source edge's evidence and incoming
-    sum, the reverse message, the current message) into out (log) and pout (probability);
-    returns the largest change of a message probability."""
+    """The new message (eq. 8) into out: phi_s * S_s / m_rev through the table ps, normalised
+    and damped against m_old. Returns the largest change of a message entry."""
     cdef Py_ssize_t u, v
-    cdef double mx = -1e308, acc, tot, delta = 0.0, pnew
-    cdef const double* row
+    cdef double tot = 0.0, inv, delta = 0.0, x
     for u in range(L):
-        h[u] = (logphi_s[u] + S_s[u]) - logm_r[u]
-        if h[u] > mx:
-            mx = h[u]
-    for u in range(L):
-        h[u] = exp(h[u] - mx)
-    if (k & 1) == 0:
-        # out[v] = sum_u psi[u, v] h[u]
+        # the product over the incoming messages except the reverse one
+        h[u] = phi_s[u] * S_s[u] / m_rev[u]
+    _matvec(ps, h, out, L)
+    for v in range(L):
+        tot = tot + out[v]
+    inv = 1.0 / tot
+    if damping > 0.0:
         for v in range(L):
-            out[v] = 0.0
-        for u in range(L):
-            acc = h[u]
-            row = psi_p + u * L
-            for v in range(L):
-                out[v] += row[v] * acc
+            out[v] = (1.0 - damping) * (out[v] * inv) + damping * m_old[v]
     else:
-        for u in range(L):
-            acc = 0.0
-            row = psi_p + u * L
-            for v in range(L):
-                acc += row[v] * h[v]
-            out[u] = acc
-    tot = 0.0
+        for v in range(L):
+            out[v] = out[v] * inv
     for v in range(L):
-        tot += out[v]
-    for v in range(L):
-        pnew = out[v] / tot
-        if damping > 0.0:
-            pnew = (1.0 - damping) * pnew + damping * pm_k[v]
-        pout[v] = pnew
-        out[v] = log(pnew)
-        acc = fabs(pnew - pm_k[v])
-        if acc > delta:
-            delta = acc
+        x = fabs(out[v] - m_old[v])
+        delta = x if x > delta else delta
     return delta
 
 
 def sweep_async(
-    const double[:, :, ::1] psi,
-    const double[:, ::1] logphi,
-    double[:, ::1] logm,
-    double[:, ::1] pm,
+    const float[:, :, ::1] psi,
+    const double[:, ::1] phi,
+    double[:, ::1] m,
     double[:, ::1] S,
     const int64_t[::1] src,
     const int64_t[::1] dst,
+    const int64_t[::1] in_ptr,
+    const int64_t[::1] in_msg,
     const int64_t[::1] order,
     double damping,
 ):
-    """Update messages one at a time in ``order``, each from the newest state (in place).
+    """Update messages one at a time in ``order``, each from the newest state (m in place).
 
-    Returns the largest change of any message probability.
+    S is scratch (M, L): the incoming products, formed afresh first. Returns the largest change
+    of any message entry.
     """
-    cdef Py_ssize_t L = logphi.shape[1]
+    cdef Py_ssize_t L = phi.shape[1]
     cdef Py_ssize_t n = order.shape[0]
-    cdef Py_ssize_t t, k, d, v, kn, c
-    cdef Py_ssize_t line = 8  # doubles per 64-byte cache line
-    cdef double delta = 0.0, dk
-    cdef double* h = <double*> malloc(3 * L * sizeof(double))
-    cdef double* out
-    cdef double* pout
-    if h == NULL:
-        raise MemoryError()
-    out = h + L
-    pout = h + 2 * L
+    cdef Py_ssize_t M = S.shape[0]
+    cdef Py_ssize_t t, k, kn, c, v, e
+    cdef Py_ssize_t LL = L * L
+    cdef double delta = 0.0, dk, mx, inv
+    cdef double h[LMAX]
+    cdef double out[LMAX]
+    cdef double* Sd
+    cdef double* mk
+    if L > LMAX or S.shape[1] != L or m.shape[1] != L or psi.shape[1] != L:
+        raise ValueError("sweep_async: inconsistent shapes")
     with nogil:
+        for e in range(M):
+            _product_into(m, in_ptr, in_msg, &S[e, 0], e, L)
         for t in range(n):
             k = order[t]
             if t + 1 < n:
@@ -177,66 +263,72 @@ def sweep_async(
                 # memory latency overlaps this message's arithmetic (results are unchanged)
                 kn = order[t + 1]
                 c = 0
-                while c < L * L:
+                while c < LL:
                     SPARSECTL_PREFETCH(&psi[kn >> 1, 0, 0] + c)
-                    c += line
-                SPARSECTL_PREFETCH(&logm[kn ^ 1, 0])
-                SPARSECTL_PREFETCH(&pm[kn, 0])
+                    c = c + 16  # floats per 64-byte cache line
+                c = 0
+                while c < 2 * L:  # messages kn and kn ^ 1 are adjacent rows
+                    SPARSECTL_PREFETCH(&m[kn & ~1, 0] + c)
+                    c = c + 8
                 SPARSECTL_PREFETCH(&S[src[kn], 0])
-                SPARSECTL_PREFETCH(&logphi[src[kn], 0])
+                SPARSECTL_PREFETCH(&S[dst[kn], 0])
+                SPARSECTL_PREFETCH(&phi[src[kn], 0])
+            mk = &m[k, 0]
             dk = _message(
-                k, L, &psi[k >> 1, 0, 0], &logphi[src[k], 0], &S[src[k], 0],
-                &logm[k ^ 1, 0], &pm[k, 0], damping, h, out, pout,
+                L, &psi[k >> 1, 0, 0], &phi[src[k], 0], &S[src[k], 0], &m[k ^ 1, 0], mk,
+                damping, h, out,
             )
-            if dk > delta:
-                delta = dk
-            d = dst[k]
+            delta = dk if dk > delta else delta
+            Sd = &S[dst[k], 0]
+            mx = 0.0
             for v in range(L):
-                S[d, v] = S[d, v] + (out[v] - logm[k, v])
-                logm[k, v] = out[v]
-                pm[k, v] = pout[v]
-    free(h)
+                Sd[v] = Sd[v] * (out[v] / mk[v])
+                mx = Sd[v] if Sd[v] > mx else mx
+                mk[v] = out[v]
+            if mx < S_LO or mx > S_HI:
+                for v in range(L):
+                    Sd[v] = Sd[v] / mx
     return delta
 
 
 def sweep_sync(
-    const double[:, :, ::1] psi,
-    const double[:, ::1] logphi,
-    double[:, ::1] logm,
-    double[:, ::1] pm,
+    const float[:, :, ::1] psi,
+    const double[:, ::1] phi,
+    double[:, ::1] m,
     double[:, ::1] S,
+    double[:, ::1] new,
     const int64_t[::1] src,
     const int64_t[::1] in_ptr,
     const int64_t[::1] in_msg,
     double damping,
 ):
-    """Update every message from the previous state (parallel over messages), then recompute S.
+    """Update every message from the previous state (parallel over messages; m in place).
 
-    Returns the largest change of any message probability.
+    S (M, L) and new (2P, L) are scratch. Returns the largest change of any message entry.
     """
     import numpy as np
 
-    cdef Py_ssize_t L = logphi.shape[1]
-    cdef Py_ssize_t n = logm.shape[0]
+    cdef Py_ssize_t L = phi.shape[1]
+    cdef Py_ssize_t n = m.shape[0]
     cdef Py_ssize_t M = S.shape[0]
-    cdef Py_ssize_t k, e, t, v
-    new_arr = np.empty((n, L))
-    pnew_arr = np.empty((n, L))
+    cdef Py_ssize_t k, e, v
     deltas_arr = np.zeros(max(n, 1))
-    cdef double[:, ::1] new = new_arr
-    cdef double[:, ::1] pnew = pnew_arr
     cdef double[::1] deltas = deltas_arr
     cdef double* h
     cdef double delta = 0.0
+    if L > LMAX or S.shape[1] != L or m.shape[1] != L or new.shape[0] != n:
+        raise ValueError("sweep_sync: inconsistent shapes")
     if n == 0:
         return 0.0
+    for e in prange(M, nogil=True, schedule="static"):
+        _product_into(m, in_ptr, in_msg, &S[e, 0], e, L)
     with nogil, parallel():
         h = <double*> malloc(L * sizeof(double))
         if h != NULL:
             for k in prange(n, schedule="static"):
                 deltas[k] = _message(
-                    k, L, &psi[k >> 1, 0, 0], &logphi[src[k], 0], &S[src[k], 0],
-                    &logm[k ^ 1, 0], &pm[k, 0], damping, h, &new[k, 0], &pnew[k, 0],
+                    L, &psi[k >> 1, 0, 0], &phi[src[k], 0], &S[src[k], 0], &m[k ^ 1, 0],
+                    &m[k, 0], damping, h, &new[k, 0],
                 )
             free(h)
         else:
@@ -245,15 +337,7 @@ def sweep_sync(
         raise MemoryError()
     with nogil:
         for k in range(n):
-            if deltas[k] > delta:
-                delta = deltas[k]
+            delta = deltas[k] if deltas[k] > delta else delta
             for v in range(L):
-                logm[k, v] = new[k, v]
-                pm[k, v] = pnew[k, v]
-    for e in prange(M, nogil=True, schedule="static"):
-        for v in range(L):
-            S[e, v] = 0.0
-        for t in range(in_ptr[e], in_ptr[e + 1]):
-            for v in range(L):
-                S[e, v] = S[e, v] + logm[in_msg[t], v]
+                m[k, v] = new[k, v]
     return delta

@@ -4,6 +4,24 @@ One job: given an :class:`~sparsectl.plugins.embedders.bp.MRF`, the candidate le
 constants, run the message sweeps (eq. 8) from uniform messages and return the beliefs (eq. 7).
 Two implementations of the same sweeps live here: the compiled kernel ``_bp_kernel`` and the
 NumPy reference (:class:`NumpyBackend`); for one seed and schedule they agree to 1e-9.
+
+Representation (shared by both implementations)
+-----------------------------------------------
+- Messages are probabilities normalised to sum 1 (double precision). The product of the
+  messages into an edge, ``S[e]``, is kept up to a positive factor per edge (only ratios
+  matter): it is formed afresh at the start of every sweep, rescaled by its largest entry after
+  every ``GROUP`` factors, and the asynchronous schedule then updates it in place,
+  ``S[d] *= new / old``, rescaling whenever its largest entry leaves [S_LO, S_HI]. Nothing
+  underflows that matters: a message entry is at least ``PSI_FLOOR / L`` (the tables are floored
+  and at most 1), so GROUP factors cannot push the largest entry of a product below
+  (PSI_FLOOR / L) ** GROUP ~ 1e-210; an entry of a product that is more than ~1e-180 below its
+  edge's largest is kept only approximately, and it contributes less than 1e-160 (relative)
+  to any message. The beliefs at the end are formed in the log domain from the messages.
+- The compatibility tables psi[p] (L x L) are symmetric, so both messages of an MRF edge use
+  ``psi[p] @ h``. They are stored in single precision (about 7 significant digits, relative
+  error at most 6e-8: far below the model's own approximations) because one table is read per
+  message and that memory traffic is what bounds the random schedule; both implementations use
+  the same single-precision values.
 """
 
 from __future__ import annotations
@@ -18,9 +36,69 @@ from sparsectl.types import FloatArray
 if TYPE_CHECKING:
     from sparsectl.plugins.embedders.bp import MRF
 
-__all__ = ["PSI_FLOOR", "NumpyBackend", "incoming_sum", "infer_beliefs", "kernel_backend"]
+__all__ = [
+    "GROUP",
+    "PSI_FLOOR",
+    "NumpyBackend",
+    "incoming_product",
+    "incoming_sum",
+    "infer_beliefs",
+    "kernel_backend",
+]
 
 PSI_FLOOR = 1e-12
+#: factors multiplied into a fresh incoming product between two rescalings
+GROUP = 16
+#: an incrementally updated product is rescaled when its largest entry leaves [S_LO, S_HI]
+S_LO, S_HI = 1e-100, 1e100
+
+
+def psi_values(mrf: MRF, grid: FloatArray, sigma: float, slope: float, ratio: float) -> FloatArray:
+    """(P, L, L) compatibilities psi_p[u, v] = psi(x_a = grid[u], x_b = grid[v]) (eq. 6), in
+    double precision and floored; symmetric in u, v."""
+    P, L = mrf.a.size, grid.size
+    psi = np.empty((P, L, L))
+    g2 = grid[:, None] ** 2 + grid[None, :] ** 2
+    gg = 2.0 * grid[:, None] * grid[None, :]
+    for lo in range(0, P, 4096):
+        hi = min(P, lo + 4096)
+        d2 = g2[None] - gg[None] * mrf.cos[lo:hi, None, None]
+        d = np.sqrt(np.maximum(d2, 0.0))
+        yt = mrf.y_third[lo:hi, None, None]
+        gauss = np.exp(-((d - yt) ** 2) / (2.0 * sigma * sigma))
+        logsig = 1.0 / (1.0 + np.exp(-slope * (d - ratio * yt)))
+        block = np.where(mrf.gaussian[lo:hi, None, None] == 1, gauss, logsig)
+        psi[lo:hi] = np.maximum(block, PSI_FLOOR)
+    return psi
+
+
+def incoming_product(m: FloatArray, mrf: MRF) -> FloatArray:
+    """S[e] = product of the messages into edge e (up to a positive factor per edge).
+
+    Multiplied in CSR order and divided by the row's largest entry after every GROUP factors,
+    exactly as the kernel does.
+    """
+    M = mrf.in_ptr.size - 1
+    S = np.ones((M, m.shape[1]))
+    deg = np.diff(mrf.in_ptr)
+    for t in range(int(deg.max()) if M else 0):
+        rows = np.flatnonzero(deg > t)
+        block = S[rows] * m[mrf.in_msg[mrf.in_ptr[rows] + t]]
+        if (t + 1) % GROUP == 0:
+            block /= block.max(axis=1, keepdims=True)
+        S[rows] = block
+    return S
+
+
+def incoming_sum(logm: FloatArray, mrf: MRF) -> FloatArray:
+    """S[e] = sum of the log messages into edge e (for the beliefs, eq. 7)."""
+    M = mrf.in_ptr.size - 1
+    S = np.zeros((M, logm.shape[1]))
+    deg = np.diff(mrf.in_ptr)
+    for t in range(int(deg.max()) if M else 0):
+        rows = np.flatnonzero(deg > t)
+        S[rows] = S[rows] + logm[mrf.in_msg[mrf.in_ptr[rows] + t]]
+    return S
 
 
 class NumpyBackend:
@@ -32,106 +110,66 @@ class NumpyBackend:
     def build_psi(
         mrf: MRF, grid: FloatArray, sigma: float, slope: float, ratio: float
     ) -> FloatArray:
-        """(P, L, L) compatibilities psi_p[u, v] = psi(x_a = grid[u], x_b = grid[v])."""
-        P, L = mrf.a.size, grid.size
-        psi = np.empty((P, L, L))
-        g2 = grid[:, None] ** 2 + grid[None, :] ** 2
-        gg = 2.0 * grid[:, None] * grid[None, :]
-        for lo in range(0, P, 4096):
-            hi = min(P, lo + 4096)
-            d2 = g2[None] - gg[None] * mrf.cos[lo:hi, None, None]
-            d = np.sqrt(np.maximum(d2, 0.0))
-            yt = mrf.y_third[lo:hi, None, None]
-            gauss = np.exp(-((d - yt) ** 2) / (2.0 * sigma * sigma))
-            logsig = 1.0 / (1.0 + np.exp(-slope * (d - ratio * yt)))
-            block = np.where(mrf.gaussian[lo:hi, None, None] == 1, gauss, logsig)
-            psi[lo:hi] = np.maximum(block, PSI_FLOOR)
-        return psi
-
-    @staticmethod
-    def _update(
-        k: int,
-        psi: FloatArray,
-        logphi: FloatArray,
-        logm: FloatArray,
-        pm: FloatArray,
-        S: FloatArray,
-        src: np.ndarray,
-        damping: float,
-    ) -> FloatArray:
-        """The new normalised message k (probabilities) from the current state (eq. 8)."""
-        s = src[k]
-        logh = logphi[s] + S[s] - logm[k ^ 1]  # product over incoming except the reverse one
-        h = np.exp(logh - logh.max())
-        p = k >> 1
-        new = psi[p].T @ h if (k & 1) == 0 else psi[p] @ h
-        new = new / new.sum()
-        if damping > 0.0:
-            new = (1.0 - damping) * new + damping * pm[k]
-        return typing.cast(FloatArray, new)
+        """The single-precision tables (see the module notes), held widened to float64 so that
+        NumPy's per-message products need no conversion (the values are the float32 ones)."""
+        psi = psi_values(mrf, grid, sigma, slope, ratio).astype(np.float32)
+        return psi.astype(np.float64)
 
     def sweep_async(
         self,
         psi: FloatArray,
-        logphi: FloatArray,
-        logm: FloatArray,
-        pm: FloatArray,
-        S: FloatArray,
+        phi: FloatArray,
+        m: FloatArray,
         mrf: MRF,
         order: np.ndarray,
         damping: float,
     ) -> float:
-        """Update the messages one by one in ``order`` (in place); the largest change."""
+        """Update the messages one by one in ``order`` (m in place); the largest change."""
+        S = incoming_product(m, mrf)
+        src, dst = mrf.src, mrf.dst
         delta = 0.0
-        for k in order:
-            k = int(k)
-            pnew = self._update(k, psi, logphi, logm, pm, S, mrf.src, damping)
-            new = np.log(pnew)
-            d = mrf.dst[k]
-            S[d] = S[d] + (new - logm[k])
-            delta = max(delta, float(np.max(np.abs(pnew - pm[k]))))
-            logm[k] = new
-            pm[k] = pnew
+        for k in order.tolist():
+            s = src[k]
+            h = phi[s] * S[s] / m[k ^ 1]  # product over incoming messages except the reverse
+            new = psi[k >> 1] @ h
+            new *= 1.0 / new.sum()
+            old = m[k]
+            if damping > 0.0:
+                new = (1.0 - damping) * new + damping * old
+            dk = float(np.abs(new - old).max())
+            if dk > delta:
+                delta = dk
+            Sd = S[dst[k]]  # a view: updated in place
+            Sd *= new / old
+            mx = Sd.max()
+            if not S_LO <= mx <= S_HI:
+                Sd /= mx
+            m[k] = new
         return delta
 
     def sweep_sync(
         self,
         psi: FloatArray,
-        logphi: FloatArray,
-        logm: FloatArray,
-        pm: FloatArray,
-        S: FloatArray,
+        phi: FloatArray,
+        m: FloatArray,
         mrf: MRF,
         damping: float,
     ) -> float:
-        """Update every message from the previous sweep's messages (in place)."""
+        """Update every message from the previous sweep's messages (m in place)."""
         src = mrf.src
         if src.size == 0:
             return 0.0
-        logh = logphi[src] + S[src] - logm[np.arange(src.size) ^ 1]
-        h = np.exp(logh - logh.max(axis=1, keepdims=True))
-        new = np.empty_like(logm)
-        new[0::2] = np.einsum("puv,pu->pv", psi, h[0::2])
-        new[1::2] = np.einsum("puv,pv->pu", psi, h[1::2])
-        new /= new.sum(axis=1, keepdims=True)
+        S = incoming_product(m, mrf)
+        h = phi[src] * S[src] / m[np.arange(src.size) ^ 1]
+        P, L = psi.shape[0], m.shape[1]
+        # message 2p + j is psi[p] @ h[2p + j]; psi[p] is symmetric, so h2 @ psi gives both
+        new = np.matmul(h.reshape(P, 2, L), psi).reshape(2 * P, L)
+        new *= 1.0 / new.sum(axis=1, keepdims=True)
         if damping > 0.0:
-            new = (1.0 - damping) * new + damping * pm
-        delta = float(np.max(np.abs(new - pm)))
-        logm[:] = np.log(new)
-        pm[:] = new
-        S[:] = incoming_sum(logm, mrf)
+            new = (1.0 - damping) * new + damping * m
+        delta = float(np.abs(new - m).max())
+        m[:] = new
         return delta
-
-
-def incoming_sum(logm: FloatArray, mrf: MRF) -> FloatArray:
-    """S[e] = sum of the log messages into edge e, accumulated in CSR order (as the kernel)."""
-    m = mrf.in_ptr.size - 1
-    S = np.zeros((m, logm.shape[1]))
-    deg = np.diff(mrf.in_ptr)
-    for t in range(int(deg.max()) if m else 0):
-        rows = np.flatnonzero(deg > t)
-        S[rows] = S[rows] + logm[mrf.in_msg[mrf.in_ptr[rows] + t]]
-    return S
 
 
 class _KernelBackend:
@@ -144,8 +182,8 @@ class _KernelBackend:
 
     def build_psi(
         self, mrf: MRF, grid: FloatArray, sigma: float, slope: float, ratio: float
-    ) -> FloatArray:
-        psi = np.empty((mrf.a.size, grid.size, grid.size))
+    ) -> np.ndarray:
+        psi = np.empty((mrf.a.size, grid.size, grid.size), dtype=np.float32)
         self.mod.build_psi(
             grid, mrf.cos, mrf.y_third, mrf.gaussian, sigma, slope, ratio, PSI_FLOOR, psi
         )
@@ -153,44 +191,60 @@ class _KernelBackend:
 
     def sweep_async(
         self,
-        psi: FloatArray,
-        logphi: FloatArray,
-        logm: FloatArray,
-        pm: FloatArray,
-        S: FloatArray,
+        psi: np.ndarray,
+        phi: FloatArray,
+        m: FloatArray,
         mrf: MRF,
         order: np.ndarray,
         damping: float,
     ) -> float:
+        S = np.empty((mrf.in_ptr.size - 1, m.shape[1]))
         return float(
-            self.mod.sweep_async(psi, logphi, logm, pm, S, mrf.src, mrf.dst, order, damping)
+            self.mod.sweep_async(
+                psi, phi, m, S, mrf.src, mrf.dst, mrf.in_ptr, mrf.in_msg, order, damping
+            )
         )
 
     def sweep_sync(
         self,
-        psi: FloatArray,
-        logphi: FloatArray,
-        logm: FloatArray,
-        pm: FloatArray,
-        S: FloatArray,
+        psi: np.ndarray,
+        phi: FloatArray,
+        m: FloatArray,
         mrf: MRF,
         damping: float,
     ) -> float:
+        S = np.empty((mrf.in_ptr.size - 1, m.shape[1]))
+        new = np.empty_like(m)
         return float(
-            self.mod.sweep_sync(psi, logphi, logm, pm, S, mrf.src, mrf.in_ptr, mrf.in_msg, damping)
+            self.mod.sweep_sync(psi, phi, m, S, new, mrf.src, mrf.in_ptr, mrf.in_msg, damping)
         )
 
 
 def kernel_backend() -> _KernelBackend:
     """The compiled kernel (ImportError with the fix when the extension was not built)."""
     try:
-        from sparsectl.plugins.embedders import _bp_kernel  # type: ignore[attr-defined]
+        from sparsectl.plugins.embedders import _bp_kernel  # type: ignore[attr-defined,unused-ignore]
     except ImportError as exc:  # pragma: no cover - depends on the install
         raise ImportError(
             "the compiled BP kernel sparsectl.plugins.embedders._bp_kernel is missing; "
             "re-install the package (pip install -e .) or use bp_backend='numpy'"
         ) from exc
     return _KernelBackend(_bp_kernel)
+
+
+def evidence(mrf: MRF, grid: FloatArray, sigma: float) -> tuple[FloatArray, FloatArray]:
+    """log phi (eq. 3) and phi scaled to a largest entry of 1 per edge, (M, L) each."""
+    logphi = -((grid[None, :] - mrf.y[:, None]) ** 2) / (2.0 * sigma * sigma)
+    phi = np.exp(logphi - logphi.max(axis=1, keepdims=True))
+    return typing.cast(FloatArray, logphi), typing.cast(FloatArray, phi)
+
+
+def beliefs_from_messages(logphi: FloatArray, m: FloatArray, mrf: MRF) -> FloatArray:
+    """Eq. 7 in the log domain: b_e proportional to phi_e times the messages into e."""
+    logb = logphi + incoming_sum(np.log(m), mrf)
+    b = np.exp(logb - logb.max(axis=1, keepdims=True))
+    b /= b.sum(axis=1, keepdims=True)
+    return typing.cast(FloatArray, b)
 
 
 def infer_beliefs(
@@ -214,25 +268,19 @@ def infer_beliefs(
     """
     L = grid.size
     psi = backend.build_psi(mrf, grid, sigma, slope, ratio=ratio)
-    logphi = -((grid[None, :] - mrf.y[:, None]) ** 2) / (2.0 * sigma * sigma)
-    logm = np.full((mrf.src.size, L), -np.log(L))
-    pm = np.full((mrf.src.size, L), 1.0 / L)
-    S = incoming_sum(logm, mrf)
+    logphi, phi = evidence(mrf, grid, sigma)
+    m = np.full((mrf.src.size, L), 1.0 / L)
     done = False
     n_sw = 0
     for _ in range(max_sweeps):
         n_sw += 1
         if schedule == "random":
             order = rng.permutation(mrf.src.size).astype(np.int64)
-            delta = backend.sweep_async(psi, logphi, logm, pm, S, mrf, order, damping)
+            delta = backend.sweep_async(psi, phi, m, mrf, order, damping)
         else:
-            delta = backend.sweep_sync(psi, logphi, logm, pm, S, mrf, damping)
+            delta = backend.sweep_sync(psi, phi, m, mrf, damping)
         if delta < tol:
             done = True
             break
     del psi
-    S = incoming_sum(logm, mrf)
-    logb = logphi + S
-    b = np.exp(logb - logb.max(axis=1, keepdims=True))
-    b /= b.sum(axis=1, keepdims=True)
-    return b, n_sw, done
+    return beliefs_from_messages(logphi, m, mrf), n_sw, done
