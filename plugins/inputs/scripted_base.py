@@ -19,6 +19,9 @@ from sparsectl.types import CursorEvent, Event, FloatArray
 
 __all__ = ["CursorDevice", "resolve_point"]
 
+_CURSOR_RGB = np.array([[230, 40, 40]], np.uint8)
+_CLICK_RGB = np.array([[255, 255, 0]], np.uint8)
+
 
 def resolve_point(spec: str | Sequence[float], context: dict[str, Any]) -> FloatArray:
     """A control point from coordinates ``[x, y]`` or the name of a training pose.
@@ -62,16 +65,17 @@ class CursorDevice(InputDevice[Any]):
             self._path += float(np.linalg.norm(ev.z - self._last_z))
         self._last_z = ev.z
         self._n_events += 1
+        if click:
+            self._n_clicks += 1
         rec = self.recorder
         if rec.enabled:
             import rerun as rr
 
-            rec.log("cursor", rr.Points2D([ev.z], radii=0.02, colors=[[230, 40, 40]]))
+            # row(): one event per tick is buffered as raw values (no archetype per event)
+            pos = ev.z.reshape(1, 2)
+            rec.row("cursor", rr.Points2D, positions=pos, radii=0.02, colors=_CURSOR_RGB)
             if click:
-                self._n_clicks += 1
-                rec.log("click", rr.Points2D([ev.z], radii=0.035, colors=[[255, 255, 0]]))
-        elif click:
-            self._n_clicks += 1
+                rec.row("click", rr.Points2D, positions=pos, radii=0.035, colors=_CLICK_RGB)
         return ev
 
     @property

@@ -263,8 +263,12 @@ class SimulatedUser(CursorDevice):
         if self.recorder.enabled and self.goal is not None and self._n_events % 4 == 1:
             import rerun as rr
 
-            self.recorder.log(
-                "goal", rr.Points2D([self.goal], radii=self.width / 2, colors=[[0, 200, 80]])
+            self.recorder.row(
+                "goal",
+                rr.Points2D,
+                positions=self.goal.reshape(1, 2),
+                radii=self.width / 2,
+                colors=[[0, 200, 80]],
             )
         return [ev]
 

@@ -17,6 +17,7 @@ import os
 import shutil
 import sys
 import tempfile
+import typing
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -24,7 +25,7 @@ import numpy as np
 from pydantic import Field
 
 from sparsectl.plugin import PluginConfig, Robot
-from sparsectl.plugins.robots.kinematics import Kinematics, quat_from_rot, rot_from_quat
+from sparsectl.plugins.robots.kinematics import Kinematics, rot_from_quat
 from sparsectl.plugins.robots.scene import GraspMonitor, Scene, SceneConfig
 from sparsectl.plugins.robots.urdf import Model
 from sparsectl.types import Pose, RobotCommand, RobotState
@@ -230,6 +231,8 @@ class BulletRobot(Robot[BulletConfigT]):
         }
         self._link_ids[self.model.root] = -1
         self.__dict__.pop("_base_local", None)
+        for key in ("_servo_plan", "_monitor_plan", "_geom_plan", "_contact_keys"):
+            self.__dict__.pop(key, None)  # per-body lookups, rebuilt on first use
         self._link_names = {v: k for k, v in self._link_ids.items()}
         self._act_ids = [names[n] for n in self.joint_names]
         self._mov_ids = [names[n] for n in self.kinematics.movable_names]
@@ -283,6 +286,15 @@ class BulletRobot(Robot[BulletConfigT]):
 
     # ------------------------------------------------------------------ state and commands
 
+    @property
+    def _pb(self) -> tuple[Any, int, int]:
+        """The pybullet module, this robot's client id and body id, for the per-step calls:
+        calling pybullet directly skips the BulletClient wrapper's per-access partial."""
+        import pybullet
+
+        sim = self.sim
+        return pybullet, int(sim._client), int(self.__dict__["_body"])
+
     def joint_positions(self) -> np.ndarray:
         """Actuated joint positions (rad or m), in ``joint_names`` order."""
         states = self.sim.getJointStates(self.body, self._act_ids)
@@ -330,21 +342,29 @@ class BulletRobot(Robot[BulletConfigT]):
             self._clipped += 1
         self._targets = clipped
         cfg: BulletRobotConfig = self.config
+        pb, cid, body = self._pb
+        control, mode = pb.setJointMotorControl2, pb.POSITION_CONTROL
+        kp, kd = cfg.position_gain, cfg.velocity_gain
         # one call per joint: only setJointMotorControl2 takes maxVelocity, which is how the
         # URDF's velocity limits are respected (the array call ignores them)
         for jid, target, effort, vmax in zip(
-            self._act_ids, clipped, self._efforts, self._vmax, strict=True
+            self._act_ids,
+            clipped.tolist(),
+            self._efforts.tolist(),
+            self._vmax.tolist(),
+            strict=True,
         ):
-            self.sim.setJointMotorControl2(
-                self.body,
+            control(
+                body,
                 jid,
-                self.sim.POSITION_CONTROL,
-                targetPosition=float(target),
+                mode,
+                targetPosition=target,
                 targetVelocity=0.0,
-                force=float(effort),
-                positionGain=cfg.position_gain,
-                velocityGain=cfg.velocity_gain,
-                maxVelocity=float(vmax),
+                force=effort,
+                positionGain=kp,
+                velocityGain=kd,
+                maxVelocity=vmax,
+                physicsClientId=cid,
             )
         return clipped.copy()
 
@@ -361,37 +381,49 @@ class BulletRobot(Robot[BulletConfigT]):
     def step(self, dt: float | None = None) -> None:
         """Advance by ``dt`` seconds (rounded to whole physics steps; default one step)."""
         cfg: BulletRobotConfig = self.config
-        n = 1 if dt is None else max(1, int(round(dt / cfg.time_step)))
-        # BulletClient builds a bound function on every attribute access: look it up once
-        step_simulation = self.sim.stepSimulation
+        h = cfg.time_step
+        n = 1 if dt is None else max(1, int(round(dt / h)))
+        pb, cid, _ = self._pb
+        step_simulation = pb.stepSimulation
+        before = self._before_substep
         for _ in range(n):
             if self._follow:
                 self._servo_followers()
-            self._before_substep(cfg.time_step)
-            step_simulation()
-            self._t += cfg.time_step
+            before(h)
+            step_simulation(physicsClientId=cid)
+            self._t += h
             self._steps += 1
             if self._monitor is not None:
-                self._update_monitor(cfg.time_step)
+                self._update_monitor(h)
         self._ticks += 1
-        if self.recorder.enabled and self._ticks % cfg.record_every == 0:
+        if self._ticks % cfg.record_every == 0 and self.recorder.enabled:
             self._log_dynamic()
 
     def _servo_followers(self) -> None:
-        import pybullet
-
         follow = self._follow
-        cid = self.sim._client
-        leaders = pybullet.getJointStates(self.body, [f[0] for f in follow], physicsClientId=cid)
-        pybullet.setJointMotorControlArray(
-            self.body,
-            [f[1] for f in follow],
-            pybullet.POSITION_CONTROL,
-            targetPositions=[f[2] * s[0] for f, s in zip(follow, leaders, strict=True)],
-            targetVelocities=[f[2] * s[1] for f, s in zip(follow, leaders, strict=True)],
-            forces=[f[3] for f in follow],
-            positionGains=[1.0] * len(follow),
-            velocityGains=[1.0] * len(follow),
+        pb, cid, body = self._pb
+        plan = self.__dict__.get("_servo_plan")
+        if plan is None or plan[0] is not follow:  # subclasses may swap the list after reset
+            n = len(follow)
+            plan = self.__dict__["_servo_plan"] = (
+                follow,
+                [f[0] for f in follow],
+                [f[1] for f in follow],
+                [f[2] for f in follow],
+                [f[3] for f in follow],
+                [1.0] * n,
+            )
+        _, leader_ids, follower_ids, ratios, forces, ones = plan
+        leaders = pb.getJointStates(body, leader_ids, physicsClientId=cid)
+        pb.setJointMotorControlArray(
+            body,
+            follower_ids,
+            pb.POSITION_CONTROL,
+            targetPositions=[r * s[0] for r, s in zip(ratios, leaders, strict=True)],
+            targetVelocities=[r * s[1] for r, s in zip(ratios, leaders, strict=True)],
+            forces=forces,
+            positionGains=ones,
+            velocityGains=ones,
             physicsClientId=cid,
         )
 
@@ -405,13 +437,30 @@ class BulletRobot(Robot[BulletConfigT]):
 
     def state(self) -> RobotState:
         counts = {name: 0 for name in self.finger_groups} if self.finger_groups else {}
-        for c in self.contacts():
-            key = self._finger_of(c["link"]) if self.finger_groups else c["link"]
+        pb, cid, body = self._pb
+        # contacts counted straight from PyBullet's tuples (what contacts() reports, without
+        # building its dicts), keyed by finger or link name, cached per link index
+        keys: dict[int, str | None] = self.__dict__.setdefault("_contact_keys", {})
+        for c in pb.getContactPoints(bodyA=body, physicsClientId=cid):
+            if c[2] == body:
+                continue
+            link = c[3]
+            if link not in keys:
+                name = self._link_names.get(link, str(link))
+                keys[link] = self._finger_of(name) if self.finger_groups else name
+            key = keys[link]
             if key is not None:
                 counts[key] = counts.get(key, 0) + 1
-        return RobotState(
-            t=self._t, q=self.joint_positions(), qd=self.joint_velocities(), contacts=counts
-        )
+        cls = type(self)
+        if (
+            cls.joint_positions is BulletRobot.joint_positions
+            and cls.joint_velocities is BulletRobot.joint_velocities
+        ):  # one joint-state query for both
+            states = pb.getJointStates(body, self._act_ids, physicsClientId=cid)
+            q, qd = np.array([s[0] for s in states]), np.array([s[1] for s in states])
+        else:
+            q, qd = self.joint_positions(), self.joint_velocities()
+        return RobotState(t=self._t, q=q, qd=qd, contacts=counts)
 
     def _finger_of(self, link: str) -> str | None:
         for finger, prefixes in self.finger_groups.items():
@@ -440,11 +489,13 @@ class BulletRobot(Robot[BulletConfigT]):
 
     def base_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """World position and rotation matrix of the root link frame (from PyBullet)."""
-        sim = self.sim
-        pos, orn = sim.getBasePositionAndOrientation(self.body)
+        pb, cid, body = self._pb
+        pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=cid)
         local = self.__dict__.get("_base_local")
         if local is None:  # the root's inertial frame in its link frame (fixed per body)
-            local = self.__dict__["_base_local"] = np.array(sim.getDynamicsInfo(self.body, -1)[3])
+            local = self.__dict__["_base_local"] = np.array(
+                pb.getDynamicsInfo(body, -1, physicsClientId=cid)[3]
+            )
         rot = rot_from_quat(np.array(orn))
         return np.array(pos) - rot @ local, rot
 
@@ -509,10 +560,31 @@ class BulletRobot(Robot[BulletConfigT]):
         return self._monitor
 
     def _update_monitor(self, dt: float) -> None:
-        assert self._monitor is not None
-        obj, _ = self.scene.pose(self._monitor.label)
-        hand_pos, hand_rot = self.link_pose(self.hand_link or self.model.root)
-        self._monitor.update(dt, obj, hand_pos, hand_rot)
+        mon = self._monitor
+        assert mon is not None
+        pb, cid, body = self._pb
+        plan = self.__dict__.get("_monitor_plan")
+        if plan is None or plan[0] is not mon:
+            hand = self.hand_link or self.model.root
+            if hand not in self._link_ids:
+                self.link_pose(hand)  # raises the KeyError naming the link
+            if mon.label not in self.scene.bodies:
+                self.scene.pose(mon.label)  # raises the KeyError naming the object
+            plan = self.__dict__["_monitor_plan"] = (
+                mon,
+                self.scene.bodies[mon.label],
+                self._link_ids[hand],
+            )
+        _, obj_body, hand_id = plan
+        # the same numbers as scene.pose() and link_pose(), read without the wrappers: this
+        # runs every physics step
+        obj = np.array(pb.getBasePositionAndOrientation(obj_body, physicsClientId=cid)[0])
+        if hand_id < 0:
+            hand_pos, hand_rot = self.base_pose()
+        else:
+            st = pb.getLinkState(body, hand_id, computeForwardKinematics=True, physicsClientId=cid)
+            hand_pos, hand_rot = np.array(st[4]), rot_from_quat(np.array(st[5]))
+        mon.update(dt, obj, hand_pos, hand_rot)
 
     @property
     def grasp(self) -> GraspMonitor | None:
@@ -625,59 +697,128 @@ class BulletRobot(Robot[BulletConfigT]):
             out[self._link_names[lid]] = (np.array(st[4]), rot_from_quat(np.array(st[5])))
         return out
 
+    def _geometry_plan(self) -> tuple[Any, ...]:
+        """What the per-tick recording reads, fixed per body: the link ids to query, per
+        primitive kind the row of each shape's link and the shape's pose in it, and the
+        movable scene bodies."""
+        plan = self.__dict__.get("_geom_plan")
+        if plan is None:
+            ids = [i for i in self._link_ids.values() if i >= 0]
+            row = {self.model.root: 0}
+            row.update({self._link_names[lid]: k + 1 for k, lid in enumerate(ids)})
+            kinds = []
+            for kind, items in self.__dict__.get("_geometry", {}).items():
+                kinds.append(
+                    (
+                        kind,
+                        np.array([row[name] for name, _ in items]),
+                        np.array([sh.xyz for _, sh in items], float),
+                        np.array([_quat_rpy(sh.rpy) for _, sh in items], float),
+                        # Rerun's capsule starts at its origin and runs along +z
+                        np.array([sh.size[1] / 2 if kind == "capsule" else 0.0 for _, sh in items]),
+                    )
+                )
+            movable = [
+                (label, self.scene.bodies[label])
+                for label, spec in self.scene.specs.items()
+                if spec.mass > 0
+            ]
+            plan = self.__dict__["_geom_plan"] = (ids, kinds, movable)
+        return typing.cast("tuple[Any, ...]", plan)
+
     def _log_dynamic(self) -> None:
         import rerun as rr
 
         rec = self.recorder
-        poses = self._link_world_poses()
-        root_pos, root_rot = poses[self.model.root]
-        rec.log(
+        pb, cid, body = self._pb
+        ids, kinds, movable = self._geometry_plan()
+        # every link frame at once: positions (L, 3) and unit quaternions (L, 4), root first
+        root_pos, _ = self.base_pose()
+        root_orn = np.array(pb.getBasePositionAndOrientation(body, physicsClientId=cid)[1])
+        states = pb.getLinkStates(body, ids, computeForwardKinematics=True, physicsClientId=cid)
+        pos = np.array([root_pos, *(st[4] for st in states)])
+        quat = np.array([root_orn, *(st[5] for st in states)])
+        quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+        rec.row(
             f"links/{self.model.root}",
-            rr.Transform3D(
-                translation=root_pos, quaternion=rr.Quaternion(xyzw=quat_from_rot(root_rot))
-            ),
+            rr.Transform3D,
+            translation=pos[:1],
+            quaternion=_canonical(quat[:1]),
         )
-        for kind, items in self.__dict__.get("_geometry", {}).items():
-            arch: Any
-            centers, quats = [], []
-            for name, sh in items:
-                pos, rot = poses[name]
-                r = rot @ rot_from_quat(_quat_rpy(sh.rpy))
-                c = rot @ np.asarray(sh.xyz) + pos
-                if kind == "capsule":  # Rerun's capsule starts at its origin, along +z
-                    c = c - r[:, 2] * sh.size[1] / 2
-                centers.append(c)
-                quats.append(quat_from_rot(r))
+        for kind, rows, xyz, local, half in kinds:
+            q = _qmul(quat[rows], local)
+            q /= np.linalg.norm(q, axis=1, keepdims=True)
+            centers = _qrot(quat[rows], xyz) + pos[rows]
+            q = _canonical(q)
             if kind == "capsule":
-                arch = rr.Capsules3D.from_fields(translations=centers, quaternions=quats)
-            elif kind == "box":
-                arch = rr.Boxes3D.from_fields(centers=centers, quaternions=quats)
-            elif kind == "cylinder":
-                arch = rr.Cylinders3D.from_fields(centers=centers, quaternions=quats)
-            else:
-                arch = rr.Ellipsoids3D.from_fields(centers=centers, quaternions=quats)
-            rec.log(f"geometry/{_PLURAL[kind]}", arch)
-        for label, spec in self.scene.specs.items():
-            if spec.mass > 0:
-                pos, orn = self.scene.pose(label)
-                rec.log(
-                    f"/scene/{label}",
-                    rr.Transform3D(translation=pos, quaternion=rr.Quaternion(xyzw=orn)),
+                centers = centers - _qrot(q, np.column_stack([0 * half, 0 * half, half]))
+                rec.row(
+                    f"geometry/{_PLURAL[kind]}", rr.Capsules3D, translations=centers, quaternions=q
                 )
-        rec.log("joints/q", rr.Scalars(self.joint_positions()))
-        rec.log("joints/target", rr.Scalars(self._targets))
-        contacts = self.contacts()
-        if contacts:
-            rec.log(
+            elif kind == "box":
+                rec.row(f"geometry/{_PLURAL[kind]}", rr.Boxes3D, centers=centers, quaternions=q)
+            elif kind == "cylinder":
+                rec.row(f"geometry/{_PLURAL[kind]}", rr.Cylinders3D, centers=centers, quaternions=q)
+            else:
+                rec.row(
+                    f"geometry/{_PLURAL[kind]}", rr.Ellipsoids3D, centers=centers, quaternions=q
+                )
+        for label, obj in movable:
+            p, o = pb.getBasePositionAndOrientation(obj, physicsClientId=cid)
+            rec.row(f"/scene/{label}", rr.Transform3D, translation=[p], quaternion=[o])
+        joints = pb.getJointStates(body, self._act_ids, physicsClientId=cid)
+        rec.row("joints/q", rr.Scalars, scalars=np.array([s[0] for s in joints]))
+        rec.row("joints/target", rr.Scalars, scalars=self._targets)
+        pts = [c for c in pb.getContactPoints(bodyA=body, physicsClientId=cid) if c[2] != body]
+        if pts:
+            normals = -np.array([c[7] for c in pts])  # from the robot into the object
+            force = np.minimum(np.array([float(c[9]) for c in pts]), 50.0)
+            rec.row(
                 "contacts",
-                rr.Arrows3D(
-                    origins=[c["position"] for c in contacts],
-                    vectors=[c["normal"] * min(c["force"], 50.0) * 0.005 for c in contacts],
-                    colors=[255, 80, 0],
-                ),
+                rr.Arrows3D,
+                origins=np.array([c[5] for c in pts]),
+                vectors=normals * force[:, None] * 0.005,
+                colors=[[255, 80, 0]],
             )
         else:
-            rec.log("contacts", rr.Clear(recursive=False))
+            clear = self.__dict__.get("_rr_clear")
+            if clear is None:  # one archetype for every tick without contacts
+                clear = self.__dict__["_rr_clear"] = rr.Clear(recursive=False)
+            rec.log("contacts", clear)
+
+
+def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton products of quaternion rows (x, y, z, w): the rotation ``a`` after ``b``."""
+    ax, ay, az, aw = a.T
+    bx, by, bz, bw = b.T
+    return np.stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ],
+        axis=1,
+    )
+
+
+def _qrot(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Vectors ``v`` (N, 3) rotated by unit quaternions ``q`` (N, 4)."""
+    u, w = q[:, :3], q[:, 3:4]
+    t = 2.0 * _cross(u, v)
+    return v + w * t + _cross(u, t)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross products of (N, 3) arrays (np.cross costs ten times more at this size)."""
+    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
+    return np.column_stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0))
+
+
+def _canonical(q: np.ndarray) -> np.ndarray:
+    """Quaternion rows with w >= 0 (the sign :func:`quat_from_rot` gives)."""
+    return np.where(q[:, 3:4] < 0, -q, q)
 
 
 _PLURAL = {"box": "boxes", "capsule": "capsules", "cylinder": "cylinders", "sphere": "spheres"}
