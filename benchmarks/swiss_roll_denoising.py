@@ -1,14 +1,20 @@
 """Reproduce seed 000's experiments with the built-in embedders; prints JSON with --json.
 
-- Table I: 1000-point Swiss roll, k = 8, three non-adjacent short circuits between disparate
-  points (intrinsic distance > 30, Euclidean length 10-14); PCA, FastMVU, Isomap, BP-FastMVU,
-  BP-Isomap on the corrupted graph (and Isomap on the clean one); each method's Table I error
-  and the edges BP removed, over --seeds seeds, with the issue's acceptance criteria.
-- The slides' harder case: k = 5 and three adjacent bad links, 1 round versus 3 rounds.
+- Table I: 1000-point Swiss roll sampled uniformly on its sheet, k = 8, three non-adjacent
+  short circuits between disparate points (on the manifold at least half the sheet's diagonal
+  apart, in space at most 1.5 layer gaps: across the roll's gap); PCA, FastMVU, Isomap,
+  BP-FastMVU, BP-Isomap on the corrupted graph (and Isomap on the clean one); each method's
+  Table I error and the edges BP removed, over --seeds seeds, with the issue's criteria. The
+  error is against the sheet's k-NN geodesics (docs/embedders.md); the exact-geodesic and
+  squared-distance forms are reported alongside.
+- The slides' harder case: k = 5 and three adjacent bad links (side by side on the sheet),
+  1 round versus the multi-round rule (5 rounds at most), and what both remove from the
+  clean graph; --harder-seeds seeds.
 - Table II-style figures (consistency / continuity errors, k = 8) on the synthetic rss2007 hand
   data and on the real Qualisys recording (when ../shared/data is present).
 
 usage: python benchmarks/swiss_roll_denoising.py [--json] [--seeds 20] [--mvu-seeds 3]
+       [--harder-seeds 12]
 """
 
 from __future__ import annotations
@@ -44,6 +50,7 @@ from sparsectl.plugins.embedders.mvu import BPMVUEmbedder, MVUEmbedder  # noqa: 
 from sparsectl.plugins.embedders.pca import PCAEmbedder  # noqa: E402
 
 LAYER_GAP = 2.0 * np.pi  # radial distance between turns of the roll r = t
+HARDER_ROUNDS = 5  # the multi-round denoiser's rounds (at most) in both experiments
 
 
 def squared_distance_error(X: np.ndarray, true_dist: np.ndarray) -> float:
@@ -106,7 +113,11 @@ def table1(seed: int, with_mvu: bool) -> dict:
         methods["BP-FastMVU"] = (BPMVUEmbedder(n_neighbors=8, bp_seed=seed), Gb)
     for name, (est, graph) in methods.items():
         t = time.perf_counter()
-        est.fit(X, graph=graph) if graph is not None else est.fit(X)
+        try:
+            est.fit(X, graph=graph) if graph is not None else est.fit(X)
+        except RuntimeError as exc:  # FastMVU's SDP can fail numerically: report, go on
+            out.setdefault("failed", {})[name] = str(exc)
+            continue
         out["seconds"][name] = round(time.perf_counter() - t, 3)
         out["errors"][name] = ground_truth_error(est.embedding_, truth["graph"])
         out["errors_exact_geodesics"][name] = ground_truth_error(est.embedding_, truth["exact"])
@@ -119,6 +130,14 @@ def table1(seed: int, with_mvu: bool) -> dict:
             out["genuine_removed"] = int(
                 est.removed_edges_.shape[0] - out["removed_pr"]["true_positives"]
             )
+    # the multi-round denoiser on the same graph: must remove the same edges, all in round 1
+    d = BPDenoiser({"seed": seed, "rounds": HARDER_ROUNDS}).fit(X, Gb)
+    out[f"bp_rounds_{HARDER_ROUNDS}"] = {
+        **edge_precision_recall(d.removed_edges_, bad),
+        "removed": int(d.removed_edges_.shape[0]),
+        "removed_per_round": np.bincount(d.removed_round_, minlength=len(d.taus_)).tolist(),
+        "examined_per_round": d.examined_,
+    }
     for key, tag in (
         ("errors", ""),
         ("errors_exact_geodesics", "_exact_geodesics"),
@@ -130,18 +149,32 @@ def table1(seed: int, with_mvu: bool) -> dict:
     return out
 
 
-def harder_case(seed: int) -> dict:
-    X, U = swiss_roll(1000, seed=seed)
-    Gb, bad = add_adjacent_bad_links(X, U, knn_graph(X, 5), np.random.default_rng(seed))
-    res: dict = {"seed": seed, "injected": bad.tolist()}
-    for rounds in (1, 3):
+def harder_case(seed: int, sampling: str = "area") -> dict:
+    """The slides' harder case: k = 5, three adjacent bad links; 1 round versus up to
+    HARDER_ROUNDS rounds; and what the same denoiser removes from the clean graph."""
+    X, U = swiss_roll(1000, seed=seed, sampling=sampling)
+    G = knn_graph(X, 5)
+    Gb, bad = add_adjacent_bad_links(X, U, G, np.random.default_rng(seed))
+    res: dict = {
+        "seed": seed,
+        "injected": bad.tolist(),
+        "injected_euclidean": np.round(
+            np.linalg.norm(X[bad[:, 0]] - X[bad[:, 1]], axis=1), 2
+        ).tolist(),
+    }
+    for rounds in (1, HARDER_ROUNDS):
         d = BPDenoiser({"seed": 0, "rounds": rounds}).fit(X, Gb)
+        pr = edge_precision_recall(d.removed_edges_, bad)
         res[f"rounds_{rounds}"] = {
-            **edge_precision_recall(d.removed_edges_, bad),
+            **pr,
             "removed": int(d.removed_edges_.shape[0]),
-            "removed_per_round": np.bincount(d.removed_round_, minlength=rounds).tolist(),
+            "genuine_removed": int(d.removed_edges_.shape[0] - pr["true_positives"]),
+            "removed_per_round": np.bincount(d.removed_round_, minlength=len(d.taus_)).tolist(),
+            "examined_per_round": d.examined_,
             "tau_per_round": [round(t, 3) for t in d.taus_],
         }
+        c = BPDenoiser({"seed": 0, "rounds": rounds}).fit(X, G)
+        res[f"clean_graph_removed_rounds_{rounds}"] = int(c.removed_edges_.shape[0])
     return res
 
 
@@ -198,6 +231,7 @@ def main() -> None:
     ap.add_argument(
         "--mvu-seeds", type=int, default=3, help="FastMVU/BP-FastMVU on the first N seeds only"
     )
+    ap.add_argument("--harder-seeds", type=int, default=12, help="seeds of the slides' case")
     a = ap.parse_args()
     runs = []
     for s in range(a.seeds):
@@ -211,6 +245,14 @@ def main() -> None:
         "injected_removed_total": int(sum(r["removed_pr"]["true_positives"] for r in runs)),
         "genuine_removed_total": int(sum(r["genuine_removed"] for r in runs)),
         "bp_over_clean_isomap_max": max(r["bp_over_clean_isomap"] for r in runs),
+        f"rounds_{HARDER_ROUNDS}_same_removal_all_in_round_1": all(
+            r[f"bp_rounds_{HARDER_ROUNDS}"]["removed_per_round"][0]
+            == r[f"bp_rounds_{HARDER_ROUNDS}"]["removed"]
+            and sorted(map(tuple, r["removed"])) == sorted(map(tuple, r["injected"]))
+            and r[f"bp_rounds_{HARDER_ROUNDS}"]["precision"] == 1.0
+            and r[f"bp_rounds_{HARDER_ROUNDS}"]["recall"] == 1.0
+            for r in runs
+        ),
     }
     # the ratio under the criterion's ground truth and, for comparison, under the two others
     for tag in ("", "_exact_geodesics", "_squared_distances"):
@@ -222,16 +264,33 @@ def main() -> None:
             "seeds_at_least_100x": int(sum(v >= 100 for v in ratios)),
             "per_seed": [round(v, 1) for v in ratios],
         }
+    names = ["PCA", "FastMVU", "Isomap", "BP-FastMVU", "BP-Isomap", "Isomap (clean graph)"]
     median_errors = {
-        m: float(np.median([r["errors"][m] for r in runs if m in r["errors"]]))
-        for m in runs[0]["errors"]
+        key: {
+            m: float(np.median([r[key][m] for r in runs if m in r[key]]))
+            for m in names
+            if any(m in r[key] for r in runs)
+        }
+        for key in ("errors", "errors_exact_geodesics", "errors_squared_distances")
     }
+    crit["fastmvu_failed"] = {str(r["seed"]): r["failed"] for r in runs if "failed" in r}
     t2 = hand_tables()
     print("table2 done", file=sys.stderr, flush=True)
-    hard = [harder_case(s) for s in range(4)]
+    hard = [harder_case(s) for s in range(a.harder_seeds)]
+    hard_summary = {
+        f"rounds_{r}": {
+            "recall_per_seed": [round(h[f"rounds_{r}"]["recall"], 3) for h in hard],
+            "precision_per_seed": [round(h[f"rounds_{r}"]["precision"], 3) for h in hard],
+            "genuine_removed_per_seed": [h[f"rounds_{r}"]["genuine_removed"] for h in hard],
+            "clean_graph_removed_per_seed": [h[f"clean_graph_removed_rounds_{r}"] for h in hard],
+            "all_recall_1": all(h[f"rounds_{r}"]["recall"] == 1.0 for h in hard),
+            "no_genuine_removed": all(h[f"rounds_{r}"]["genuine_removed"] == 0 for h in hard),
+        }
+        for r in (1, HARDER_ROUNDS)
+    }
     report = {
         "table1": {"criteria": crit, "median_errors": median_errors, "runs": runs},
-        "harder_case": hard,
+        "harder_case": {"summary": hard_summary, "runs": hard},
         "table2": t2,
     }
     if a.json:

@@ -30,8 +30,19 @@ Choices where the seed is silent (also in docs/embedders.md)
   from the seeded generator, each update using the newest messages (asynchronous). The
   synchronous schedule updates all messages from the previous sweep's (parallel, deterministic).
 - Convergence: the largest change of any message probability in a sweep is below ``bp_tol``.
-- Rounds (the slides' repeated denoising): each round re-runs the whole step on the previous
-  round's output, with tau = 1.2 x the largest edge of that round's input graph.
+- Rounds (the slides' second denoising iteration, which catches adjacent bad links that
+  support each other so that the first round removes only the longest): round 1 is the seed's
+  step on the whole graph. A further round re-runs BP on the denoised graph, with the seed's
+  tau applied to that graph (1.2 x its largest remaining edge), but may remove only edges
+  *parallel* to a short circuit the previous round removed: edges joining the neighbourhoods
+  of its two endpoints (graph distance up to ``REEXAMINE_RADIUS`` x its length). A removed
+  edge counts as a short circuit when its endpoints have no common neighbour in the denoised
+  graph (the seed's own test of unrelated vertices, eq. 6); a removed edge whose endpoints
+  still share a neighbour was locally redundant and starts no re-examination. Rounds stop
+  when there is nothing to re-examine or nothing was removed. So a clean graph never loses
+  more than the first round removes, and a later round cannot drift to 1.2 x a genuine edge
+  over the whole graph (the previous rule, tau per round over all edges, removed 12-62
+  genuine edges once the graph was clean).
 
 The message sweeps themselves (the compiled kernel and the NumPy reference) are in
 :mod:`sparsectl.plugins.embedders.bp_inference`.
@@ -154,6 +165,44 @@ def build_mrf(X: FloatArray, edges: np.ndarray) -> MRF:
     return MRF(y, a, b, cos, y_third, gaussian, src, dst, in_ptr, order.astype(np.int64))
 
 
+# --------------------------------------------------------------------------- rounds
+
+REEXAMINE_RADIUS = 0.5
+"""A later round re-examines edges joining the neighbourhoods of the two ends of a short circuit
+removed in the previous round: the points within REEXAMINE_RADIUS x its length of each end,
+measured along the denoised graph (so the neighbourhoods stay on the manifold and, with the
+radius at half the length, cannot reach each other through a single genuine edge)."""
+
+
+def _parallel_edges(
+    edges: np.ndarray, lengths: FloatArray, alive: np.ndarray, removed: np.ndarray, n: int
+) -> np.ndarray:
+    """Mask over ``edges``: alive edges parallel to a removed short circuit.
+
+    A removed edge (i, j) is a short circuit when i and j have no common neighbour in the
+    denoised graph (``alive`` edges): the seed's test of unrelated vertices (eq. 6). Its
+    parallels join the graph-distance ball of radius REEXAMINE_RADIUS x y_ij around i to the
+    one around j.
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import dijkstra
+
+    e = edges[alive]
+    w = lengths[alive]
+    A = sp.csr_matrix((np.r_[w, w], (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), (n, n))
+    out = np.zeros(edges.shape[0], dtype=bool)
+    u, v = edges[:, 0], edges[:, 1]
+    for r in removed:
+        i, j = int(edges[r, 0]), int(edges[r, 1])
+        if A[i].multiply(A[j]).nnz:  # a common neighbour: locally redundant, not a short circuit
+            continue
+        radius = REEXAMINE_RADIUS * float(lengths[r])
+        D = dijkstra(A, directed=False, indices=[i, j], limit=radius)
+        ni, nj = np.isfinite(D[0]), np.isfinite(D[1])
+        out |= (ni[u] & nj[v]) | (nj[u] & ni[v])
+    return out & alive
+
+
 # --------------------------------------------------------------------------- the denoiser
 
 
@@ -173,8 +222,9 @@ class BPDenoiser:
     taus_ : every round's
     removed_edges_ : (R, 2) removed edges; removed_round_ : (R,) the round that removed each
     graph_ : the denoised symmetric CSR graph
-    sweeps_ : sweeps run per round; converged_ : per round; sigma_, slope_, scale_: the
-    absolute constants used
+    sweeps_ : sweeps run per round; converged_ : per round; examined_ : edges each round could
+    remove (all in round 1, the parallels of removed short circuits later); sigma_, slope_,
+    scale_: the absolute constants used
     """
 
     def __init__(
@@ -226,12 +276,14 @@ class BPDenoiser:
         removed_round = np.full(edges.shape[0], -1, dtype=np.int64)
         sweeps: list[int] = []
         converged: list[bool] = []
+        candidates = np.ones(edges.shape[0], dtype=bool)  # round 1 examines every edge
+        examined: list[int] = []
         for rnd in range(cfg.rounds):
             idx = np.flatnonzero(alive)
-            # each round is the seed's step 2 applied to the previous round's output, so tau is
-            # 1.2 x the largest edge of the graph this round starts from
+            # the seed's tau applied to the graph this round starts from: 1.2 x its largest edge
             tau = cfg.tau * float(lengths[idx].max())
             taus.append(tau)
+            examined.append(int(candidates[idx].sum()))
             mrf = build_mrf(X, edges[idx])
             b, n_sw, done = infer_beliefs(
                 backend,
@@ -250,11 +302,15 @@ class BPDenoiser:
             sweeps.append(n_sw)
             converged.append(done)
             modes = grid[np.argmax(b, axis=1)]
-            bad = modes > tau
+            bad = (modes > tau) & candidates[idx]
             if not bad.any():
                 break
             alive[idx[bad]] = False
             removed_round[idx[bad]] = rnd
+            if rnd + 1 < cfg.rounds:
+                candidates = _parallel_edges(edges, lengths, alive, idx[bad], X.shape[0])
+                if not candidates[alive].any():
+                    break
         self.edges_ = edges
         self.lengths_ = lengths
         self.support_ = grid
@@ -271,6 +327,7 @@ class BPDenoiser:
         self.removed_round_ = removed_round[gone]
         self.sweeps_ = sweeps
         self.converged_ = converged
+        self.examined_ = examined
         # the graph's own weights (zero-length duplicates keep their tiny positive length)
         self.graph_ = edges_to_graph(edges[alive], weights[alive], X.shape[0])
         if not alive.any():
@@ -286,6 +343,10 @@ class BPDenoiser:
             "sweeps_per_round": [int(s) for s in self.sweeps_],
             "converged_per_round": [bool(c) for c in self.converged_],
             "tau_per_round": [float(t) for t in self.taus_],
+            "examined_per_round": [int(v) for v in self.examined_],
+            "removed_per_round": np.bincount(
+                self.removed_round_, minlength=len(self.taus_)
+            ).tolist(),
             "scale": float(self.scale_),
             "removed_edges": self.removed_edges_.tolist(),
         }

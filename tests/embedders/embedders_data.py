@@ -127,14 +127,17 @@ def add_short_circuits(X, U, G, n_bad, rng, min_geodesic, max_euclid=None, min_e
 
 def add_adjacent_bad_links(X, U, G, rng, min_geodesic=40.0, span=13, step=6):
     """The slides' harder case: three bad links side by side (a "ribbon") between two far-apart
-    patches: link the a-th, (a+step)-th, ... neighbours of a point a to those of a far point b.
+    patches: link the 0th, step-th and 2 step-th nearest neighbours of a point a to those of a
+    far point b (geodesic > min_geodesic, Euclidean 9-14). Neighbours are taken on the manifold
+    (in the intrinsic coordinates U), so the links are side by side on the sheet, not merely
+    close in 3D (a 3D neighbour may lie on the next turn of the roll).
 
     Returns the corrupted graph (csr) and the (3, 2) injected edges.
     """
     from scipy.spatial import cKDTree
 
     n = len(X)
-    tree = cKDTree(X)
+    tree = cKDTree(U)
     while True:
         a = int(rng.integers(n))
         geo = np.linalg.norm(U - U[a], axis=1)
@@ -143,8 +146,8 @@ def add_adjacent_bad_links(X, U, G, rng, min_geodesic=40.0, span=13, step=6):
         if far.size:
             break
     b = int(rng.choice(far))
-    na = tree.query(X[a], k=span)[1][::step][:3]
-    nb = tree.query(X[b], k=span)[1][::step][:3]
+    na = tree.query(U[a], k=span)[1][::step][:3]
+    nb = tree.query(U[b], k=span)[1][::step][:3]
     G = G.tolil()
     bad = []
     for i, j in zip(na, nb, strict=True):

@@ -1,5 +1,5 @@
 """The BP neighbourhood denoiser: exact answers on trees, kernel == NumPy reference,
-short circuits on a Swiss roll removed while genuine edges stay."""
+short circuits on a Swiss roll removed while genuine edges stay (rounds: test_bp_rounds.py)."""
 
 from __future__ import annotations
 
@@ -178,22 +178,3 @@ def test_bp_config_mirrors_embedder_parameters():
     assert set(fields) == set(BPConfig.model_fields)
     for name, info in fields.items():
         assert BPConfig.model_fields[name].default == info.default, name
-
-
-def test_second_round_catches_adjacent_bad_links():
-    """The slides' harder case (k = 5, three adjacent bad links): the links support each other,
-    so one round removes only the longest; each further round re-runs the denoiser on the
-    previous output (with its own tau) and catches the next. Measured on seeds 0-3 in
-    benchmarks/swiss_roll_denoising.py; this is seed 1 of that run."""
-    from embedders_data import add_adjacent_bad_links
-
-    from sparsectl.plugins.embedders.metrics import edge_precision_recall
-
-    X, U = swiss_roll(1000, seed=1)
-    Gb, bad = add_adjacent_bad_links(X, U, knn_graph(X, 5), np.random.default_rng(1))
-    three = BPDenoiser({"seed": 0, "rounds": 3}).fit(X, Gb)
-    pr3 = edge_precision_recall(three.removed_edges_, bad)
-    assert pr3["precision"] == 1.0 and pr3["recall"] == 1.0
-    # one link per round: a single round (identical to round 0 here) would have missed two
-    assert sorted(three.removed_round_.tolist()) == [0, 1, 2]
-    assert three.taus_[1] < three.taus_[0]  # tau follows the shrinking largest edge

@@ -1,0 +1,125 @@
+"""Repeated BP denoising rounds (the slides' second iteration): a later round re-examines only
+the edges parallel to a short circuit the previous round removed."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from embedders_data import add_adjacent_bad_links, add_short_circuits, swiss_roll
+
+from sparsectl.plugins.embedders._graph import edges_to_graph, knn_graph
+from sparsectl.plugins.embedders.bp import REEXAMINE_RADIUS, BPDenoiser, _parallel_edges
+from sparsectl.plugins.embedders.metrics import edge_precision_recall
+
+
+def _ladder():
+    """Two 4 x 3 unit grids (x 0..3 and 10..13, y 0..2) with their grid edges, and three long
+    links between them: (3,0)-(10,0) (length 7), (3,1)-(10,1) beside it, (0,2)-(13,2) far off."""
+    pts = [(x, y) for x in (0, 1, 2, 3) for y in (0, 1, 2)]
+    pts += [(x + 10, y) for x, y in pts]
+    X = np.array(pts, float)
+    idx = {p: i for i, p in enumerate(pts)}
+    edges = set()
+    for x, y in pts:
+        for nb in ((x + 1, y), (x, y + 1)):
+            if nb in idx:
+                edges.add(tuple(sorted((idx[(x, y)], idx[nb]))))
+    links = [
+        tuple(sorted((idx[(3, 0)], idx[(10, 0)]))),
+        tuple(sorted((idx[(3, 1)], idx[(10, 1)]))),
+        tuple(sorted((idx[(0, 2)], idx[(13, 2)]))),
+    ]
+    E = np.array(sorted(edges | set(links)))
+    return X, idx, E, links
+
+
+def _lengths(X, E):
+    return np.linalg.norm(X[E[:, 0]] - X[E[:, 1]], axis=1)
+
+
+def test_parallel_edges_join_the_two_ends_neighbourhoods():
+    X, idx, E, links = _ladder()
+    pos = {tuple(e): k for k, e in enumerate(E.tolist())}
+    alive = np.ones(len(E), bool)
+    first = pos[links[0]]
+    alive[first] = False  # round 1 removed the link (3,0)-(10,0), of length 7
+    par = _parallel_edges(E, _lengths(X, E), alive, np.array([first]), len(X))
+    # neighbourhoods: graph distance <= 0.5 x 7 = 3.5 from (3,0) and from (10,0). (3,1) and
+    # (10,1) are 1 away: that link is parallel. (0,2) is 5 away from (3,0): the far link is
+    # not; no grid edge joins the two patches; the removed link is not a candidate again
+    assert REEXAMINE_RADIUS == 0.5
+    assert {tuple(e) for e in E[par].tolist()} == {links[1]}
+
+
+def test_a_removed_edge_whose_ends_share_a_neighbour_starts_no_reexamination():
+    """The same removal as above, but a vertex (6.5, -3) is joined to both of the link's ends:
+    i and j are related (a common neighbour, the seed's eq. 6 test), so the removed edge is
+    not treated as a short circuit and nothing is re-examined, although a parallel exists."""
+    X, idx, E, links = _ladder()
+    n = len(X)
+    X2 = np.vstack([X, [[6.5, -3.0]]])
+    hub = [tuple(sorted((n, idx[(3, 0)]))), tuple(sorted((n, idx[(10, 0)])))]
+    E2 = np.array(sorted({tuple(e) for e in E.tolist()} | set(hub)))
+    pos = {tuple(e): k for k, e in enumerate(E2.tolist())}
+    alive = np.ones(len(E2), bool)
+    first = pos[links[0]]
+    alive[first] = False
+    par = _parallel_edges(E2, _lengths(X2, E2), alive, np.array([first]), n + 1)
+    assert not par.any()
+
+
+def test_second_round_catches_adjacent_bad_links():
+    """The slides' harder case (k = 5, three adjacent bad links side by side on the sheet).
+    Seed 4: one round removes two of the three links; the second round re-examines only the
+    parallels of the removed ones and catches the third."""
+    X, U = swiss_roll(1000, seed=4, sampling="area")
+    Gb, bad = add_adjacent_bad_links(X, U, knn_graph(X, 5), np.random.default_rng(4))
+    one = BPDenoiser({"seed": 0, "rounds": 1}).fit(X, Gb)
+    assert edge_precision_recall(one.removed_edges_, bad)["recall"] == pytest.approx(2 / 3)
+    many = BPDenoiser({"seed": 0, "rounds": 5}).fit(X, Gb)
+    pr = edge_precision_recall(many.removed_edges_, bad)
+    assert pr["precision"] == 1.0 and pr["recall"] == 1.0
+    assert sorted(many.removed_round_.tolist()) == [0, 0, 1]
+    # round 1 examines every edge, the later ones only the parallels of the removed link
+    assert many.examined_[0] == one.edges_.shape[0]
+    assert all(0 < v <= 3 for v in many.examined_[1:])
+
+
+def test_extra_rounds_remove_nothing_more_from_a_clean_graph():
+    """Once the graph is clean, a later round has nothing to re-examine: five rounds remove
+    exactly what one round removes (the old rule, tau per round over all edges, removed dozens
+    of genuine edges here)."""
+    X, _ = swiss_roll(1000, seed=1, sampling="area")
+    G = knn_graph(X, 5)
+    one = BPDenoiser({"seed": 0, "rounds": 1}).fit(X, G)
+    many = BPDenoiser({"seed": 0, "rounds": 5}).fit(X, G)
+    assert one.removed_edges_.shape[0] > 0  # the first round does remove stretched edges
+    assert many.removed_edges_.tolist() == one.removed_edges_.tolist()
+    assert len(many.taus_) <= 2  # stopped after round 1 or an empty re-examination
+
+
+def test_table1_short_circuits_all_go_in_round_one():
+    """Seed 000's Table I setting with the multi-round rule: exactly the injected short circuits
+    are removed, all in the first round, and no later round removes anything."""
+    X, U = swiss_roll(1000, seed=2, sampling="area")
+    extent = float(np.hypot(np.ptp(U[:, 0]), np.ptp(U[:, 1])))
+    Gb, bad = add_short_circuits(
+        X,
+        U,
+        knn_graph(X, 8),
+        3,
+        np.random.default_rng(2),
+        min_geodesic=0.5 * extent,
+        max_euclid=1.5 * 2 * np.pi,
+    )
+    d = BPDenoiser({"seed": 2, "rounds": 5}).fit(X, Gb)
+    assert sorted(map(tuple, d.removed_edges_.tolist())) == sorted(map(tuple, bad.tolist()))
+    assert (d.removed_round_ == 0).all()
+
+
+def test_rounds_stop_when_a_round_removes_nothing():
+    X = np.array([[0.0, 0.0], [1.0, 0.1], [2.0, 0.0], [3.0, 0.2]])
+    e = np.array([[0, 1], [1, 2], [2, 3]])
+    G = edges_to_graph(e, np.linalg.norm(X[e[:, 0]] - X[e[:, 1]], axis=1), 4)
+    d = BPDenoiser({"seed": 0, "rounds": 4, "tau": 10.0}).fit(X, G)
+    assert d.removed_edges_.shape == (0, 2) and len(d.taus_) == 1
