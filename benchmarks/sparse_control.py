@@ -7,7 +7,10 @@ task: success rate, time to grasp (mean over the successes), cursor path length 
 the embedding's extent, so embedders compare). Control smoothness: over a dense grid of the
 control space (points inside the embedding's hull), the joint-space jump between neighbouring
 grid points per unit of cursor movement (max-norm over the 13 joints, radians per extent):
-max and p99; the seeds' "violent changes in the hand pose from a small mouse movement".
+max and p99; the seeds' "violent changes in the hand pose from a small mouse movement". The
+joint targets are the subspace planner's (default ``interpolate: joints``: the embedder's blend
+of the retargeted training poses); ``smoothness_pose_blend`` is the same for ``interpolate:
+poses`` (the blended pose retargeted).
 
 The training data is the synthetic rss2007 set for run seed 0 (what the quickstart uses); the
 embedder is fitted once per kind, the user's generator is seeded per trial.
@@ -37,7 +40,7 @@ EMBEDDERS: dict[str, dict[str, Any]] = {
 SCENE = {
     "objects": [
         {"name": "water_bottle", "position": [0.3, -0.15]},
-        {"name": "eraser", "position": [0.3, 0.15], "yaw": 1.5707963},
+        {"name": "eraser", "position": [0.3, 0.15], "yaw": 1.5707963, "stand": "side"},
     ]
 }
 
@@ -124,39 +127,41 @@ def trial(
         robot.close()
 
 
-def smoothness(emb: Any, data: Any, n: int = 120) -> dict[str, float]:
-    """Joint-space jumps per unit of cursor movement over an n x n grid inside the hull."""
-    from sparsectl import build
-    from sparsectl.plugins.grasp.subspace_retarget import HandRetargeter
+def smoothness(emb: Any, data: Any, n: int = 120, interpolate: str = "joints") -> dict[str, float]:
+    """Joint-space jumps per unit of cursor movement over an n x n grid inside the hull.
 
-    robot = build("robots", {"type": "dlr-hit-hand"})
-    planner_cfg = build("grasp", {"type": "subspace"}).config
-    from sparsectl.plugins.datasets.hand_model import HAND_DIGITS
-
-    rt = HandRetargeter(
-        robot.ik,
-        factor=planner_cfg.retarget_factor,
-        pinch_closed=planner_cfg.pinch_closed,
-        pinch_open=planner_cfg.pinch_open,
-        contact_gap=planner_cfg.contact_gap,
-    )
-    rt.calibrate(
-        emb.X_fit_, np.array([HAND_DIGITS[d].base for d in ("thumb", "index", "middle", "ring")])
-    )
-    E = np.asarray(emb.embedding_)
-    lo, hi = E.min(axis=0), E.max(axis=0)
-    extent = float(np.linalg.norm(hi - lo))
-    xs = np.linspace(lo[0], hi[0], n)
-    ys = np.linspace(lo[1], hi[1], n)
+    The joint targets are the subspace planner's own (``joint_targets_for``, before its
+    smoothing and rate limit) with no task running, for its ``interpolate`` mode.
+    """
     from scipy.spatial import Delaunay
 
-    tri = Delaunay(E)
-    gx, gy = np.meshgrid(xs, ys, indexing="ij")
-    G = np.c_[gx.ravel(), gy.ravel()]
-    inside = (tri.find_simplex(G) >= 0).reshape(n, n)
-    poses = emb.to_pose(G)
-    Q = np.array([rt(p) for p in poses]).reshape(n, n, -1)
-    P = poses.reshape(n, n, -1)
+    from sparsectl import build
+
+    robot = build("robots", {"type": "dlr-hit-hand"})
+    robot.open()
+    planner = build(
+        "grasp",
+        {"type": "subspace", "tasks": [], "interpolate": interpolate},
+        embedder=emb,
+        data=data,
+        robot=robot,
+        rng=np.random.default_rng(0),
+    )
+    try:
+        planner.open()
+        E = np.asarray(emb.embedding_)
+        lo, hi = E.min(axis=0), E.max(axis=0)
+        extent = float(np.linalg.norm(hi - lo))
+        xs = np.linspace(lo[0], hi[0], n)
+        ys = np.linspace(lo[1], hi[1], n)
+        gx, gy = np.meshgrid(xs, ys, indexing="ij")
+        G = np.c_[gx.ravel(), gy.ravel()]
+        inside = (Delaunay(E).find_simplex(G) >= 0).reshape(n, n)
+        Q = np.array([planner.joint_targets_for(z) for z in G]).reshape(n, n, -1)
+        P = emb.to_pose(G).reshape(n, n, -1)
+    finally:
+        planner.close()
+        robot.close()
     jumps, pose_jumps = [], []
     for axis, step in ((0, xs[1] - xs[0]), (1, ys[1] - ys[0])):
         dq = np.abs(np.diff(Q, axis=axis)).max(axis=2)
@@ -168,6 +173,7 @@ def smoothness(emb: Any, data: Any, n: int = 120) -> dict[str, float]:
     PJ = np.concatenate(pose_jumps)
     return {
         "grid": n,
+        "interpolate": interpolate,
         "pairs": int(J.size),
         "jump_max_rad_per_extent": round(float(J.max()), 3),
         "jump_p99_rad_per_extent": round(float(np.percentile(J, 99)), 3),
@@ -243,6 +249,8 @@ def main(argv: list[str] | None = None) -> int:
                 "fit_s": round(fit_s, 3),
                 **summarise(trials),
                 "smoothness": smoothness(emb, data, args.grid),
+                # the alternative: retargeting the blended pose (planner interpolate: poses)
+                "smoothness_pose_blend": smoothness(emb, data, args.grid, "poses"),
             }
             print(f"{key}: done", file=sys.stderr)
     runs = results["runs"]

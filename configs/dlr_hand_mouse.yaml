@@ -24,7 +24,7 @@ robot:
   scene:
     objects:
       - {name: water_bottle, position: [0.3, -0.15]}
-      - {name: eraser, position: [0.3, 0.15], yaw: 1.5707963}
+      - {name: eraser, position: [0.3, 0.15], yaw: 1.5707963, stand: side}
 input:
   type: mouse
 grasp:
@@ -48,6 +48,8 @@ grasp:
       target: precision-index/hold
       wrist: {grasp_point: pinch, approach: [0.0, 0.0, 0.08]}
       success: {fingers: [thumb, index], min_fingers: 2, min_force_n: 1.0}
+      squeeze_rad: 0.0
+      pinch: true           # thumb and index close on the hand's pinch line
       timeout_s: 90
 record:
   rrd: true

@@ -21,7 +21,7 @@ robot:
   scene:
     objects:
       - {name: water_bottle, position: [0.3, -0.15]}
-      - {name: eraser, position: [0.3, 0.15], yaw: 1.5707963}
+      - {name: eraser, position: [0.3, 0.15], yaw: 1.5707963, stand: side}
 input:
   type: simulated-user
   throughput: 12.0      # bits/s, the seeds' 10-15 bits/s for neural decoding

@@ -316,22 +316,43 @@ class BaseEmbedder(Embedder[Any]):
 
     # ---------------------------------------------------------------- control -> pose
 
-    def to_pose(self, z: Any) -> FloatArray:
+    def to_pose(self, z: Any, values: Any = None) -> FloatArray:
         """Control point(s) (2,) or (M, 2) -> pose(s) (D,) or (M, D).
 
         Uses ``to_pose_method``; points outside the embedding's convex hull are clamped to it.
+        ``values`` (N, K), one row per training pose, are mapped instead of the poses with the
+        same weights (e.g. the robot joint angles retargeted from each training pose): every
+        method is a weighted sum of training rows (one-hot, barycentric or kernel weights).
         """
+        V = self.__dict__.get("X_fit_") if values is None else values
         if (
             self.to_pose_method == "barycentric"
             and isinstance(z, np.ndarray)
             and z.shape == (2,)
             and "embedding_" in self.__dict__
+            and (
+                values is None
+                or (
+                    isinstance(values, np.ndarray)
+                    and values.ndim == 2
+                    and values.shape[0] == self.embedding_.shape[0]
+                )
+            )
         ):
             # the cursor's hot path: one point, no array bookkeeping
             zx, zy = float(z[0]), float(z[1])
             if math.isfinite(zx) and math.isfinite(zy):
-                return self._barycentric_single(zx, zy)
+                return self._barycentric_single(zx, zy, V)
         self._check_fitted()
+        if values is not None:
+            V = np.asarray(values, dtype=np.float64)
+            if V.ndim != 2 or V.shape[0] != self.embedding_.shape[0]:
+                raise ValueError(
+                    f"values must have one row per training pose ({self.embedding_.shape[0]}), "
+                    f"got shape {V.shape}"
+                )
+        else:
+            V = self.X_fit_
         Z = np.asarray(z, dtype=np.float64)
         single = Z.ndim == 1
         Z2 = np.atleast_2d(Z)
@@ -341,15 +362,15 @@ class BaseEmbedder(Embedder[Any]):
             raise ValueError("control points must be finite")
         method = self.to_pose_method
         if single and method == "barycentric":
-            return self._barycentric_single(float(Z2[0, 0]), float(Z2[0, 1]))
+            return self._barycentric_single(float(Z2[0, 0]), float(Z2[0, 1]), V)
         Zc = self._clamp_to_hull(Z2)
         if method == "nearest":
             _, idx = self._cached("emb_tree", self._build_emb_tree).query(Zc, k=1)
-            out = self.X_fit_[idx]
+            out = V[idx]
         elif method == "barycentric":
-            out = self._barycentric(Zc)
+            out = self._barycentric(Zc, V)
         else:
-            out = self._kernel(Zc, self.embedding_, self.X_fit_, "emb")
+            out = self._kernel(Zc, self.embedding_, V, "emb")
         return typing.cast(FloatArray, out[0] if single else out)
 
     def _build_emb_tree(self) -> Any:
@@ -423,10 +444,10 @@ class BaseEmbedder(Embedder[Any]):
         out[~inside] = Q[np.arange(P.shape[0]), best]
         return out
 
-    def _barycentric(self, Z: FloatArray) -> FloatArray:
+    def _barycentric(self, Z: FloatArray, V: FloatArray) -> FloatArray:
         h = self._cached("hull", self._hull)
         if h["tri"] is None:
-            return typing.cast(FloatArray, self._kernel(Z, self.embedding_, self.X_fit_, "emb"))
+            return typing.cast(FloatArray, self._kernel(Z, self.embedding_, V, "emb"))
         s = h["tri"].find_simplex(Z)
         # clamped points sit on the hull boundary; rounding may put them a hair outside
         miss = s < 0
@@ -440,13 +461,13 @@ class BaseEmbedder(Embedder[Any]):
         w = np.clip(w, 0.0, None)
         w /= w.sum(axis=1, keepdims=True)
         verts = h["simplices"][s]
-        return typing.cast(FloatArray, np.einsum("mk,mkd->md", w, self.X_fit_[verts]))
+        return typing.cast(FloatArray, np.einsum("mk,mkd->md", w, V[verts]))
 
-    def _barycentric_single(self, zx: float, zy: float) -> FloatArray:
+    def _barycentric_single(self, zx: float, zy: float, V: FloatArray) -> FloatArray:
         """One query without batch overhead (a cursor calls this every tick)."""
         h = self._cached("hull", self._hull)
         if h["tri"] is None:
-            return self.to_pose(np.array([[zx, zy]]))[0]
+            return self.to_pose(np.array([[zx, zy]]), V)[0]
         x0, y0, sx, sy, g = h["grid"]
         cx = int((zx - x0) * sx)
         cy = int((zy - y0) * sy)
@@ -459,10 +480,9 @@ class BaseEmbedder(Embedder[Any]):
                 b1 = t10 * dx + t11 * dy
                 b2 = 1.0 - b0 - b1
                 if b0 >= eps and b1 >= eps and b2 >= eps:
-                    X = self.X_fit_
-                    return typing.cast(FloatArray, b0 * X[v0] + b1 * X[v1] + b2 * X[v2])
+                    return typing.cast(FloatArray, b0 * V[v0] + b1 * V[v1] + b2 * V[v2])
         # outside the hull (or on its rim): clamp, then the batch path
-        return self._barycentric(self._clamp_to_hull(np.array([[zx, zy]])))[0]
+        return self._barycentric(self._clamp_to_hull(np.array([[zx, zy]])), V)[0]
 
     # ---------------------------------------------------------------- kernel regression
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 from pydantic import Field, model_validator
@@ -97,6 +97,14 @@ class SubspacePlanner(GraspPlanner[Any]):
             default_factory=lambda: [t.model_copy(deep=True) for t in DEFAULT_TASKS],
             description="Trials in order (default: seed 000's bottle power grasp and eraser "
             "precision grasp).",
+        )
+        interpolate: Literal["joints", "poses"] = Field(
+            "joints",
+            description="'joints': every training pose is retargeted once, and a cursor point "
+            "gets the embedder's to_pose blend (nearest, barycentric or kernel weights) of "
+            "those joint angles; 'poses': the blend of the training poses is retargeted (the "
+            "IK's curvature then steepens a blend between unlike poses: its p99 joint jump "
+            "over the control space was 1.4x the 'joints' one).",
         )
         smoothing_s: float = Field(
             0.06, ge=0.0, le=2.0, description="Time constant of the joint-target low-pass (s)."
@@ -196,6 +204,10 @@ class SubspacePlanner(GraspPlanner[Any]):
             self.retarget.calibrate(np.asarray(X, float), self._human_knuckles())
         if hasattr(self.retarget, "pinch_points"):
             self.retarget.pinch_points()  # now, not on the first pinch inside the loop
+        self._k = -1  # no task yet
+        self._joint_tables: dict[float | None, FloatArray] = {}
+        for w in {self._pinch_weight(t) for t in cfg.tasks} | {None}:
+            self._joint_table(w)  # now, not inside the loop
         emb_pts = getattr(self.embedder, "embedding_", None)
         if emb_pts is not None and len(emb_pts):
             # warm the embedder's lazy structures (hull, trees) before the loop measures latency
@@ -211,7 +223,6 @@ class SubspacePlanner(GraspPlanner[Any]):
         self._events = 0
         self._jumps: list[float] = []
         self.results: list[dict[str, Any]] = []
-        self._k = -1
         self._all_done = False
         self._wrist_path: dict[str, Any] | None = None
         self.monitor: Any = None
@@ -317,7 +328,9 @@ class SubspacePlanner(GraspPlanner[Any]):
             raise ValueError(
                 f"task {task.name!r}: grasp_point {wp!r} needs a robot with fingertip IK and data"
             )
-        q = self.retarget(named_pose(self.embedder, self.data, task.target))
+        q = self.retarget(
+            named_pose(self.embedder, self.data, task.target), pinch_weight=self._pinch_weight(task)
+        )
         if wp == "pinch":
             tips = ik.forward(q)
             rows = [FINGER_NAMES.index(f) for f in task.success.fingers]
@@ -503,9 +516,39 @@ class SubspacePlanner(GraspPlanner[Any]):
 
     # ------------------------------------------------------------------ the loop
 
+    @staticmethod
+    def _pinch_weight(task: Task | None) -> float | None:
+        """The retargeting's pinch weight a task holds (None: from the pose itself)."""
+        return 1.0 if task is not None and task.pinch else None
+
+    def _joint_table(self, pinch_weight: float | None) -> FloatArray | None:
+        """Joint angles retargeted from every training pose (``interpolate: joints``).
+
+        None for a pinch task: its thumb and index go on the hand's pinch line, which only
+        retargeting the blended pose keeps them on (a blend of joint angles leaves the line,
+        and in simulated eraser pinches it slipped or dropped 2 of 10 times instead of 0).
+        """
+        X = getattr(self.embedder, "X_fit_", None)
+        if self.config.interpolate != "joints" or X is None or pinch_weight is not None:
+            return None
+        table = self._joint_tables.get(pinch_weight)
+        if table is None:
+            table = np.array(
+                [self.retarget(x, pinch_weight=pinch_weight) for x in np.asarray(X, float)]
+            )
+            self._joint_tables[pinch_weight] = table
+        return table
+
     def joint_targets_for(self, z: FloatArray, q0: FloatArray | None = None) -> FloatArray:
-        """The unfiltered joint targets of one control point (to_pose, then retargeting)."""
-        return self.retarget(self.embedder.to_pose(np.asarray(z, float)), q0)
+        """The unfiltered joint targets of one control point for the current task (a pinch
+        task keeps the thumb and index on the pinch line): the embedder's blend of the
+        retargeted training poses, or the retargeted blend of the poses (``interpolate``)."""
+        z = np.asarray(z, float)
+        w = self._pinch_weight(self.task)
+        table = self._joint_table(w)
+        if table is not None:
+            return cast(FloatArray, self.embedder.to_pose(z, values=table))
+        return self.retarget(self.embedder.to_pose(z), q0, pinch_weight=w)
 
     def step(self, tick: Tick) -> RobotCommand | None:
         cfg = self.config

@@ -52,6 +52,10 @@ class HandRetargeter:
         :meth:`solve`.
     pinch_centre : where in the hand frame (m) the pinch point is chosen near.
     opp_softness : tip error (m) over which thumb opposition candidates are averaged.
+    abduction_softening : reach (m) below which a digit's abduction is eased towards 0 where
+        its tip passes under the knuckle (see ``FingertipIK._planar``): there the exact azimuth
+        flips between the joint limits for tips a millimetre apart, and the abduction joints
+        made most of the largest joint-space jumps over the control space.
     pinch_depth : deepest pinch point below the palm plane (m). Deeper, the index curls so far
         that its tip presses a small object down onto the table instead of squeezing it from
         the side: in simulated eraser pinches the pinch held at 90 and 105 mm and slipped at
@@ -69,6 +73,7 @@ class HandRetargeter:
         pinch_depth: float = 0.105,
         pinch_centre: tuple[float, float, float] = (0.175, 0.047, -0.1),
         opp_softness: float = 0.003,
+        abduction_softening: float = 0.02,
     ) -> None:
         if not pinch_open > pinch_closed:
             raise ValueError("pinch_open must be larger than pinch_closed")
@@ -82,6 +87,9 @@ class HandRetargeter:
         if not opp_softness > 0:
             raise ValueError("opp_softness must be positive")
         self.opp_softness = float(opp_softness)
+        if not abduction_softening >= 0:
+            raise ValueError("abduction_softening must be >= 0")
+        self.abduction_softening = float(abduction_softening)
         self._pinch_points: FloatArray | None = None
         self.human_knuckles: FloatArray | None = None
         self._range: FloatArray | None = None
@@ -152,8 +160,13 @@ class HandRetargeter:
         self.human_knuckles = kn
         self._range = np.array([lo, np.maximum(hi, lo + 1e-6), [rmin] * 4, [rmax] * 4])
 
-    def targets(self, pose: FloatArray) -> FloatArray:
-        """Robot fingertip targets (4, 3) in the hand frame for a human pose (12,)."""
+    def targets(self, pose: FloatArray, pinch_weight: float | None = None) -> FloatArray:
+        """Robot fingertip targets (4, 3) in the hand frame for a human pose (12,).
+
+        ``pinch_weight`` holds the pinch blend at that weight instead of deriving it from the
+        thumb-index distance: 1 keeps the thumb and index on the pinch line whatever the rest of
+        the pose (a pinch task's grasp, see :class:`~sparsectl.plugins.grasp.tasks.Task`).
+        """
         h = np.asarray(pose, float).reshape(4, 3)
         if self._range is not None and self.human_knuckles is not None:
             v = h - self.human_knuckles
@@ -165,7 +178,7 @@ class HandRetargeter:
             t = self.factor * h
         g = float(np.linalg.norm(h[1] - h[0]))
         w = (self.pinch_open - g) / (self.pinch_open - self.pinch_closed)
-        w = min(max(w, 0.0), 1.0)
+        w = min(max(w if pinch_weight is None else pinch_weight, 0.0), 1.0)
         self.last_pinch_weight = w
         if w > 0.0:
             self.pinch_points()
@@ -195,7 +208,8 @@ class HandRetargeter:
         rel = p - ik.knuckles
         opps = self._opp_grid
         thumb_local = ik._thumb_local(opps, rel[0])
-        angles = ik._planar(np.vstack([thumb_local, rel[1:]]))
+        soft = self.abduction_softening
+        angles = ik._planar(np.vstack([thumb_local, rel[1:]]), soft)
         tips = ik._local_tips(angles)
         k = len(opps)
         err_t = np.linalg.norm(tips[:k] - thumb_local, axis=1)
@@ -204,7 +218,7 @@ class HandRetargeter:
         w = np.exp(-(err_t - err_t.min()) / self.opp_softness)
         opp = float((w * opps).sum() / w.sum())
         local = ik._thumb_local(np.array([opp]), rel[0])
-        ang_t = ik._planar(local)
+        ang_t = ik._planar(local, soft)
         q = np.empty(13)
         q[0] = opp
         q[1:4] = ang_t[0]
@@ -214,9 +228,12 @@ class HandRetargeter:
         err[1:] = np.linalg.norm(tips[k:] - rel[1:], axis=1)
         return q, err
 
-    def __call__(self, pose: FloatArray, q0: FloatArray | None = None) -> FloatArray:
-        """Joint angles (13,) for a human fingertip pose (12,) (``q0`` is not needed)."""
-        q, err = self.solve(self.targets(pose))
+    def __call__(
+        self, pose: FloatArray, q0: FloatArray | None = None, pinch_weight: float | None = None
+    ) -> FloatArray:
+        """Joint angles (13,) for a human fingertip pose (12,) (``q0`` is not needed;
+        ``pinch_weight`` as in :meth:`targets`)."""
+        q, err = self.solve(self.targets(pose, pinch_weight))
         self.last_error = err
         return q
 
@@ -233,7 +250,9 @@ class JointPassthrough:
     def n_features(self) -> int:
         return int(self.limits.shape[0])
 
-    def __call__(self, pose: FloatArray, q0: FloatArray | None = None) -> FloatArray:
+    def __call__(
+        self, pose: FloatArray, q0: FloatArray | None = None, pinch_weight: float | None = None
+    ) -> FloatArray:
         return np.clip(np.asarray(pose, float), self.limits[:, 0], self.limits[:, 1])
 
 

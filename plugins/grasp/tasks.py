@@ -173,6 +173,14 @@ class Task(BaseModel):
         description="Grip reflex of this task (rad); null: the planner's squeeze_rad. A pinch "
         "wants 0: flexing thumb and index further moves their tips along arcs, not together.",
     )
+    pinch: bool = Field(
+        False,
+        description="A thumb-index pinch: while the task runs the thumb and index tips stay on "
+        "the hand's pinch line (the retargeting's pinch weight held at 1), as far apart as the "
+        "person's thumb-index aperture says. The person opens and closes the pinch; the hand's "
+        "geometry decides where it closes. Without it the two close along their own arcs and "
+        "the thumb rides over a small object's top edge instead of meeting its side.",
+    )
 
 
 DEFAULT_TASKS: tuple[Task, ...] = (
@@ -209,6 +217,7 @@ DEFAULT_TASKS: tuple[Task, ...] = (
         wrist=WristPlacement(grasp_point="pinch", rpy=(0.0, 0.0, 0.0), approach=(0.0, 0.0, 0.08)),
         success=SuccessCondition(fingers=["thumb", "index"], min_fingers=2, min_force_n=1.0),
         squeeze_rad=0.0,
+        pinch=True,
     ),
 )
 

@@ -246,12 +246,22 @@ class FingertipIK:
         local = self._local_tips(q[1:].reshape(4, 3))
         return self.knuckles + np.einsum("kij,kj->ki", rots, local)
 
-    def _planar(self, local: np.ndarray) -> np.ndarray:
-        """Abduction, theta1, theta2 (k, 3) for tips ``local`` (k, 3) in knuckle frames."""
-        azim = np.arctan2(local[:, 1], local[:, 0])
-        # a tip curled back behind the knuckle has a negative reach: its azimuth is off by pi
-        azim = np.where(azim > math.pi / 2, azim - math.pi, azim)
-        azim = np.where(azim < -math.pi / 2, azim + math.pi, azim)
+    def _planar(self, local: np.ndarray, soft: float = 0.0) -> np.ndarray:
+        """Abduction, theta1, theta2 (k, 3) for tips ``local`` (k, 3) in knuckle frames.
+
+        The abduction is the tip's azimuth atan(y / x) (a tip curled back behind the knuckle
+        has a negative reach x, so its plane is the opposite azimuth). Where the tip passes
+        under the knuckle (x = 0) that flips sign although the abduction hardly moves the tip
+        there; ``soft`` > 0 (m) takes atan(x y / (x^2 + soft^2)) instead, which is continuous
+        and differs from the exact azimuth only for reaches of about ``soft`` or less.
+        """
+        x, y = local[:, 0], local[:, 1]
+        if soft > 0.0:
+            azim = np.arctan(x * y / (x * x + soft * soft))
+        else:
+            azim = np.arctan2(y, x)
+            azim = np.where(azim > math.pi / 2, azim - math.pi, azim)
+            azim = np.where(azim < -math.pi / 2, azim + math.pi, azim)
         abd = np.clip(azim, ABD_RANGE[0], ABD_RANGE[1])
         # planar target in the abducted finger plane: reach along x', depth towards -z
         reach = local[:, 0] * np.cos(abd) + local[:, 1] * np.sin(abd)

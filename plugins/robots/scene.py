@@ -104,6 +104,24 @@ class SceneObject(BaseModel):
         (0.0, 0.0), description="x, y on the table top (m, world frame); z is set from its size."
     )
     yaw: float = Field(0.0, description="Rotation about the vertical (rad).")
+    stand: Literal["flat", "side", "end"] = Field(
+        "flat",
+        description="Which face a box rests on: 'flat' as catalogued (its x-y face down), "
+        "'side' turned a quarter about its x axis (x-z face down: its y and z extents swap), "
+        "'end' a quarter about its y axis (y-z face down: x and z swap).",
+    )
+
+    def resting(self, spec: ObjectSpec) -> ObjectSpec:
+        """``spec`` as this object rests: a box's extents in the order its ``stand`` gives."""
+        if self.stand == "flat":
+            return spec
+        if spec.shape != "box" or spec.size is None:
+            raise ValueError(
+                f"scene object {self.name!r}: stand {self.stand!r} is for boxes, not a {spec.shape}"
+            )
+        x, y, z = spec.size
+        size = (x, z, y) if self.stand == "side" else (z, y, x)
+        return spec.model_copy(update={"size": size})
 
 
 class SceneConfig(BaseModel):
@@ -173,7 +191,7 @@ class Scene:
                     f"scene object {obj.name!r} is not in the catalogue "
                     f"(known: {', '.join(sorted(catalogue))})"
                 )
-            spec = catalogue[obj.name]
+            spec = obj.resting(catalogue[obj.name])
             self._add(obj.label or obj.name, spec, obj.position, obj.yaw)
             placed.append((*obj.position, spec.footprint_radius()))
         x0, x1, y0, y1 = cfg.random_region

@@ -52,6 +52,21 @@ def test_barycentric_is_continuous_and_nearest_is_not():
     assert jumps_b < 0.2 * jumps_n
 
 
+@pytest.mark.parametrize("method", ["nearest", "barycentric", "kernel"])
+def test_to_pose_maps_other_values_with_the_same_weights(method):
+    """Every to_pose method is a weighted sum of training rows, so mapping values that are a
+    linear function of the poses gives that function of the mapped pose; single == batch."""
+    X, _, _ = _plane()
+    emb = PCAEmbedder(to_pose_method=method).fit(X)
+    A = np.random.default_rng(1).standard_normal((5, 3))
+    Z = np.random.default_rng(2).uniform(-1.5, 1.5, (40, 2)) * emb.embedding_.std(axis=0)
+    np.testing.assert_allclose(emb.to_pose(Z, values=X @ A), emb.to_pose(Z) @ A, atol=1e-10)
+    for z in Z[:5]:
+        np.testing.assert_allclose(emb.to_pose(z, values=X @ A), emb.to_pose(z) @ A, atol=1e-10)
+    with pytest.raises(ValueError, match="one row per training pose"):
+        emb.to_pose(Z, values=(X @ A)[:-1])
+
+
 def test_points_outside_the_hull_are_clamped():
     X, _, _ = _plane()
     for method in ("nearest", "barycentric", "kernel"):

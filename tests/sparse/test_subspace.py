@@ -78,18 +78,39 @@ def test_min_jerk_and_slerp():
 
 def test_thumb_ik_round_trip_inside_the_opposition_range():
     ik = FingertipIK(1.5)
-    rt = HandRetargeter(ik)
+    exact = HandRetargeter(ik, abduction_softening=0.0)
+    eased = HandRetargeter(ik)
     rng = np.random.default_rng(0)
     lim = ik.limits
+    worst = 0.0
     for _ in range(20):
         q = rng.uniform(lim[:, 0], lim[:, 1])
         q[0] = rng.uniform(math.radians(60), math.radians(90))
         targets = ik.forward(q)
-        q2, err = rt.solve(targets)
+        q2, err = exact.solve(targets)
         assert math.radians(60) - 1e-12 <= q2[0] <= math.radians(90) + 1e-12
         # exact up to the 1.5-degree opposition grid
         assert err[1:].max() < 1e-9 and err[0] < 3e-3
         np.testing.assert_allclose(ik.forward(q2)[1:], targets[1:], atol=1e-9)
+        # the eased abduction costs at most a couple of millimetres, on curled fingers only
+        _, err_eased = eased.solve(targets)
+        worst = max(worst, float(err_eased[1:].max()))
+    assert 0.0 < worst < 2.5e-3
+
+
+def test_eased_abduction_is_continuous_where_the_tip_passes_under_the_knuckle():
+    ik = FingertipIK(1.5)
+    # a finger tip moving from in front of its knuckle to behind it, 1 cm to the side
+    x = np.linspace(-0.01, 0.01, 201)
+    local = np.column_stack([x, np.full_like(x, 0.01), np.full_like(x, -0.1)])
+    exact = ik._planar(local)[:, 0]
+    eased = ik._planar(local, soft=0.02)[:, 0]
+    assert np.abs(np.diff(exact)).max() > math.radians(25)  # flips from +15 to -15 deg
+    assert np.abs(np.diff(eased)).max() < math.radians(0.5)
+    # far from the knuckle both give the tip's azimuth
+    far = np.array([[0.15, 0.02, -0.02]])
+    assert ik._planar(far, soft=0.02)[0, 0] == pytest.approx(math.atan(0.02 / 0.15), abs=3e-3)
+    assert ik._planar(far)[0, 0] == pytest.approx(math.atan(0.02 / 0.15), abs=1e-12)
 
 
 def test_a_human_pinch_closes_the_robot_pinch(hand_space):
@@ -253,3 +274,60 @@ def test_pinch_open_approach_straddles_the_pinch_point(hand_space):
         pinch = planner._grasp_point(task)
         np.testing.assert_allclose(0.5 * (tips[0] + tips[1]), pinch, atol=0.01)
         planner.close()
+
+
+def _hand_planner(hand, emb, data, **cfg):
+    return SubspacePlanner(cfg, robot=hand, embedder=emb, data=data).open()
+
+
+def test_a_pinch_task_keeps_thumb_and_index_on_the_pinch_line(hand_space):
+    """With the eraser task (pinch: true) every pose puts the thumb and index tips on the hand's
+    x axis through the pinch point, as far apart as the person's aperture says."""
+    data, emb = hand_space
+    with DlrHitHand({"scene": {"objects": [{"name": "eraser", "stand": "side"}]}}) as hand:
+        eraser = SubspacePlanner.Config().tasks[1]
+        assert eraser.pinch
+        planner = _hand_planner(hand, emb, data, tasks=[eraser.model_dump()])
+        rt = planner.retarget
+        X = np.asarray(emb.X_fit_)
+        reach = set(named_frames(data, "precision-index").tolist())
+        for k in np.linspace(0, len(X) - 1, 25).astype(int).tolist() + sorted(reach)[::4]:
+            t = rt.targets(X[k], pinch_weight=1.0)
+            np.testing.assert_allclose(t[0, 1:], t[1, 1:], atol=1e-12)  # same y and z
+            g = np.linalg.norm(X[k].reshape(4, 3)[1] - X[k].reshape(4, 3)[0])
+            want = rt.factor * max(g - rt.contact_gap, 0.0)
+            assert t[1, 0] - t[0, 0] == pytest.approx(want, abs=1e-12)
+            if k not in reach:  # a wide aperture can be beyond the thumb's reach
+                continue
+            # the planner's joint targets reach them (up to the opposition grid and the eased
+            # abduction of the curled index)
+            tips = hand.ik.forward(planner.joint_targets_for(emb.embedding_[k]))
+            assert np.linalg.norm(tips[1] - t[1]) < 2.5e-3
+            assert np.linalg.norm(tips[0] - t[0]) < 4e-3
+        planner.close()
+
+
+def test_joint_interpolation_blends_the_retargeted_training_poses(hand_space):
+    """interpolate: joints -- at a training point the joint targets are that pose's
+    retargeting; inside a triangle they are the barycentric blend of its corners' targets
+    (so they stay within the joint limits); interpolate: poses retargets the blended pose."""
+    from scipy.spatial import Delaunay
+
+    data, emb = hand_space
+    with DlrHitHand({}) as hand:
+        joints = _hand_planner(hand, emb, data, tasks=[])
+        poses = _hand_planner(hand, emb, data, tasks=[], interpolate="poses")
+        X, E = np.asarray(emb.X_fit_), np.asarray(emb.embedding_)
+        tri = Delaunay(E)
+        for s in range(0, len(tri.simplices), max(1, len(tri.simplices) // 20)):
+            v = tri.simplices[s]
+            w = np.array([0.2, 0.3, 0.5])
+            z = w @ E[v]
+            corners = np.array([joints.retarget(X[i]) for i in v])
+            np.testing.assert_allclose(joints.joint_targets_for(z), w @ corners, atol=1e-9)
+            np.testing.assert_allclose(
+                poses.joint_targets_for(z), poses.retarget(w @ X[v]), atol=1e-12
+            )
+            np.testing.assert_allclose(joints.joint_targets_for(E[v[0]]), corners[0], atol=1e-9)
+        joints.close()
+        poses.close()
