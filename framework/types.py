@@ -61,10 +61,13 @@ class CursorEvent(Event):
     """A point in the 2D control space (embedding coordinates), e.g. from a mouse or a decoder.
 
     `z` has shape (2,). `click` marks a discrete target selection (seed 000's click mode).
+    `reset` is the person's request to start the current trial over (the mouse window's r
+    key): a planner with trials restarts the one running, the others may ignore it.
     """
 
     z: FloatArray
     click: bool = False
+    reset: bool = False
 
     def __post_init__(self) -> None:
         z = _array(self.z, (2,), "CursorEvent.z")

@@ -221,6 +221,7 @@ class SubspacePlanner(GraspPlanner[Any]):
         self._q_cmd: FloatArray | None = None
         self._z: FloatArray | None = None
         self._events = 0
+        self._resets = 0
         self._jumps: list[float] = []
         self.results: list[dict[str, Any]] = []
         self._all_done = False
@@ -341,7 +342,9 @@ class SubspacePlanner(GraspPlanner[Any]):
         self._grasp_points[key] = point
         return point
 
-    def _start_task(self, k: int, t: float) -> None:
+    def _start_task(self, k: int, t: float, *, again: bool = False) -> None:
+        """Start task ``k`` at ``t``; ``again``: the same task over, at the person's request
+        (the robot and its scene are reset whatever ``reset_between_tasks`` says)."""
         tasks = self.config.tasks
         self._k = k
         if k >= len(tasks):
@@ -350,8 +353,9 @@ class SubspacePlanner(GraspPlanner[Any]):
             return
         task = tasks[k]
         robot = self.robot
-        if k > 0 and self.config.reset_between_tasks:
-            robot.reset()
+        if again or (k > 0 and self.config.reset_between_tasks):
+            if hasattr(robot, "reset"):
+                robot.reset()
             self._q_cmd = self._q_smooth = None
         self._t0 = t
         self._phase_t0 = t
@@ -554,6 +558,11 @@ class SubspacePlanner(GraspPlanner[Any]):
         cfg = self.config
         z_new: CursorEvent | None = None
         for ev in tick.events:
+            if isinstance(ev, CursorEvent) and ev.reset and self.task is not None:
+                # the person starts the trial over (the mouse's r key)
+                self._resets += 1
+                self.recorder.text("log", f"task {self.task.name}: started over by the person")
+                self._start_task(self._k, tick.t, again=True)
             if isinstance(ev, CursorEvent) and (cfg.mode == "continuous" or ev.click):
                 z_new = ev
         if z_new is not None:
@@ -691,6 +700,7 @@ class SubspacePlanner(GraspPlanner[Any]):
             ),
             "cursor_events": self._events,
             "mode": self.config.mode,
+            "restarts": self._resets,
         }
         if lat.size:
             out["event_to_targets_ms"] = {

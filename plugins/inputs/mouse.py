@@ -8,7 +8,8 @@ and a status line (task, grasp phase, contacts, loop rate).
 
 Moving the mouse over the canvas drives the hand continuously (an event per poll while the
 pointer moves); a left click sets a target (a ``click`` event, seed 000's mode); the space bar
-freezes/unfreezes the cursor; ``r`` puts the cursor back on its start point and unfreezes.
+freezes/unfreezes the cursor; ``r`` puts the cursor back on its start point, unfreezes, and asks
+the planner to start the current trial over (a ``reset`` event).
 
 Tk comes with Python; it needs an X display (``$DISPLAY``). Polling processes the window's
 pending events and never blocks, so the loop's pacing (``realtime: true``) sets the rate.
@@ -123,6 +124,7 @@ class MouseWindow(CursorDevice):
         self._moved = False
         self._pending_click = False
         self._resets = 0
+        self._pending_reset = False
         self._cursor_item = canvas.create_oval(0, 0, 0, 0, outline="red", width=2)
         self._target_item = canvas.create_oval(0, 0, 0, 0, outline="#ffb000", width=3)
         self._robot_item = canvas.create_rectangle(0, 0, 0, 0, outline="#0090ff", width=2)
@@ -194,6 +196,7 @@ class MouseWindow(CursorDevice):
         self.frozen = False
         self.z = self.start.copy()
         self._moved = True
+        self._pending_reset = True
         self._resets += 1
 
     def poll(self, t: float) -> Sequence[Event]:
@@ -208,9 +211,10 @@ class MouseWindow(CursorDevice):
         if not (self._moved or self._pending_click):
             return []
         click, self._pending_click = self._pending_click, False
+        reset, self._pending_reset = self._pending_reset, False
         self._moved = False
         self._place(self._cursor_item, self.z, 7)
-        return [self._emit(t, self.z, click)]
+        return [self._emit(t, self.z, click, reset)]
 
     def feedback(self, tick: Tick) -> None:
         self._ticks += 1

@@ -58,9 +58,11 @@ class CursorDevice(InputDevice[Any]):
         self._last_z: FloatArray | None = None
         return self
 
-    def _emit(self, t: float, z: FloatArray, click: bool = False) -> CursorEvent:
+    def _emit(
+        self, t: float, z: FloatArray, click: bool = False, reset: bool = False
+    ) -> CursorEvent:
         """Make, count and record one cursor event."""
-        ev = CursorEvent(t=float(t), z=np.asarray(z, float), click=bool(click))
+        ev = CursorEvent(t=float(t), z=np.asarray(z, float), click=bool(click), reset=reset)
         if self._last_z is not None:
             self._path += float(np.linalg.norm(ev.z - self._last_z))
         self._last_z = ev.z
@@ -76,6 +78,8 @@ class CursorDevice(InputDevice[Any]):
             rec.row("cursor", rr.Points2D, positions=pos, radii=0.02, colors=_CURSOR_RGB)
             if click:
                 rec.row("click", rr.Points2D, positions=pos, radii=0.035, colors=_CLICK_RGB)
+            if reset:
+                rec.text("log", f"t={t:.3f} s: the person asked to start the trial over")
         return ev
 
     @property

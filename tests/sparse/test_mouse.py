@@ -125,7 +125,8 @@ def test_pointer_moves_drive_the_cursor_and_keys_work(display):
         assert dev.frozen
         # r resets to the start point and unfreezes
         _xdo("key", "r")
-        _settle(dev, 4.0, 10)
+        events = _settle(dev, 4.0, 10)
+        assert [e.reset for e in events].count(True) == 1  # asks to start the trial over
         assert not dev.frozen
         np.testing.assert_allclose(dev.z, dev.start)
         assert dev.metrics()["resets"] == 1

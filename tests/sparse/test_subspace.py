@@ -331,3 +331,25 @@ def test_joint_interpolation_blends_the_retargeted_training_poses(hand_space):
             np.testing.assert_allclose(joints.joint_targets_for(E[v[0]]), corners[0], atol=1e-9)
         joints.close()
         poses.close()
+
+
+def test_a_reset_event_starts_the_current_task_over(hand_space):
+    """The person's reset (the mouse's r key): the running task starts again from transit with
+    the robot and scene reset; a plain cursor event changes nothing of the task."""
+    data, emb = hand_space
+    with DlrHitHand({"scene": {"objects": [{"name": "eraser", "stand": "side"}]}}) as hand:
+        planner = _hand_planner(hand, emb, data, tasks=[SubspacePlanner.Config().tasks[1]])
+        z = np.asarray(emb.embedding_[0], float)
+        dt = 1 / 60
+        for i in range(72):  # 1.2 s: past the 0.8 s transit
+            cmd = planner.step(Tick(i, i * dt, dt, [CursorEvent(i * dt, z)], hand.state()))
+            hand.apply(cmd)
+            hand.step(dt)
+        assert planner._phase == "approach"
+        t = 72 * dt
+        planner.step(Tick(72, t, dt, [CursorEvent(t, z, reset=True)], hand.state()))
+        assert planner._phase == "transit" and planner.task.name == "precision-eraser"
+        assert planner._t0 == pytest.approx(t) and planner.results == []
+        assert hand.time == 0.0  # the robot was reset
+        assert planner.metrics()["restarts"] == 1
+        planner.close()
