@@ -294,8 +294,9 @@ class Recorder:
         """Move the run's clock (cheap: applied to the stream on the next log)."""
         c = self._clock
         c.tick, c.sim_time, c.generation = tick, sim_time, c.generation + 1
-        if self._batcher is not None:
-            self._batcher.maybe_flush()
+        b = self._batcher
+        if b is not None and b.groups:
+            b.maybe_flush()
 
     def _apply_time(self) -> None:
         c = self._clock
