@@ -9,11 +9,12 @@ Representation (the same in both implementations)
 -------------------------------------------------
 - Directed message k belongs to MRF edge p = k >> 1; even k go a[p] -> b[p], odd k the other
   way. Messages are probabilities (double precision) normalised to sum 1.
-- psi[p] is an L x L table in single precision. It is symmetric (psi depends on x_a and x_b
-  only through d^2 = x_a^2 + x_b^2 - 2 x_a x_b cos, which is symmetric in floating point too),
-  so both directions of an MRF edge use the same product ``psi[p] @ h``. Single precision halves
-  the memory traffic of the random schedule (one 1 KB table per message at 16 levels, the
-  dominant cost); the arithmetic on messages stays in double precision.
+- psi[p] is an L x L table, symmetric (psi depends on x_a and x_b only through
+  d^2 = x_a^2 + x_b^2 - 2 x_a x_b cos, which is symmetric in floating point too), so both
+  directions of an MRF edge use the same product ``psi[p] @ h``. The kernel stores only its
+  upper triangle, row by row, in single precision: 544 bytes per MRF edge at 16 levels instead
+  of 2 KB, because reading one table per message at random is the cost that bounds the random
+  schedule. The arithmetic on messages stays in double precision.
 - S[e] is the product of the messages into edge e, up to a positive factor per edge (only
   ratios matter, every message is normalised). It is formed afresh at the start of each sweep
   (rescaled by its largest entry every 16 factors, so the largest entry can never underflow:
@@ -85,23 +86,23 @@ def build_psi(
     double slope,
     double ratio,
     double floor,
-    float[:, :, ::1] psi,
+    float[:, ::1] psi,
 ):
-    """Fill psi[p, u, v] = psi(x_a = grid[u], x_b = grid[v]) of eq. 6 (floored, float32).
+    """Fill psi[p] with the upper triangle of psi(x_a = grid[u], x_b = grid[v]) of eq. 6, row
+    by row (u = 0..L-1, v = u..L-1): L (L + 1) / 2 entries per MRF edge.
 
-    The value is computed in double precision, floored, then rounded once to single precision;
-    only the upper triangle is evaluated and mirrored (the table is symmetric).
+    Each value is computed in double precision, floored, then rounded once to single precision.
     """
     cdef Py_ssize_t P = psi.shape[0]
     cdef Py_ssize_t L = grid.shape[0]
-    cdef Py_ssize_t p, u, v
+    cdef Py_ssize_t p, u, v, t
     cdef double d2, d, yt, c, val, inv2s2 = 1.0 / (2.0 * sigma * sigma)
-    cdef float f
-    if psi.shape[1] != L or psi.shape[2] != L or cos.shape[0] != P:
+    if psi.shape[1] != L * (L + 1) // 2 or cos.shape[0] != P:
         raise ValueError("build_psi: inconsistent shapes")
     for p in prange(P, nogil=True, schedule="static"):
         c = cos[p]
         yt = y_third[p]
+        t = 0
         for u in range(L):
             for v in range(u, L):
                 d2 = (grid[u] * grid[u] + grid[v] * grid[v]) - (2.0 * grid[u] * grid[v]) * c
@@ -114,9 +115,8 @@ def build_psi(
                     val = 1.0 / (1.0 + exp(-slope * (d - ratio * yt)))
                 if val < floor:
                     val = floor
-                f = <float> val
-                psi[p, u, v] = f
-                psi[p, v, u] = f
+                psi[p, t] = <float> val
+                t = t + 1
 
 
 cdef inline void _product_into(
@@ -163,31 +163,72 @@ def incoming_product(
         _product_into(m, in_ptr, in_msg, &S[e, 0], e, L)
 
 
-cdef inline void _matvec(const float* ps, const double* h, double* out, Py_ssize_t L) noexcept nogil:
-    """out = psi @ h for one L x L table (row u scaled by h[u], accumulated: vectorisable)."""
-    cdef Py_ssize_t u, v
-    cdef double hu
+cdef inline void _matvec16(const float* r, const double* h, double* out) noexcept nogil:
+    """:func:`_matvec` for the default 16 levels (fixed trip counts: the compiler keeps the
+    accumulators in registers and unrolls the rows)."""
+    cdef Py_ssize_t u, j, n
+    cdef double hu, a0, a1, r0, r1
     cdef double o[16]
+    for j in range(16):
+        o[j] = 0.0
+    for u in range(16):
+        hu = h[u]
+        n = 16 - u
+        a0 = 0.0
+        a1 = 0.0
+        o[u] = o[u] + r[0] * hu
+        j = 1
+        while j + 1 < n:
+            r0 = r[j]
+            r1 = r[j + 1]
+            o[u + j] = o[u + j] + r0 * hu
+            o[u + j + 1] = o[u + j + 1] + r1 * hu
+            a0 = a0 + r0 * h[u + j]
+            a1 = a1 + r1 * h[u + j + 1]
+            j = j + 2
+        if j < n:
+            r0 = r[j]
+            o[u + j] = o[u + j] + r0 * hu
+            a0 = a0 + r0 * h[u + j]
+        o[u] = o[u] + (a0 + a1)
+        r = r + n
+    for j in range(16):
+        out[j] = o[j]
+
+
+cdef inline void _matvec(const float* r, const double* h, double* out, Py_ssize_t L) noexcept nogil:
+    """out = psi @ h for one packed symmetric table (row u holds columns u..L-1).
+
+    Each stored entry psi[u, v] (v > u) is used twice, as psi[u, v] h[v] into out[u] and as
+    psi[v, u] h[u] into out[v]; the row sums run in two interleaved partial sums."""
+    cdef Py_ssize_t u, j, n
+    cdef double hu, a0, a1, r0, r1
     if L == 16:
-        # the default number of levels: fixed trip counts let the compiler keep the 16
-        # accumulators in registers instead of reloading out[] for every row
-        for v in range(16):
-            o[v] = 0.0
-        for u in range(16):
-            hu = h[u]
-            for v in range(16):
-                o[v] = o[v] + ps[v] * hu
-            ps = ps + 16
-        for v in range(16):
-            out[v] = o[v]
+        _matvec16(r, h, out)
         return
-    for v in range(L):
-        out[v] = 0.0
+    for j in range(L):
+        out[j] = 0.0
     for u in range(L):
         hu = h[u]
-        for v in range(L):
-            out[v] = out[v] + ps[v] * hu
-        ps = ps + L
+        n = L - u
+        a0 = 0.0
+        a1 = 0.0
+        out[u] = out[u] + r[0] * hu
+        j = 1
+        while j + 1 < n:
+            r0 = r[j]
+            r1 = r[j + 1]
+            out[u + j] = out[u + j] + r0 * hu
+            out[u + j + 1] = out[u + j + 1] + r1 * hu
+            a0 = a0 + r0 * h[u + j]
+            a1 = a1 + r1 * h[u + j + 1]
+            j = j + 2
+        if j < n:
+            r0 = r[j]
+            out[u + j] = out[u + j] + r0 * hu
+            a0 = a0 + r0 * h[u + j]
+        out[u] = out[u] + (a0 + a1)
+        r = r + n
 
 
 cdef inline double _message(
@@ -225,7 +266,7 @@ cdef inline double _message(
 
 
 def sweep_async(
-    const float[:, :, ::1] psi,
+    const float[:, ::1] psi,
     const double[:, ::1] phi,
     double[:, ::1] m,
     double[:, ::1] S,
@@ -245,13 +286,13 @@ def sweep_async(
     cdef Py_ssize_t n = order.shape[0]
     cdef Py_ssize_t M = S.shape[0]
     cdef Py_ssize_t t, k, kn, c, v, e
-    cdef Py_ssize_t LL = L * L
+    cdef Py_ssize_t T = psi.shape[1]
     cdef double delta = 0.0, dk, mx, inv
     cdef double h[LMAX]
     cdef double out[LMAX]
     cdef double* Sd
     cdef double* mk
-    if L > LMAX or S.shape[1] != L or m.shape[1] != L or psi.shape[1] != L:
+    if L > LMAX or S.shape[1] != L or m.shape[1] != L or T != L * (L + 1) // 2:
         raise ValueError("sweep_async: inconsistent shapes")
     with nogil:
         for e in range(M):
@@ -263,8 +304,8 @@ def sweep_async(
                 # memory latency overlaps this message's arithmetic (results are unchanged)
                 kn = order[t + 1]
                 c = 0
-                while c < LL:
-                    SPARSECTL_PREFETCH(&psi[kn >> 1, 0, 0] + c)
+                while c < T:
+                    SPARSECTL_PREFETCH(&psi[kn >> 1, 0] + c)
                     c = c + 16  # floats per 64-byte cache line
                 c = 0
                 while c < 2 * L:  # messages kn and kn ^ 1 are adjacent rows
@@ -275,7 +316,7 @@ def sweep_async(
                 SPARSECTL_PREFETCH(&phi[src[kn], 0])
             mk = &m[k, 0]
             dk = _message(
-                L, &psi[k >> 1, 0, 0], &phi[src[k], 0], &S[src[k], 0], &m[k ^ 1, 0], mk,
+                L, &psi[k >> 1, 0], &phi[src[k], 0], &S[src[k], 0], &m[k ^ 1, 0], mk,
                 damping, h, out,
             )
             delta = dk if dk > delta else delta
@@ -292,7 +333,7 @@ def sweep_async(
 
 
 def sweep_sync(
-    const float[:, :, ::1] psi,
+    const float[:, ::1] psi,
     const double[:, ::1] phi,
     double[:, ::1] m,
     double[:, ::1] S,
@@ -316,7 +357,10 @@ def sweep_sync(
     cdef double[::1] deltas = deltas_arr
     cdef double* h
     cdef double delta = 0.0
-    if L > LMAX or S.shape[1] != L or m.shape[1] != L or new.shape[0] != n:
+    if (
+        L > LMAX or S.shape[1] != L or m.shape[1] != L or new.shape[0] != n
+        or psi.shape[1] != L * (L + 1) // 2
+    ):
         raise ValueError("sweep_sync: inconsistent shapes")
     if n == 0:
         return 0.0
@@ -327,7 +371,7 @@ def sweep_sync(
         if h != NULL:
             for k in prange(n, schedule="static"):
                 deltas[k] = _message(
-                    L, &psi[k >> 1, 0, 0], &phi[src[k], 0], &S[src[k], 0], &m[k ^ 1, 0],
+                    L, &psi[k >> 1, 0], &phi[src[k], 0], &S[src[k], 0], &m[k ^ 1, 0],
                     &m[k, 0], damping, h, &new[k, 0],
                 )
             free(h)

@@ -18,10 +18,12 @@ Representation (shared by both implementations)
   edge's largest is kept only approximately, and it contributes less than 1e-160 (relative)
   to any message. The beliefs at the end are formed in the log domain from the messages.
 - The compatibility tables psi[p] (L x L) are symmetric, so both messages of an MRF edge use
-  ``psi[p] @ h``. They are stored in single precision (about 7 significant digits, relative
-  error at most 6e-8: far below the model's own approximations) because one table is read per
-  message and that memory traffic is what bounds the random schedule; both implementations use
-  the same single-precision values.
+  ``psi[p] @ h``. Their values are rounded to single precision (about 7 significant digits,
+  relative error at most 6e-8: far below the model's own approximations) because one table is
+  read per message at random and that memory traffic is what bounds the random schedule. The
+  kernel stores the upper triangle row by row (``L (L + 1) / 2`` floats per MRF edge, 544 bytes
+  at 16 levels); the reference keeps full tables holding the same values (widened to float64,
+  so its per-message products need no conversion).
 """
 
 from __future__ import annotations
@@ -110,8 +112,8 @@ class NumpyBackend:
     def build_psi(
         mrf: MRF, grid: FloatArray, sigma: float, slope: float, ratio: float
     ) -> FloatArray:
-        """The single-precision tables (see the module notes), held widened to float64 so that
-        NumPy's per-message products need no conversion (the values are the float32 ones)."""
+        """(P, L, L) tables of the single-precision values (see the module notes), widened to
+        float64 so that NumPy's per-message products need no conversion."""
         psi = psi_values(mrf, grid, sigma, slope, ratio).astype(np.float32)
         return psi.astype(np.float64)
 
@@ -183,7 +185,9 @@ class _KernelBackend:
     def build_psi(
         self, mrf: MRF, grid: FloatArray, sigma: float, slope: float, ratio: float
     ) -> np.ndarray:
-        psi = np.empty((mrf.a.size, grid.size, grid.size), dtype=np.float32)
+        L = grid.size
+        # the upper triangles, row by row, single precision (see the module notes)
+        psi = np.empty((mrf.a.size, L * (L + 1) // 2), dtype=np.float32)
         self.mod.build_psi(
             grid, mrf.cos, mrf.y_third, mrf.gaussian, sigma, slope, ratio, PSI_FLOOR, psi
         )

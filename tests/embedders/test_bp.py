@@ -11,7 +11,14 @@ from embedders_data import add_short_circuits, isometry_error, swiss_roll
 
 from sparsectl.plugins.embedders._graph import edges_to_graph, knn_graph
 from sparsectl.plugins.embedders.bp import BPConfig, BPDenoiser, build_mrf
-from sparsectl.plugins.embedders.bp_inference import PSI_FLOOR, NumpyBackend, kernel_backend
+from sparsectl.plugins.embedders.bp_inference import (
+    PSI_FLOOR,
+    NumpyBackend,
+    evidence,
+    incoming_product,
+    kernel_backend,
+    psi_values,
+)
 from sparsectl.plugins.embedders.isomap import BPIsomapEmbedder, IsomapEmbedder
 
 
@@ -97,27 +104,133 @@ def test_beliefs_are_exact_marginals_on_a_tree(backend, schedule):
     assert all(den.converged_)
 
 
-def test_kernel_psi_matches_reference():
-    X, _ = swiss_roll(120, seed=11)
+def _small_mrf(n=120, k=6, seed=11):
     from sparsectl.plugins.embedders._graph import graph_edges
 
-    e, _ = graph_edges(knn_graph(X, 6))
-    mrf = build_mrf(X, e)
+    X, _ = swiss_roll(n, seed=seed)
+    e, _ = graph_edges(knn_graph(X, k))
+    return build_mrf(X, e)
+
+
+def test_kernel_psi_matches_reference():
+    """Both tables hold eq. 6 rounded once to single precision; the kernel stores the upper
+    triangle row by row, the reference the full symmetric table."""
+    mrf = _small_mrf()
     grid = np.linspace(0, 12, 16)
     a = NumpyBackend.build_psi(mrf, grid, 0.7, 0.15, 1.8)
     b = kernel_backend().build_psi(mrf, grid, 0.7, 0.15, 1.8)
     assert (mrf.gaussian == 0).any() and (mrf.gaussian == 1).any()
-    np.testing.assert_allclose(b, a, rtol=1e-13, atol=1e-300)
+    assert b.dtype == np.float32 and b.shape == (mrf.a.size, 16 * 17 // 2)
+    np.testing.assert_array_equal(a, a.transpose(0, 2, 1))  # symmetric, exactly
+    iu = np.triu_indices(16)
+    np.testing.assert_array_equal(b.astype(np.float64), a[:, iu[0], iu[1]])
+    exact = psi_values(mrf, grid, 0.7, 0.15, 1.8)
+    np.testing.assert_array_equal(a, exact.astype(np.float32).astype(np.float64))
+    assert np.abs(a / exact - 1.0).max() < 2.0**-24  # one rounding to single precision
+    for p in (0, 7, mrf.a.size - 1):
+        for u, v in ((0, 0), (3, 11), (15, 2)):
+            want = _psi_value(
+                grid[u], grid[v], mrf.cos[p], mrf.y_third[p], mrf.gaussian[p], 0.7, 0.15, 1.8
+            )
+            assert exact[p, u, v] == pytest.approx(want, rel=1e-12)
 
 
-@pytest.mark.parametrize("schedule,damping", [("random", 0.0), ("synchronous", 0.3)])
-def test_kernel_matches_numpy_reference(schedule, damping):
+@pytest.mark.parametrize("levels", [16, 9])
+@pytest.mark.parametrize("damping", [0.0, 0.4])
+def test_one_sweep_kernel_equals_reference(levels, damping):
+    """The same state, the same order: every message after one sweep of either schedule agrees
+    to rounding, and so does the largest change (16 levels use the kernel's specialised path,
+    9 the general one)."""
+    mrf = _small_mrf()
+    grid = np.linspace(0, 2.5 * float(mrf.y.max()), levels)
+    sigma, slope = 1.0, 0.2
+    kb, nb = kernel_backend(), NumpyBackend()
+    pk, pn = kb.build_psi(mrf, grid, sigma, slope, 1.8), nb.build_psi(mrf, grid, sigma, slope, 1.8)
+    _, phi = evidence(mrf, grid, sigma)
+    rng = np.random.default_rng(4)
+    start = rng.dirichlet(np.ones(levels), mrf.src.size)  # a non-uniform state
+    order = rng.permutation(mrf.src.size).astype(np.int64)
+    mk, mn = start.copy(), start.copy()
+    dk = kb.sweep_async(pk, phi, mk, mrf, order, damping)
+    dn = nb.sweep_async(pn, phi, mn, mrf, order, damping)
+    np.testing.assert_allclose(mk, mn, rtol=1e-11, atol=0)
+    assert dk == pytest.approx(dn, rel=1e-9)
+    mk, mn = start.copy(), start.copy()
+    dk = kb.sweep_sync(pk, phi, mk, mrf, damping)
+    dn = nb.sweep_sync(pn, phi, mn, mrf, damping)
+    np.testing.assert_allclose(mk, mn, rtol=1e-11, atol=0)
+    assert dk == pytest.approx(dn, rel=1e-9)
+    np.testing.assert_allclose(mk.sum(axis=1), 1.0, rtol=1e-13)
+
+
+def test_incremental_products_stay_exact():
+    """After an asynchronous sweep, the kernel's in-place products S[d] *= new / old equal the
+    products formed afresh from the final messages, up to one positive factor per edge."""
+    mrf = _small_mrf()
+    grid = np.linspace(0, 2.5 * float(mrf.y.max()), 16)
+    kb = kernel_backend()
+    psi = kb.build_psi(mrf, grid, 1.0, 0.2, 1.8)
+    _, phi = evidence(mrf, grid, 1.0)
+    m = np.full((mrf.src.size, 16), 1.0 / 16)
+    S = np.empty((mrf.in_ptr.size - 1, 16))
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        order = rng.permutation(mrf.src.size).astype(np.int64)
+        kb.mod.sweep_async(psi, phi, m, S, mrf.src, mrf.dst, mrf.in_ptr, mrf.in_msg, order, 0.0)
+    fresh = incoming_product(m, mrf)
+    ratio = S / fresh
+    np.testing.assert_allclose(ratio, np.broadcast_to(ratio[:, :1], ratio.shape), rtol=1e-12)
+
+
+def test_products_of_many_peaked_messages_do_not_underflow():
+    """An edge with 200 incoming messages, each as peaked as the floor allows (entries down to
+    PSI_FLOOR / L): the plain product would underflow to 0 (1e-2600); the rescaled product,
+    in the kernel and in the reference, equals the log-domain product to rounding."""
+    from sparsectl.plugins.embedders.bp import MRF
+
+    L, deg = 16, 200
+    rng = np.random.default_rng(6)
+    m = np.full((deg, L), PSI_FLOOR / L)
+    m[np.arange(deg), rng.integers(0, L, deg)] = 1.0
+    m[:, 5] = np.where(m[:, 5] < 1.0, 1e-3, 1.0)  # one level is only mildly unlikely everywhere
+    m /= m.sum(axis=1, keepdims=True)
+    z = np.zeros(0, np.int64)
+    mrf = MRF(
+        np.zeros(1),
+        z,
+        z,
+        np.zeros(0),
+        np.zeros(0),
+        z.astype(np.uint8),
+        z,
+        z,
+        np.array([0, deg], np.int64),
+        np.arange(deg, dtype=np.int64),
+    )
+    assert np.prod(m, axis=0).max() == 0.0  # what an unscaled product gives
+    logs = np.log(m).sum(axis=0)
+    want = np.exp(logs - logs.max())
+    ref = incoming_product(m, mrf)[0]
+    S = np.empty((1, L))
+    kernel_backend().mod.incoming_product(m, mrf.in_ptr, mrf.in_msg, S)
+    for got in (ref, S[0]):
+        got = got / got.max()
+        big = want > 1e-280
+        np.testing.assert_allclose(got[big], want[big], rtol=1e-11)
+        assert int(np.argmax(got)) == 5
+
+
+@pytest.mark.parametrize(
+    "schedule,damping,levels",
+    [("random", 0.0, 16), ("random", 0.3, 12), ("synchronous", 0.3, 16), ("synchronous", 0.0, 9)],
+)
+def test_kernel_matches_numpy_reference(schedule, damping, levels):
     X, U = swiss_roll(110, seed=12)
     G = knn_graph(X, 6)
     Gb, bad = add_short_circuits(
         X, U, G, 2, np.random.default_rng(0), min_geodesic=20.0, min_euclid=8.0, max_euclid=12.0
     )
-    common = dict(seed=7, schedule=schedule, damping=damping, max_sweeps=4, rounds=2)
+    common = dict(seed=7, schedule=schedule, damping=damping, max_sweeps=4, rounds=2, levels=levels)
     ref = BPDenoiser(BPConfig(backend="numpy", **common)).fit(X, Gb)
     ker = BPDenoiser(BPConfig(backend="cython", **common)).fit(X, Gb)
     assert ref.sweeps_ == ker.sweeps_
