@@ -526,15 +526,24 @@ class BulletRobot(Robot[BulletConfigT]):
         robot, world), ``normal`` (unit, from the robot into the other body: PyBullet's
         normal on B, which points from B to the robot, negated), ``force`` (N).
         """
+        pb, cid, body = self._pb
+        scene = self.scene
+        cached = self.__dict__.get("_body_labels")
+        if cached is None or cached[0] is not scene or cached[1] != len(scene.bodies):
+            labels: dict[int, str] = {}
+            for label, b in scene.bodies.items():  # the first label of a body, as label_of()
+                labels.setdefault(b, label)
+            cached = self.__dict__["_body_labels"] = (scene, len(scene.bodies), labels)
+        labels = cached[2]
+        names = self._link_names
         out = []
-        for c in self.sim.getContactPoints(bodyA=self.body):
-            if c[2] == self.body:
+        for c in pb.getContactPoints(bodyA=body, physicsClientId=cid):
+            if c[2] == body:
                 continue
-            other = self.scene.label_of(c[2])
             out.append(
                 {
-                    "link": self._link_names.get(c[3], str(c[3])),
-                    "other": other if other is not None else c[2],
+                    "link": names.get(c[3], str(c[3])),
+                    "other": labels.get(c[2], c[2]),
                     "position": np.array(c[5]),
                     "normal": -np.array(c[7]),
                     "force": float(c[9]),

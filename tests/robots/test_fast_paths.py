@@ -138,3 +138,16 @@ def _last_rows(path):
                 }
                 best[ent] = (tick, comps)
     return {ent: comps for ent, (_, comps) in best.items()}
+
+
+def test_contacts_name_links_and_scene_objects_as_pybullet_reports_them(squeezing):
+    hand, _ = squeezing
+    raw = [c for c in hand.sim.getContactPoints(bodyA=hand.body) if c[2] != hand.body]
+    got = hand.contacts()
+    assert len(got) == len(raw) >= 3
+    for c, r in zip(got, raw, strict=True):
+        assert c["other"] == hand.scene.label_of(r[2]) == "water_bottle"
+        assert c["link"] == hand._link_names[r[3]]
+        np.testing.assert_array_equal(c["normal"], -np.array(r[7]))
+        assert c["force"] == r[9]
+    assert set(hand.contact_forces("water_bottle")) == {c["link"] for c in got}
