@@ -15,8 +15,8 @@ Representation (the same in both implementations)
   upper triangle, row by row, in single precision: 544 bytes per MRF edge at 16 levels instead
   of 2 KB, because reading one table per message at random is the cost that bounds the random
   schedule. The arithmetic on messages stays in double precision.
-- S[e] is the product of the messages into edge e, up to a positive factor per edge (only
-  ratios matter, every message is normalised). It is formed afresh at the start of each sweep
+- S[e] is the evidence phi[e] (scaled to a largest entry of 1) times the messages into edge e,
+  up to a positive factor per edge (only ratios matter, every message is normalised). It is formed afresh at the start of each sweep
   (rescaled by its largest entry every 16 factors, so the largest entry can never underflow:
   a message entry is at least PSI_FLOOR / L) and then updated in place as messages change,
   S[d] *= new / old, rescaled when its largest entry leaves [1e-100, 1e100]. No exp or log in
@@ -71,6 +71,9 @@ cdef enum:
     LMAX = 256
     # factors multiplied into a fresh product between two rescalings
     GROUP = 16
+    # how many messages ahead the asynchronous sweep prefetches (measured: 1-4 within noise,
+    # 4 slightly best at N = 1000 and 3000)
+    AHEAD = 4
 
 # rescale an incremental product when its largest entry leaves [S_LO, S_HI]
 cdef double S_LO = 1e-100
@@ -120,6 +123,7 @@ def build_psi(
 
 
 cdef inline void _product_into(
+    const double[:, ::1] phi,
     const double[:, ::1] m,
     const int64_t[::1] in_ptr,
     const int64_t[::1] in_msg,
@@ -127,12 +131,12 @@ cdef inline void _product_into(
     Py_ssize_t e,
     Py_ssize_t L,
 ) noexcept nogil:
-    """out = product of the messages into edge e, in CSR order, rescaled every GROUP factors."""
+    """out = phi[e] times the messages into edge e, in CSR order, rescaled every GROUP factors."""
     cdef Py_ssize_t t, v, c = 0
     cdef double mx
     cdef const double* row
     for v in range(L):
-        out[v] = 1.0
+        out[v] = phi[e, v]
     for t in range(in_ptr[e], in_ptr[e + 1]):
         row = &m[in_msg[t], 0]
         for v in range(L):
@@ -148,19 +152,20 @@ cdef inline void _product_into(
 
 
 def incoming_product(
+    const double[:, ::1] phi,
     const double[:, ::1] m,
     const int64_t[::1] in_ptr,
     const int64_t[::1] in_msg,
     double[:, ::1] S,
 ):
-    """S[e] = product of the messages into edge e (up to a positive factor per edge)."""
+    """S[e] = phi[e] times the messages into edge e (up to a positive factor per edge)."""
     cdef Py_ssize_t M = S.shape[0]
     cdef Py_ssize_t L = S.shape[1]
     cdef Py_ssize_t e
-    if in_ptr.shape[0] != M + 1 or m.shape[1] != L:
+    if in_ptr.shape[0] != M + 1 or m.shape[1] != L or phi.shape[0] != M:
         raise ValueError("incoming_product: inconsistent shapes")
     for e in prange(M, nogil=True, schedule="static"):
-        _product_into(m, in_ptr, in_msg, &S[e, 0], e, L)
+        _product_into(phi, m, in_ptr, in_msg, &S[e, 0], e, L)
 
 
 cdef inline void _matvec16(const float* r, const double* h, double* out) noexcept nogil:
@@ -234,7 +239,6 @@ cdef inline void _matvec(const float* r, const double* h, double* out, Py_ssize_
 cdef inline double _message(
     Py_ssize_t L,
     const float* ps,
-    const double* phi_s,
     const double* S_s,
     const double* m_rev,
     const double* m_old,
@@ -242,13 +246,14 @@ cdef inline double _message(
     double* h,
     double* out,
 ) noexcept nogil:
-    """The new message (eq. 8) into out: phi_s * S_s / m_rev through the table ps, normalised
-    and damped against m_old. Returns the largest change of a message entry."""
+    """The new message (eq. 8) into out: S_s / m_rev (S_s holds the source edge's evidence times
+    its incoming messages) through the table ps, normalised and damped against m_old. Returns
+    the largest change of a message entry."""
     cdef Py_ssize_t u, v
     cdef double tot = 0.0, inv, delta = 0.0, x
     for u in range(L):
-        # the product over the incoming messages except the reverse one
-        h[u] = phi_s[u] * S_s[u] / m_rev[u]
+        # evidence times the incoming messages except the reverse one
+        h[u] = S_s[u] / m_rev[u]
     _matvec(ps, h, out, L)
     for v in range(L):
         tot = tot + out[v]
@@ -296,13 +301,13 @@ def sweep_async(
         raise ValueError("sweep_async: inconsistent shapes")
     with nogil:
         for e in range(M):
-            _product_into(m, in_ptr, in_msg, &S[e, 0], e, L)
+            _product_into(phi, m, in_ptr, in_msg, &S[e, 0], e, L)
         for t in range(n):
             k = order[t]
-            if t + 1 < n:
-                # the schedule is random: fetch the next message's table and rows early, so the
-                # memory latency overlaps this message's arithmetic (results are unchanged)
-                kn = order[t + 1]
+            if t + AHEAD < n:
+                # the schedule is random: fetch the table and rows of the message AHEAD places
+                # later early, so memory latency overlaps the arithmetic (results are unchanged)
+                kn = order[t + AHEAD]
                 c = 0
                 while c < T:
                     SPARSECTL_PREFETCH(&psi[kn >> 1, 0] + c)
@@ -313,10 +318,9 @@ def sweep_async(
                     c = c + 8
                 SPARSECTL_PREFETCH(&S[src[kn], 0])
                 SPARSECTL_PREFETCH(&S[dst[kn], 0])
-                SPARSECTL_PREFETCH(&phi[src[kn], 0])
             mk = &m[k, 0]
             dk = _message(
-                L, &psi[k >> 1, 0], &phi[src[k], 0], &S[src[k], 0], &m[k ^ 1, 0], mk,
+                L, &psi[k >> 1, 0], &S[src[k], 0], &m[k ^ 1, 0], mk,
                 damping, h, out,
             )
             delta = dk if dk > delta else delta
@@ -365,14 +369,14 @@ def sweep_sync(
     if n == 0:
         return 0.0
     for e in prange(M, nogil=True, schedule="static"):
-        _product_into(m, in_ptr, in_msg, &S[e, 0], e, L)
+        _product_into(phi, m, in_ptr, in_msg, &S[e, 0], e, L)
     with nogil, parallel():
         h = <double*> malloc(L * sizeof(double))
         if h != NULL:
             for k in prange(n, schedule="static"):
                 deltas[k] = _message(
-                    L, &psi[k >> 1, 0], &phi[src[k], 0], &S[src[k], 0], &m[k ^ 1, 0],
-                    &m[k, 0], damping, h, &new[k, 0],
+                    L, &psi[k >> 1, 0], &S[src[k], 0], &m[k ^ 1, 0], &m[k, 0], damping, h,
+                    &new[k, 0],
                 )
             free(h)
         else:

@@ -7,8 +7,8 @@ NumPy reference (:class:`NumpyBackend`); for one seed and schedule they agree to
 
 Representation (shared by both implementations)
 -----------------------------------------------
-- Messages are probabilities normalised to sum 1 (double precision). The product of the
-  messages into an edge, ``S[e]``, is kept up to a positive factor per edge (only ratios
+- Messages are probabilities normalised to sum 1 (double precision). The evidence of an edge
+  times the messages into it, ``S[e]``, is kept up to a positive factor per edge (only ratios
   matter): it is formed afresh at the start of every sweep, rescaled by its largest entry after
   every ``GROUP`` factors, and the asynchronous schedule then updates it in place,
   ``S[d] *= new / old``, rescaling whenever its largest entry leaves [S_LO, S_HI]. Nothing
@@ -16,7 +16,9 @@ Representation (shared by both implementations)
   and at most 1), so GROUP factors cannot push the largest entry of a product below
   (PSI_FLOOR / L) ** GROUP ~ 1e-210; an entry of a product that is more than ~1e-180 below its
   edge's largest is kept only approximately, and it contributes less than 1e-160 (relative)
-  to any message. The beliefs at the end are formed in the log domain from the messages.
+  to any message. A level whose evidence is more than 745 nats below the edge's best (phi
+  underflows to 0) carries no weight in that edge's outgoing messages. The beliefs at the end
+  are formed in the log domain from the messages and the unscaled log evidence.
 - The compatibility tables psi[p] (L x L) are symmetric, so both messages of an MRF edge use
   ``psi[p] @ h``. Their values are rounded to single precision (about 7 significant digits,
   relative error at most 6e-8: far below the model's own approximations) because one table is
@@ -74,14 +76,14 @@ def psi_values(mrf: MRF, grid: FloatArray, sigma: float, slope: float, ratio: fl
     return psi
 
 
-def incoming_product(m: FloatArray, mrf: MRF) -> FloatArray:
-    """S[e] = product of the messages into edge e (up to a positive factor per edge).
+def incoming_product(phi: FloatArray, m: FloatArray, mrf: MRF) -> FloatArray:
+    """S[e] = phi[e] times the messages into edge e (up to a positive factor per edge).
 
     Multiplied in CSR order and divided by the row's largest entry after every GROUP factors,
     exactly as the kernel does.
     """
     M = mrf.in_ptr.size - 1
-    S = np.ones((M, m.shape[1]))
+    S = np.array(phi, dtype=np.float64, copy=True)
     deg = np.diff(mrf.in_ptr)
     for t in range(int(deg.max()) if M else 0):
         rows = np.flatnonzero(deg > t)
@@ -127,12 +129,12 @@ class NumpyBackend:
         damping: float,
     ) -> float:
         """Update the messages one by one in ``order`` (m in place); the largest change."""
-        S = incoming_product(m, mrf)
+        S = incoming_product(phi, m, mrf)
         src, dst = mrf.src, mrf.dst
         delta = 0.0
         for k in order.tolist():
             s = src[k]
-            h = phi[s] * S[s] / m[k ^ 1]  # product over incoming messages except the reverse
+            h = S[s] / m[k ^ 1]  # evidence times the incoming messages except the reverse one
             new = psi[k >> 1] @ h
             new *= 1.0 / new.sum()
             old = m[k]
@@ -161,8 +163,8 @@ class NumpyBackend:
         src = mrf.src
         if src.size == 0:
             return 0.0
-        S = incoming_product(m, mrf)
-        h = phi[src] * S[src] / m[np.arange(src.size) ^ 1]
+        S = incoming_product(phi, m, mrf)
+        h = S[src] / m[np.arange(src.size) ^ 1]
         P, L = psi.shape[0], m.shape[1]
         # message 2p + j is psi[p] @ h[2p + j]; psi[p] is symmetric, so h2 @ psi gives both
         new = np.matmul(h.reshape(P, 2, L), psi).reshape(2 * P, L)

@@ -165,21 +165,33 @@ def test_one_sweep_kernel_equals_reference(levels, damping):
 
 def test_incremental_products_stay_exact():
     """After an asynchronous sweep, the kernel's in-place products S[d] *= new / old equal the
-    products formed afresh from the final messages, up to one positive factor per edge."""
+    products (evidence times incoming messages) formed afresh from the final messages, up to
+    one positive factor per edge."""
     mrf = _small_mrf()
     grid = np.linspace(0, 2.5 * float(mrf.y.max()), 16)
+    sigma = 0.5 * float(np.median(mrf.y))  # peaked evidence
     kb = kernel_backend()
-    psi = kb.build_psi(mrf, grid, 1.0, 0.2, 1.8)
-    _, phi = evidence(mrf, grid, 1.0)
+    psi = kb.build_psi(mrf, grid, sigma, 0.2, 1.8)
+    _, phi = evidence(mrf, grid, sigma)
     m = np.full((mrf.src.size, 16), 1.0 / 16)
     S = np.empty((mrf.in_ptr.size - 1, 16))
     rng = np.random.default_rng(5)
     for _ in range(3):
         order = rng.permutation(mrf.src.size).astype(np.int64)
         kb.mod.sweep_async(psi, phi, m, S, mrf.src, mrf.dst, mrf.in_ptr, mrf.in_msg, order, 0.0)
-    fresh = incoming_product(m, mrf)
-    ratio = S / fresh
-    np.testing.assert_allclose(ratio, np.broadcast_to(ratio[:, :1], ratio.shape), rtol=1e-12)
+    fresh = incoming_product(phi, m, mrf)
+    # a level whose evidence underflowed (phi = 0: more than 745 nats below the edge's best)
+    # stays exactly 0 in both
+    zero = fresh == 0.0
+    assert (S[zero] == 0.0).all() and (S[~zero] > 0.0).all()
+    ratio = np.where(zero, 0.0, S / np.where(zero, 1.0, fresh))
+    best = np.argmax(fresh, axis=1)
+    scale = np.broadcast_to(ratio[np.arange(ratio.shape[0]), best][:, None], ratio.shape)
+    # entries more than 1e-150 below their row's largest are kept only approximately (the
+    # module notes: they carry no weight in any message)
+    big = fresh > 1e-150 * fresh.max(axis=1, keepdims=True)
+    assert big.mean() > 0.8
+    np.testing.assert_allclose(ratio[big], scale[big], rtol=1e-12)
 
 
 def test_products_of_many_peaked_messages_do_not_underflow():
@@ -210,9 +222,10 @@ def test_products_of_many_peaked_messages_do_not_underflow():
     assert np.prod(m, axis=0).max() == 0.0  # what an unscaled product gives
     logs = np.log(m).sum(axis=0)
     want = np.exp(logs - logs.max())
-    ref = incoming_product(m, mrf)[0]
+    phi = np.ones((1, L))
+    ref = incoming_product(phi, m, mrf)[0]
     S = np.empty((1, L))
-    kernel_backend().mod.incoming_product(m, mrf.in_ptr, mrf.in_msg, S)
+    kernel_backend().mod.incoming_product(phi, m, mrf.in_ptr, mrf.in_msg, S)
     for got in (ref, S[0]):
         got = got / got.max()
         big = want > 1e-280
