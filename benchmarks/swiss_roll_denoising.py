@@ -14,7 +14,7 @@
   data and on the real Qualisys recording (when ../shared/data is present).
 
 usage: python benchmarks/swiss_roll_denoising.py [--json] [--seeds 20] [--mvu-seeds 3]
-       [--harder-seeds 12]
+       [--harder-seeds 20]
 """
 
 from __future__ import annotations
@@ -90,6 +90,9 @@ def table1_setting(seed: int, n: int = 1000, k: int = 8):
 
 def table1(seed: int, with_mvu: bool) -> dict:
     X, U, G, Gb, bad, truth = table1_setting(seed)
+    from sparsectl.plugins.embedders._graph import graph_edges
+
+    ce, cl = graph_edges(G)
     euc = np.linalg.norm(X[bad[:, 0]] - X[bad[:, 1]], axis=1)
     geo = np.linalg.norm(U[bad[:, 0]] - U[bad[:, 1]], axis=1)
     out: dict = {
@@ -97,9 +100,14 @@ def table1(seed: int, with_mvu: bool) -> dict:
         "injected": bad.tolist(),
         "injected_euclidean": np.round(euc, 2).tolist(),
         "injected_geodesic": np.round(geo, 1).tolist(),
+        # a clean k-NN graph is faithful when no edge is much longer on the sheet than in space
+        "clean_graph_max_geodesic_over_euclidean": round(
+            float((np.linalg.norm(U[ce[:, 0]] - U[ce[:, 1]], axis=1) / cl).max()), 3
+        ),
         "errors": {},
         "errors_exact_geodesics": {},
         "errors_squared_distances": {},
+        "errors_squared_exact_geodesics": {},
         "seconds": {},
     }
     methods = {
@@ -124,6 +132,9 @@ def table1(seed: int, with_mvu: bool) -> dict:
         out["errors_squared_distances"][name] = squared_distance_error(
             est.embedding_, truth["graph"]
         )
+        out["errors_squared_exact_geodesics"][name] = squared_distance_error(
+            est.embedding_, truth["exact"]
+        )
         if name == "BP-Isomap":
             out["removed"] = est.removed_edges_.tolist()
             out["removed_pr"] = edge_precision_recall(est.removed_edges_, bad)
@@ -138,10 +149,15 @@ def table1(seed: int, with_mvu: bool) -> dict:
         "removed_per_round": np.bincount(d.removed_round_, minlength=len(d.taus_)).tolist(),
         "examined_per_round": d.examined_,
     }
+    # and on the clean graph (what the denoiser costs when there is nothing to remove)
+    for rounds in (1, HARDER_ROUNDS):
+        c = BPDenoiser({"seed": seed, "rounds": rounds}).fit(X, G)
+        out[f"clean_graph_removed_rounds_{rounds}"] = int(c.removed_edges_.shape[0])
     for key, tag in (
         ("errors", ""),
         ("errors_exact_geodesics", "_exact_geodesics"),
         ("errors_squared_distances", "_squared_distances"),
+        ("errors_squared_exact_geodesics", "_squared_exact_geodesics"),
     ):
         e = out[key]
         out["bp_over_clean_isomap" + tag] = e["BP-Isomap"] / e["Isomap (clean graph)"]
@@ -231,7 +247,7 @@ def main() -> None:
     ap.add_argument(
         "--mvu-seeds", type=int, default=3, help="FastMVU/BP-FastMVU on the first N seeds only"
     )
-    ap.add_argument("--harder-seeds", type=int, default=12, help="seeds of the slides' case")
+    ap.add_argument("--harder-seeds", type=int, default=20, help="seeds of the slides' case")
     a = ap.parse_args()
     runs = []
     for s in range(a.seeds):
@@ -255,7 +271,11 @@ def main() -> None:
         ),
     }
     # the ratio under the criterion's ground truth and, for comparison, under the two others
-    for tag in ("", "_exact_geodesics", "_squared_distances"):
+    for rounds in (1, HARDER_ROUNDS):
+        crit[f"clean_graph_removed_rounds_{rounds}_per_seed"] = [
+            r[f"clean_graph_removed_rounds_{rounds}"] for r in runs
+        ]
+    for tag in ("", "_exact_geodesics", "_squared_distances", "_squared_exact_geodesics"):
         ratios = [r["noisy_isomap_over_bp" + tag] for r in runs]
         crit["noisy_isomap_over_bp" + tag] = {
             "min": min(ratios),
@@ -271,7 +291,12 @@ def main() -> None:
             for m in names
             if any(m in r[key] for r in runs)
         }
-        for key in ("errors", "errors_exact_geodesics", "errors_squared_distances")
+        for key in (
+            "errors",
+            "errors_exact_geodesics",
+            "errors_squared_distances",
+            "errors_squared_exact_geodesics",
+        )
     }
     crit["fastmvu_failed"] = {str(r["seed"]): r["failed"] for r in runs if "failed" in r}
     t2 = hand_tables()

@@ -35,7 +35,8 @@ Choices where the seed is silent (also in docs/embedders.md)
   step on the whole graph. A further round re-runs BP on the denoised graph, with the seed's
   tau applied to that graph (1.2 x its largest remaining edge), but may remove only edges
   *parallel* to a short circuit the previous round removed: edges joining the neighbourhoods
-  of its two endpoints (graph distance up to ``REEXAMINE_RADIUS`` x its length). A removed
+  of its two endpoints (within ``REEXAMINE_RADIUS`` x its length along edges that close a
+  triangle, i.e. on the manifold). A removed
   edge counts as a short circuit when its endpoints have no common neighbour in the denoised
   graph (the seed's own test of unrelated vertices, eq. 6); a removed edge whose endpoints
   still share a neighbour was locally redundant and starts no re-examination. Rounds stop
@@ -167,11 +168,12 @@ def build_mrf(X: FloatArray, edges: np.ndarray) -> MRF:
 
 # --------------------------------------------------------------------------- rounds
 
-REEXAMINE_RADIUS = 0.5
+REEXAMINE_RADIUS = 1.0
 """A later round re-examines edges joining the neighbourhoods of the two ends of a short circuit
 removed in the previous round: the points within REEXAMINE_RADIUS x its length of each end,
-measured along the denoised graph (so the neighbourhoods stay on the manifold and, with the
-radius at half the length, cannot reach each other through a single genuine edge)."""
+measured along the denoised graph's edges that close a triangle (whose ends share a
+neighbour), so the neighbourhoods stay on the manifold rather than crossing over the other bad
+links, which close no triangle."""
 
 
 def _parallel_edges(
@@ -181,8 +183,8 @@ def _parallel_edges(
 
     A removed edge (i, j) is a short circuit when i and j have no common neighbour in the
     denoised graph (``alive`` edges): the seed's test of unrelated vertices (eq. 6). Its
-    parallels join the graph-distance ball of radius REEXAMINE_RADIUS x y_ij around i to the
-    one around j.
+    parallels join the ball of radius REEXAMINE_RADIUS x y_ij around i to the one around j,
+    distances measured along the alive edges that close a triangle.
     """
     import scipy.sparse as sp
     from scipy.sparse.csgraph import dijkstra
@@ -190,14 +192,22 @@ def _parallel_edges(
     e = edges[alive]
     w = lengths[alive]
     A = sp.csr_matrix((np.r_[w, w], (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), (n, n))
+    B = (A > 0).astype(np.float64)
+    # the balls are measured along edges that close a triangle (their ends share a neighbour):
+    # they stay on the manifold instead of crossing over the other bad links themselves
+    tri = np.asarray((B @ B)[e[:, 0], e[:, 1]]).ravel() > 0
+    et, wt = e[tri], w[tri]
+    T = sp.csr_matrix(
+        (np.r_[wt, wt], (np.r_[et[:, 0], et[:, 1]], np.r_[et[:, 1], et[:, 0]])), (n, n)
+    )
     out = np.zeros(edges.shape[0], dtype=bool)
     u, v = edges[:, 0], edges[:, 1]
     for r in removed:
         i, j = int(edges[r, 0]), int(edges[r, 1])
-        if A[i].multiply(A[j]).nnz:  # a common neighbour: locally redundant, not a short circuit
+        if B[i].multiply(B[j]).nnz:  # a common neighbour: locally redundant, not a short circuit
             continue
         radius = REEXAMINE_RADIUS * float(lengths[r])
-        D = dijkstra(A, directed=False, indices=[i, j], limit=radius)
+        D = dijkstra(T, directed=False, indices=[i, j], limit=radius)
         ni, nj = np.isfinite(D[0]), np.isfinite(D[1])
         out |= (ni[u] & nj[v]) | (nj[u] & ni[v])
     return out & alive

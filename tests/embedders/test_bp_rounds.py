@@ -13,21 +13,22 @@ from sparsectl.plugins.embedders.metrics import edge_precision_recall
 
 
 def _ladder():
-    """Two 4 x 3 unit grids (x 0..3 and 10..13, y 0..2) with their grid edges, and three long
-    links between them: (3,0)-(10,0) (length 7), (3,1)-(10,1) beside it, (0,2)-(13,2) far off."""
-    pts = [(x, y) for x in (0, 1, 2, 3) for y in (0, 1, 2)]
+    """Two triangulated 6 x 3 unit grids (x 0..5 and 10..15, y 0..2; edges to the right, up and
+    up-right) and three long links between them: (5,0)-(10,0) (length 5), (5,1)-(10,1) beside
+    it, (0,2)-(15,2) far off. The links close no triangle."""
+    pts = [(x, y) for x in range(6) for y in range(3)]
     pts += [(x + 10, y) for x, y in pts]
     X = np.array(pts, float)
     idx = {p: i for i, p in enumerate(pts)}
     edges = set()
     for x, y in pts:
-        for nb in ((x + 1, y), (x, y + 1)):
+        for nb in ((x + 1, y), (x, y + 1), (x + 1, y + 1)):
             if nb in idx:
                 edges.add(tuple(sorted((idx[(x, y)], idx[nb]))))
     links = [
-        tuple(sorted((idx[(3, 0)], idx[(10, 0)]))),
-        tuple(sorted((idx[(3, 1)], idx[(10, 1)]))),
-        tuple(sorted((idx[(0, 2)], idx[(13, 2)]))),
+        tuple(sorted((idx[(5, 0)], idx[(10, 0)]))),
+        tuple(sorted((idx[(5, 1)], idx[(10, 1)]))),
+        tuple(sorted((idx[(0, 2)], idx[(15, 2)]))),
     ]
     E = np.array(sorted(edges | set(links)))
     return X, idx, E, links
@@ -42,23 +43,24 @@ def test_parallel_edges_join_the_two_ends_neighbourhoods():
     pos = {tuple(e): k for k, e in enumerate(E.tolist())}
     alive = np.ones(len(E), bool)
     first = pos[links[0]]
-    alive[first] = False  # round 1 removed the link (3,0)-(10,0), of length 7
+    alive[first] = False  # round 1 removed the link (5,0)-(10,0), of length 5
     par = _parallel_edges(E, _lengths(X, E), alive, np.array([first]), len(X))
-    # neighbourhoods: graph distance <= 0.5 x 7 = 3.5 from (3,0) and from (10,0). (3,1) and
-    # (10,1) are 1 away: that link is parallel. (0,2) is 5 away from (3,0): the far link is
-    # not; no grid edge joins the two patches; the removed link is not a candidate again
-    assert REEXAMINE_RADIUS == 0.5
+    # balls of radius 1.0 x 5 along the triangulated grid around (5,0) and (10,0): (5,1) and
+    # (10,1) are 1 away, so that link is parallel; (0,2) is 7 away from (5,0) (no diagonal
+    # runs up-left), so the far link is not; no grid edge joins the two patches, and the
+    # removed link is not a candidate again
+    assert REEXAMINE_RADIUS == 1.0
     assert {tuple(e) for e in E[par].tolist()} == {links[1]}
 
 
 def test_a_removed_edge_whose_ends_share_a_neighbour_starts_no_reexamination():
-    """The same removal as above, but a vertex (6.5, -3) is joined to both of the link's ends:
+    """The same removal as above, but a vertex (7.5, -3) is joined to both of the link's ends:
     i and j are related (a common neighbour, the seed's eq. 6 test), so the removed edge is
     not treated as a short circuit and nothing is re-examined, although a parallel exists."""
     X, idx, E, links = _ladder()
     n = len(X)
-    X2 = np.vstack([X, [[6.5, -3.0]]])
-    hub = [tuple(sorted((n, idx[(3, 0)]))), tuple(sorted((n, idx[(10, 0)])))]
+    X2 = np.vstack([X, [[7.5, -3.0]]])
+    hub = [tuple(sorted((n, idx[(5, 0)]))), tuple(sorted((n, idx[(10, 0)])))]
     E2 = np.array(sorted({tuple(e) for e in E.tolist()} | set(hub)))
     pos = {tuple(e): k for k, e in enumerate(E2.tolist())}
     alive = np.ones(len(E2), bool)
@@ -66,6 +68,29 @@ def test_a_removed_edge_whose_ends_share_a_neighbour_starts_no_reexamination():
     alive[first] = False
     par = _parallel_edges(E2, _lengths(X2, E2), alive, np.array([first]), n + 1)
     assert not par.any()
+
+
+def test_neighbourhoods_do_not_cross_over_the_other_links():
+    """Balls are measured along triangle-closing edges only: with a ball radius of 2 lengths,
+    the full graph would reach over the parallel link into the far patch and make genuine grid
+    edges there candidates; along triangle-closing edges only the parallel link is."""
+    import sparsectl.plugins.embedders.bp as bp
+
+    X, idx, E, links = _ladder()
+    pos = {tuple(e): k for k, e in enumerate(E.tolist())}
+    alive = np.ones(len(E), bool)
+    first = pos[links[0]]
+    alive[first] = False
+    old = bp.REEXAMINE_RADIUS
+    try:
+        bp.REEXAMINE_RADIUS = 2.0  # radius 10: over the 5-long parallel link there is room
+        par = _parallel_edges(E, _lengths(X, E), alive, np.array([first]), len(X))
+    finally:
+        bp.REEXAMINE_RADIUS = old
+    got = {tuple(e) for e in E[par].tolist()}
+    assert links[1] in got
+    # every candidate joins the two patches (x <= 5 and x >= 10): no grid edge
+    assert all((X[i, 0] <= 5) != (X[j, 0] <= 5) for i, j in got)
 
 
 def test_second_round_catches_adjacent_bad_links():
