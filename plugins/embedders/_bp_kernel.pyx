@@ -317,7 +317,15 @@ def sweep_async(
                     SPARSECTL_PREFETCH(&m[kn & ~1, 0] + c)
                     c = c + 8
                 SPARSECTL_PREFETCH(&S[src[kn], 0])
+                SPARSECTL_PREFETCH(&S[src[kn], 0] + 8)
                 SPARSECTL_PREFETCH(&S[dst[kn], 0])
+                SPARSECTL_PREFETCH(&S[dst[kn], 0] + 8)
+                if t + 2 * AHEAD < n:
+                    # the indices of a message further ahead, so that the row addresses above
+                    # are at hand (not a cache miss) when that message's turn comes
+                    kn = order[t + 2 * AHEAD]
+                    SPARSECTL_PREFETCH(&src[kn])
+                    SPARSECTL_PREFETCH(&dst[kn])
             mk = &m[k, 0]
             dk = _message(
                 L, &psi[k >> 1, 0], &S[src[k], 0], &m[k ^ 1, 0], mk,
