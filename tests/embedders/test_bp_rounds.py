@@ -124,8 +124,15 @@ def test_extra_rounds_remove_nothing_more_from_a_clean_graph():
 
 
 def test_table1_short_circuits_all_go_in_round_one():
-    """Seed 000's Table I setting with the multi-round rule: exactly the injected short circuits
-    are removed, all in the first round, and no later round removes anything."""
+    """Seed 000's Table I setting (benchmarks/swiss_roll_denoising.py, one seed) with the
+    multi-round rule: exactly the injected short circuits are removed, all in the first round;
+    BP-Isomap equals clean Isomap and its error (against the sheet's 8-NN geodesics) is more
+    than 100x below noisy Isomap's (measured 1081x on this seed, 568x at worst over 20)."""
+    from embedders_data import graph_geodesics
+
+    from sparsectl.plugins.embedders.isomap import BPIsomapEmbedder, IsomapEmbedder
+    from sparsectl.plugins.embedders.metrics import ground_truth_error
+
     X, U = swiss_roll(1000, seed=2, sampling="area")
     extent = float(np.hypot(np.ptp(U[:, 0]), np.ptp(U[:, 1])))
     Gb, bad = add_short_circuits(
@@ -140,6 +147,12 @@ def test_table1_short_circuits_all_go_in_round_one():
     d = BPDenoiser({"seed": 2, "rounds": 5}).fit(X, Gb)
     assert sorted(map(tuple, d.removed_edges_.tolist())) == sorted(map(tuple, bad.tolist()))
     assert (d.removed_round_ == 0).all()
+    # the denoised graph is the clean graph, so BP-Isomap is clean Isomap (the 1.1x criterion)
+    truth = graph_geodesics(U, 8)
+    noisy = ground_truth_error(IsomapEmbedder(n_neighbors=8).fit(X, graph=Gb).embedding_, truth)
+    bp = BPIsomapEmbedder(n_neighbors=8, bp_seed=2, bp_rounds=5).fit(X, graph=Gb)
+    assert bp.removed_edges_.tolist() == d.removed_edges_.tolist()
+    assert noisy >= 100 * ground_truth_error(bp.embedding_, truth)
 
 
 def test_rounds_stop_when_a_round_removes_nothing():
