@@ -123,6 +123,7 @@ class _Batcher:
         self.flush_s = flush_s
         self.groups: dict[tuple[Any, ...], _Group] = {}
         self.last: dict[str, tuple[Any, int, float]] = {}
+        self.checked: set[tuple[Any, ...]] = set()
         self.lock = threading.RLock()
         self.last_flush = time.perf_counter()
         self.rows = 0
@@ -149,23 +150,26 @@ class _Batcher:
 
     def add_fields(self, path: str, cls: type, fields: dict[str, Any]) -> None:
         names = tuple(fields)
-        known = _archetype_fields(cls)
-        unknown = [n for n in names if n not in known]
-        if unknown:
-            raise TypeError(
-                f"{cls.__name__} has no field {unknown[0]!r} (fields: {', '.join(sorted(known))})"
-            )
-        arrays = []
-        for v in fields.values():
-            a = np.asarray(v)
-            arrays.append(a.reshape(1) if a.ndim == 0 else a)
+        key = (path, cls, names)
+        if key not in self.checked:  # field names are checked once per entity and kind
+            known = _archetype_fields(cls)
+            unknown = [n for n in names if n not in known]
+            if unknown:
+                raise TypeError(
+                    f"{cls.__name__} has no field {unknown[0]!r} "
+                    f"(fields: {', '.join(sorted(known))})"
+                )
+            self.checked.add(key)
         with self.lock:
-            g = self._group(path, (path, cls, names), cls, names)
-            for k, a in enumerate(arrays):
-                g.values[k].append(a)
-                g.lengths[k].append(len(a))
+            g = self._group(path, key, cls, names)
+            for vals, lens, v in zip(g.values, g.lengths, fields.values(), strict=True):
+                a = np.asarray(v)
+                if a.ndim == 0:
+                    a = a.reshape(1)
+                vals.append(a)
+                lens.append(len(a))
             if len(g.ticks) >= self.max_rows:
-                self._send(self.groups.pop(_key_of(g)))
+                self._send(self.groups.pop(key))
 
     def add_batches(self, path: str, batches: list[Any]) -> None:
         descriptors = []

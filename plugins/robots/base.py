@@ -707,32 +707,39 @@ class BulletRobot(Robot[BulletConfigT]):
         return out
 
     def _geometry_plan(self) -> tuple[Any, ...]:
-        """What the per-tick recording reads, fixed per body: the link ids to query, per
-        primitive kind the row of each shape's link and the shape's pose in it, and the
-        movable scene bodies."""
+        """What the per-tick recording reads, fixed per body: the link ids to query; for every
+        shape (all kinds in one array) the row of its link and its pose in that link frame,
+        with each kind's slice; the movable scene bodies."""
         plan = self.__dict__.get("_geom_plan")
         if plan is None:
             ids = [i for i in self._link_ids.values() if i >= 0]
             row = {self.model.root: 0}
             row.update({self._link_names[lid]: k + 1 for k, lid in enumerate(ids)})
+            rows: list[int] = []
+            xyz: list[Any] = []
+            local: list[Any] = []
+            shift: list[Any] = []
             kinds = []
             for kind, items in self.__dict__.get("_geometry", {}).items():
-                kinds.append(
-                    (
-                        kind,
-                        np.array([row[name] for name, _ in items]),
-                        np.array([sh.xyz for _, sh in items], float),
-                        np.array([_quat_rpy(sh.rpy) for _, sh in items], float),
-                        # Rerun's capsule starts at its origin and runs along +z
-                        np.array([sh.size[1] / 2 if kind == "capsule" else 0.0 for _, sh in items]),
-                    )
-                )
+                kinds.append((kind, slice(len(rows), len(rows) + len(items))))
+                for name, sh in items:
+                    rows.append(row[name])
+                    xyz.append(sh.xyz)
+                    local.append(_quat_rpy(sh.rpy))
+                    # Rerun's capsule starts at its origin and runs along +z
+                    shift.append((0.0, 0.0, sh.size[1] / 2 if kind == "capsule" else 0.0))
+            shapes = (
+                np.array(rows, int),
+                np.array(xyz, float).reshape(-1, 3),
+                np.array(local, float).reshape(-1, 4),
+                np.array(shift, float).reshape(-1, 3),
+            )
             movable = [
                 (label, self.scene.bodies[label])
                 for label, spec in self.scene.specs.items()
                 if spec.mass > 0
             ]
-            plan = self.__dict__["_geom_plan"] = (ids, kinds, movable)
+            plan = self.__dict__["_geom_plan"] = (ids, shapes, kinds, movable)
         return typing.cast("tuple[Any, ...]", plan)
 
     def _log_dynamic(self) -> None:
@@ -740,10 +747,10 @@ class BulletRobot(Robot[BulletConfigT]):
 
         rec = self.recorder
         pb, cid, body = self._pb
-        ids, kinds, movable = self._geometry_plan()
+        ids, (rows, xyz, local, shift), kinds, movable = self._geometry_plan()
         # every link frame at once: positions (L, 3) and unit quaternions (L, 4), root first
         root_pos, _ = self.base_pose()
-        root_orn = np.array(pb.getBasePositionAndOrientation(body, physicsClientId=cid)[1])
+        root_orn = pb.getBasePositionAndOrientation(body, physicsClientId=cid)[1]
         states = pb.getLinkStates(body, ids, computeForwardKinematics=True, physicsClientId=cid)
         pos = np.array([root_pos, *(st[4] for st in states)])
         quat = np.array([root_orn, *(st[5] for st in states)])
@@ -754,24 +761,21 @@ class BulletRobot(Robot[BulletConfigT]):
             translation=pos[:1],
             quaternion=_canonical(quat[:1]),
         )
-        for kind, rows, xyz, local, half in kinds:
-            q = _qmul(quat[rows], local)
-            q /= np.linalg.norm(q, axis=1, keepdims=True)
-            centers = _qrot(quat[rows], xyz) + pos[rows]
-            q = _canonical(q)
+        # every shape of every kind at once: its world rotation and (capsule: start) point
+        link_q = quat[rows]
+        q = _qmul(link_q, local)
+        q = _canonical(q / np.linalg.norm(q, axis=1, keepdims=True))
+        centers = _qrot(link_q, xyz) + pos[rows] - _qrot(q, shift)
+        for kind, part in kinds:
+            c, r = centers[part], q[part]
             if kind == "capsule":
-                centers = centers - _qrot(q, np.column_stack([0 * half, 0 * half, half]))
-                rec.row(
-                    f"geometry/{_PLURAL[kind]}", rr.Capsules3D, translations=centers, quaternions=q
-                )
+                rec.row(f"geometry/{_PLURAL[kind]}", rr.Capsules3D, translations=c, quaternions=r)
             elif kind == "box":
-                rec.row(f"geometry/{_PLURAL[kind]}", rr.Boxes3D, centers=centers, quaternions=q)
+                rec.row(f"geometry/{_PLURAL[kind]}", rr.Boxes3D, centers=c, quaternions=r)
             elif kind == "cylinder":
-                rec.row(f"geometry/{_PLURAL[kind]}", rr.Cylinders3D, centers=centers, quaternions=q)
+                rec.row(f"geometry/{_PLURAL[kind]}", rr.Cylinders3D, centers=c, quaternions=r)
             else:
-                rec.row(
-                    f"geometry/{_PLURAL[kind]}", rr.Ellipsoids3D, centers=centers, quaternions=q
-                )
+                rec.row(f"geometry/{_PLURAL[kind]}", rr.Ellipsoids3D, centers=c, quaternions=r)
         for label, obj in movable:
             p, o = pb.getBasePositionAndOrientation(obj, physicsClientId=cid)
             rec.row(f"/scene/{label}", rr.Transform3D, translation=[p], quaternion=[o])
