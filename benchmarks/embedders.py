@@ -1,7 +1,8 @@
 """Speed and memory of the embedders, measured side by side; prints JSON with --json.
 
 - BP-Isomap fit versus scikit-learn's Isomap fit on the same Swiss roll, N = 1000 and 3000, k = 8,
-  each fit in a fresh child process so its peak resident memory is its own.
+  each fit in a fresh child process so its peak resident memory is its own (after one small
+  warm-up fit, so that first-call imports are not timed on either side).
 - The BP kernel's throughput (messages and message entries per second, one asynchronous sweep)
   and its speed ratio to the NumPy reference on the same messages.
 - ``to_pose`` barycentric: time per single query.
@@ -36,11 +37,18 @@ def child(kind: str, n: int) -> None:
     if kind == "sklearn-isomap":
         from sklearn.manifold import Isomap
 
-        est = Isomap(n_neighbors=8, n_components=2)
+        def make() -> Any:
+            return Isomap(n_neighbors=8, n_components=2)
     else:
         from sparsectl.plugins.embedders.isomap import BPIsomapEmbedder
 
-        est = BPIsomapEmbedder(n_neighbors=8, bp_seed=0)
+        def make() -> Any:
+            return BPIsomapEmbedder(n_neighbors=8, bp_seed=0)
+
+    # one small warm-up fit each, so that neither side's timing includes importing the modules
+    # its fit uses on first call (sklearn's validation, scipy.sparse.csgraph, ...)
+    make().fit(_roll(300, seed=1))
+    est = make()
     t, c = time.perf_counter(), time.process_time()
     est.fit(X)
     dt = time.perf_counter() - t
@@ -66,13 +74,24 @@ def kernel_throughput(n: int = 1000, numpy_messages: int = 4000, reps: int = 5) 
     """One asynchronous sweep of the kernel versus the NumPy reference on the same messages.
 
     Both start from uniform messages and follow the same random order (the reference runs its
-    first ``numpy_messages`` messages, extrapolated to the sweep); timed ``reps`` times, medians.
-    CPU time (process time) is what is robust on a shared machine; wall time is reported too.
+    first ``numpy_messages`` messages, extrapolated to the sweep); a sweep costs its message
+    updates plus 1/REFRESH of forming the incoming products afresh, each timed on its own;
+    ``reps`` repetitions, medians. CPU time (process time) is what is robust on a shared
+    machine; wall time is reported too.
     """
     from sparsectl.plugins.embedders._bp_kernel import openmp_threads
     from sparsectl.plugins.embedders._graph import graph_edges, knn_graph
     from sparsectl.plugins.embedders.bp import build_mrf
-    from sparsectl.plugins.embedders.bp_inference import NumpyBackend, evidence, kernel_backend
+    from sparsectl.plugins.embedders.bp_inference import (
+        REFRESH,
+        NumpyBackend,
+        evidence,
+        incoming_product,
+        kernel_backend,
+    )
+
+    def nb_fresh(phi: np.ndarray, m: np.ndarray, mrf: Any, S: np.ndarray) -> None:
+        S[:] = incoming_product(phi, m, mrf)
 
     X = _roll(n)
     edges, _ = graph_edges(knn_graph(X, 8))
@@ -101,24 +120,45 @@ def kernel_throughput(n: int = 1000, numpy_messages: int = 4000, reps: int = 5) 
         f(*args)
         return time.perf_counter() - t, time.process_time() - c
 
-    rows: dict[str, list[tuple[float, float]]] = {"k": [], "n": [], "ks": [], "ns": []}
+    # an asynchronous sweep as infer_beliefs runs it: the products are formed afresh once every
+    # REFRESH sweeps and carried over in place otherwise. Timed separately for both
+    # implementations: the fresh products, and the message updates on carried products (the
+    # reference on its first numpy_messages messages, extrapolated to the sweep)
+    rows: dict[str, list[tuple[float, float]]] = {
+        "k": [],
+        "n": [],
+        "kf": [],
+        "nf": [],
+        "ks": [],
+        "ns": [],
+    }
+    M = mrf.in_ptr.size - 1
+    none = np.zeros(0, dtype=np.int64)
     for _ in range(reps):
         order = rng.permutation(msgs).astype(np.int64)
         sub = order[:numpy_messages]
-        rows["k"].append(timed(kb.sweep_async, psi_k, phi, uniform(), mrf, order, 0.0))
-        rows["n"].append(timed(nb.sweep_async, psi_n, phi, uniform(), mrf, sub, 0.0))
+        mk, mn = uniform(), uniform()
+        Sk, Sn = np.empty((M, L)), np.empty((M, L))
+        # (a sweep over no messages with fresh=True: exactly the kernel's own fresh products)
+        rows["kf"].append(timed(kb.sweep_async, psi_k, phi, mk, mrf, none, 0.0, Sk, True))
+        rows["nf"].append(timed(nb_fresh, phi, mn, mrf, Sn))
+        rows["k"].append(timed(kb.sweep_async, psi_k, phi, mk, mrf, order, 0.0, Sk, False))
+        rows["n"].append(timed(nb.sweep_async, psi_n, phi, mn, mrf, sub, 0.0, Sn, False))
         rows["ks"].append(timed(kb.sweep_sync, psi_k, phi, uniform(), mrf, 0.0))
         rows["ns"].append(timed(nb.sweep_sync, psi_n, phi, uniform(), mrf, 0.0))
     med = {key: np.median(np.array(v), axis=0) for key, v in rows.items()}
     scale = msgs / min(numpy_messages, msgs)
-    k_wall, k_cpu = med["k"]
-    n_wall, n_cpu = med["n"] * scale
+    k_wall, k_cpu = med["k"] + med["kf"] / REFRESH
+    n_wall, n_cpu = med["n"] * scale + med["nf"] / REFRESH
     return {
         "n": n,
         "levels": L,
         "messages_per_sweep": msgs,
         "openmp_threads": int(openmp_threads()),
         "reps": reps,
+        "refresh_every_sweeps": REFRESH,
+        "fresh_products_seconds": float(med["kf"][0]),
+        "numpy_fresh_products_seconds": float(med["nf"][0]),
         "async_sweep_seconds": float(k_wall),
         "async_sweep_cpu_seconds": float(k_cpu),
         "async_messages_per_second": msgs / float(k_wall),

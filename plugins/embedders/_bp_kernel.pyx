@@ -16,11 +16,12 @@ Representation (the same in both implementations)
   of 2 KB, because reading one table per message at random is the cost that bounds the random
   schedule. The arithmetic on messages stays in double precision.
 - S[e] is the evidence phi[e] (scaled to a largest entry of 1) times the messages into edge e,
-  up to a positive factor per edge (only ratios matter, every message is normalised). It is formed afresh at the start of each sweep
-  (rescaled by its largest entry every 16 factors, so the largest entry can never underflow:
-  a message entry is at least PSI_FLOOR / L) and then updated in place as messages change,
-  S[d] *= new / old, rescaled when its largest entry leaves [1e-100, 1e100]. No exp or log in
-  the inner loops.
+  up to a positive factor per edge (only ratios matter, every message is normalised). It is
+  formed afresh when the caller asks (every synchronous sweep; every few asynchronous ones),
+  rescaled by its largest entry every 16 factors so that the largest entry can never underflow
+  (a message entry is at least PSI_FLOOR / L), and the asynchronous sweep updates it in place
+  as messages change, S[d] *= new / old, rescaled when its largest entry leaves
+  [1e-100, 1e100]. No exp or log in the inner loops.
 
 Typed memoryviews, no Python objects inside the loops (nogil); the table build, the incoming
 products of the synchronous schedule and the synchronous sweep run with OpenMP ``prange`` when
@@ -281,11 +282,13 @@ def sweep_async(
     const int64_t[::1] in_msg,
     const int64_t[::1] order,
     double damping,
+    bint fresh=True,
 ):
     """Update messages one at a time in ``order``, each from the newest state (m in place).
 
-    S is scratch (M, L): the incoming products, formed afresh first. Returns the largest change
-    of any message entry.
+    S (M, L) holds the incoming products: formed afresh first when ``fresh``, otherwise taken
+    as they are (the in-place state of the previous sweep). Returns the largest change of any
+    message entry.
     """
     cdef Py_ssize_t L = phi.shape[1]
     cdef Py_ssize_t n = order.shape[0]
@@ -300,8 +303,9 @@ def sweep_async(
     if L > LMAX or S.shape[1] != L or m.shape[1] != L or T != L * (L + 1) // 2:
         raise ValueError("sweep_async: inconsistent shapes")
     with nogil:
-        for e in range(M):
-            _product_into(phi, m, in_ptr, in_msg, &S[e, 0], e, L)
+        if fresh:
+            for e in range(M):
+                _product_into(phi, m, in_ptr, in_msg, &S[e, 0], e, L)
         for t in range(n):
             k = order[t]
             if t + AHEAD < n:

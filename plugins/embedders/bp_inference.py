@@ -9,16 +9,18 @@ Representation (shared by both implementations)
 -----------------------------------------------
 - Messages are probabilities normalised to sum 1 (double precision). The evidence of an edge
   times the messages into it, ``S[e]``, is kept up to a positive factor per edge (only ratios
-  matter): it is formed afresh at the start of every sweep, rescaled by its largest entry after
-  every ``GROUP`` factors, and the asynchronous schedule then updates it in place,
-  ``S[d] *= new / old``, rescaling whenever its largest entry leaves [S_LO, S_HI]. Nothing
-  underflows that matters: a message entry is at least ``PSI_FLOOR / L`` (the tables are floored
-  and at most 1), so GROUP factors cannot push the largest entry of a product below
-  (PSI_FLOOR / L) ** GROUP ~ 1e-210; an entry of a product that is more than ~1e-180 below its
-  edge's largest is kept only approximately, and it contributes less than 1e-160 (relative)
-  to any message. A level whose evidence is more than 745 nats below the edge's best (phi
-  underflows to 0) carries no weight in that edge's outgoing messages. The beliefs at the end
-  are formed in the log domain from the messages and the unscaled log evidence.
+  matter): it is formed afresh (rescaled by its largest entry after every ``GROUP`` factors) at
+  the start of every synchronous sweep and of every ``REFRESH``-th asynchronous one; the
+  asynchronous schedule updates it in place, ``S[d] *= new / old`` (exact up to rounding:
+  about 1e-16 relative per update), rescaling whenever its largest entry leaves [S_LO, S_HI].
+  Nothing underflows that matters: a message entry is at least ``PSI_FLOOR / L`` (the tables
+  are floored and at most 1), so GROUP factors cannot push the largest entry of a product
+  below (PSI_FLOOR / L) ** GROUP ~ 1e-210; an entry of a product more than ~1e-180 below its
+  edge's largest is kept only approximately until the next fresh product, and it contributes
+  less than 1e-160 (relative) to any message. A level whose evidence is more than 745 nats
+  below the edge's best (phi underflows to 0) carries no weight in that edge's outgoing
+  messages. The beliefs at the end are formed in the log domain from the messages and the
+  unscaled log evidence.
 - The compatibility tables psi[p] (L x L) are symmetric, so both messages of an MRF edge use
   ``psi[p] @ h``. Their values are rounded to single precision (about 7 significant digits,
   relative error at most 6e-8: far below the model's own approximations) because one table is
@@ -55,6 +57,9 @@ PSI_FLOOR = 1e-12
 GROUP = 16
 #: an incrementally updated product is rescaled when its largest entry leaves [S_LO, S_HI]
 S_LO, S_HI = 1e-100, 1e100
+#: the asynchronous schedule forms the incoming products afresh every REFRESH sweeps (and
+#: carries the in-place products over in between)
+REFRESH = 4
 
 
 def psi_values(mrf: MRF, grid: FloatArray, sigma: float, slope: float, ratio: float) -> FloatArray:
@@ -127,9 +132,18 @@ class NumpyBackend:
         mrf: MRF,
         order: np.ndarray,
         damping: float,
+        S: FloatArray | None = None,
+        fresh: bool = True,
     ) -> float:
-        """Update the messages one by one in ``order`` (m in place); the largest change."""
-        S = incoming_product(phi, m, mrf)
+        """Update the messages one by one in ``order`` (m in place); the largest change.
+
+        ``S`` (M, L), when given, holds the incoming products and is updated in place; it is
+        formed afresh first when ``fresh`` (or when not given).
+        """
+        if S is None:
+            S = incoming_product(phi, m, mrf)
+        elif fresh:
+            S[:] = incoming_product(phi, m, mrf)
         src, dst = mrf.src, mrf.dst
         delta = 0.0
         for k in order.tolist():
@@ -203,11 +217,14 @@ class _KernelBackend:
         mrf: MRF,
         order: np.ndarray,
         damping: float,
+        S: FloatArray | None = None,
+        fresh: bool = True,
     ) -> float:
-        S = np.empty((mrf.in_ptr.size - 1, m.shape[1]))
+        if S is None:
+            S, fresh = np.empty((mrf.in_ptr.size - 1, m.shape[1])), True
         return float(
             self.mod.sweep_async(
-                psi, phi, m, S, mrf.src, mrf.dst, mrf.in_ptr, mrf.in_msg, order, damping
+                psi, phi, m, S, mrf.src, mrf.dst, mrf.in_ptr, mrf.in_msg, order, damping, fresh
             )
         )
 
@@ -276,13 +293,15 @@ def infer_beliefs(
     psi = backend.build_psi(mrf, grid, sigma, slope, ratio=ratio)
     logphi, phi = evidence(mrf, grid, sigma)
     m = np.full((mrf.src.size, L), 1.0 / L)
+    S = np.empty((mrf.in_ptr.size - 1, L))
     done = False
     n_sw = 0
-    for _ in range(max_sweeps):
+    for i in range(max_sweeps):
         n_sw += 1
         if schedule == "random":
             order = rng.permutation(mrf.src.size).astype(np.int64)
-            delta = backend.sweep_async(psi, phi, m, mrf, order, damping)
+            fresh = i % REFRESH == 0
+            delta = backend.sweep_async(psi, phi, m, mrf, order, damping, S=S, fresh=fresh)
         else:
             delta = backend.sweep_sync(psi, phi, m, mrf, damping)
         if delta < tol:

@@ -138,7 +138,7 @@ def test_kernel_psi_matches_reference():
 @pytest.mark.parametrize("levels", [16, 9])
 @pytest.mark.parametrize("damping", [0.0, 0.4])
 def test_one_sweep_kernel_equals_reference(levels, damping):
-    """The same state, the same order: every message after one sweep of either schedule agrees
+    """The same state, the same order: every message after a sweep of either schedule agrees
     to rounding, and so does the largest change (16 levels use the kernel's specialised path,
     9 the general one)."""
     mrf = _small_mrf()
@@ -151,8 +151,16 @@ def test_one_sweep_kernel_equals_reference(levels, damping):
     start = rng.dirichlet(np.ones(levels), mrf.src.size)  # a non-uniform state
     order = rng.permutation(mrf.src.size).astype(np.int64)
     mk, mn = start.copy(), start.copy()
-    dk = kb.sweep_async(pk, phi, mk, mrf, order, damping)
-    dn = nb.sweep_async(pn, phi, mn, mrf, order, damping)
+    Sk, Sn = np.empty((mrf.in_ptr.size - 1, levels)), np.empty((mrf.in_ptr.size - 1, levels))
+    dk = kb.sweep_async(pk, phi, mk, mrf, order, damping, S=Sk, fresh=True)
+    dn = nb.sweep_async(pn, phi, mn, mrf, order, damping, S=Sn, fresh=True)
+    np.testing.assert_allclose(mk, mn, rtol=1e-11, atol=0)
+    assert dk == pytest.approx(dn, rel=1e-9)
+    # a second sweep on the products carried over in place (what REFRESH - 1 of REFRESH
+    # sweeps do)
+    order2 = rng.permutation(mrf.src.size).astype(np.int64)
+    dk = kb.sweep_async(pk, phi, mk, mrf, order2, damping, S=Sk, fresh=False)
+    dn = nb.sweep_async(pn, phi, mn, mrf, order2, damping, S=Sn, fresh=False)
     np.testing.assert_allclose(mk, mn, rtol=1e-11, atol=0)
     assert dk == pytest.approx(dn, rel=1e-9)
     mk, mn = start.copy(), start.copy()
