@@ -72,13 +72,16 @@ def trial(
     rate: float = 60.0,
     max_s: float = 40.0,
     user_cfg: dict[str, Any] | None = None,
+    robot_cfg: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """One simulated user doing both tasks; the loop of the pipeline, without a recording."""
     from sparsectl import build
     from sparsectl.plugin import Tick
 
     robot = build(
-        "robots", {"type": "dlr-hit-hand", "scene": SCENE}, rng=np.random.default_rng(seed)
+        "robots",
+        {"type": "dlr-hit-hand", "scene": SCENE, **(robot_cfg or {})},
+        rng=np.random.default_rng(seed),
     )
     robot.open()
     user = build(
@@ -229,11 +232,18 @@ def main(argv: list[str] | None = None) -> int:
         default={},
         help="simulated-user config overrides as JSON, e.g. '{\"target_width\": 0.006}'",
     )
+    ap.add_argument(
+        "--robot",
+        type=json.loads,
+        default={},
+        help="dlr-hit-hand config overrides as JSON, e.g. '{\"time_step\": 0.008333}'",
+    )
     ap.add_argument("--json", action="store_true", help="print JSON (else a table)")
     args = ap.parse_args(argv)
     data = load_data()
     results: dict[str, Any] = {
         "user": args.user,
+        "robot": args.robot,
         "seeds": args.seeds,
         "frames": int(np.count_nonzero(data.mask)),
         "runs": {},
@@ -244,7 +254,10 @@ def main(argv: list[str] | None = None) -> int:
             emb.set_params(to_pose_method=mapping)
             emb._clear_cache()
             key = f"{kind}/{mapping}"
-            trials = [trial(emb, data, seed, user_cfg=args.user) for seed in range(args.seeds)]
+            trials = [
+                trial(emb, data, seed, user_cfg=args.user, robot_cfg=args.robot)
+                for seed in range(args.seeds)
+            ]
             results["runs"][key] = {
                 "fit_s": round(fit_s, 3),
                 **summarise(trials),

@@ -44,6 +44,8 @@ from sparsectl.types import CursorEvent, FloatArray, Pose, RobotCommand
 __all__ = ["SubspacePlanner", "min_jerk", "slerp", "PHASES"]
 
 PHASES = ("transit", "approach", "grasp", "lift", "hold", "over")
+_PLANNER_CURSOR_RGB = np.array([[255, 0, 0]], np.uint8)
+_ROBOT_RGB = np.array([[0, 160, 255]], np.uint8)
 FINGER_NAMES = ("thumb", "index", "middle", "ring")
 
 
@@ -632,18 +634,38 @@ class SubspacePlanner(GraspPlanner[Any]):
             if self._z is not None:
                 import rerun as rr
 
-                rec.log("/embedding/cursor", rr.Points2D([self._z], radii=0.03, colors=[255, 0, 0]))
-                if self._q_cmd is not None and getattr(self.robot, "ik", None) is not None:
-                    # the robot's pose seen from the control space: its tips as human tips
-                    tips = self.robot.ik.forward(self._q_cmd) / self.config.retarget_factor
-                    try:
-                        zr = self.embedder.to_control(tips.reshape(-1))
-                        rec.log(
-                            "/embedding/robot",
-                            rr.Points2D([zr], radii=0.025, colors=[0, 160, 255]),
-                        )
-                    except ValueError:
-                        pass
+                # row(): buffered raw values, no archetype built per tick
+                rec.row(
+                    "/embedding/cursor",
+                    rr.Points2D,
+                    positions=self._z.reshape(1, 2),
+                    radii=0.03,
+                    colors=_PLANNER_CURSOR_RGB,
+                )
+                self._log_robot_in_space(rec, rr)
+
+    def _log_robot_in_space(self, rec: Any, rr: Any) -> None:
+        """The robot's pose seen from the control space (its tips as human tips), when it moved
+        since the last time (``to_control`` is the costly part of a logged tick)."""
+        q = self._q_cmd
+        if q is None or getattr(self.robot, "ik", None) is None:
+            return
+        last = self.__dict__.get("_q_logged")
+        if last is not None and float(np.abs(q - last).max()) < 1e-3:
+            return
+        self._q_logged = q.copy()
+        tips = self.robot.ik.forward(q) / self.config.retarget_factor
+        try:
+            zr = self.embedder.to_control(tips.reshape(-1))
+        except ValueError:
+            return
+        rec.row(
+            "/embedding/robot",
+            rr.Points2D,
+            positions=np.reshape(zr, (1, 2)),
+            radii=0.025,
+            colors=_ROBOT_RGB,
+        )
 
     def done(self) -> bool:
         """True after the last task (never when there are no tasks: fingers only)."""
