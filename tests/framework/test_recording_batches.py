@@ -4,15 +4,18 @@ from __future__ import annotations
 
 import warnings
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import pytest
 
 rr = pytest.importorskip("rerun")
 
+from sparsectl import InputDevice, PluginConfig  # noqa: E402
 from sparsectl.recording import Recorder, RecordingWarning, RunRecorder  # noqa: E402
 from sparsectl.testing import recorded_rows  # noqa: E402
+from sparsectl.testing.doubles import doubles_registry  # noqa: E402
+from sparsectl.types import CursorEvent  # noqa: E402
 
 
 def _rows(path: Path) -> dict[str, list[tuple[Any, ...]]]:
@@ -154,3 +157,43 @@ def test_bad_rows_fail_at_the_call_or_are_reported_not_fatal(tmp_path: Path) -> 
     assert any(issubclass(w.category, RecordingWarning) for w in caught)
     assert rec.stats()["errors"] and "/p: 1 rows not recorded" in rec.stats()["errors"][0]
     assert recorded_rows(tmp_path / "bad.rrd")["/ok"] == 1
+
+
+class RowInput(InputDevice[Any]):
+    """An input that logs one raw-field row and one archetype per tick (and can fail)."""
+
+    produces = (CursorEvent,)
+
+    class Config(PluginConfig):
+        type: Literal["row-input"] = "row-input"
+        fail_at: int = -1
+
+    def poll(self, t: float) -> list[CursorEvent]:
+        k = round(t * 100)
+        if k == self.config.fail_at:
+            raise RuntimeError("failed on purpose")
+        self.recorder.row("cursor", rr.Points2D, positions=[[t, -t]], radii=0.02)
+        self.recorder.log("echo", rr.Points2D([[t, t]]))
+        return [CursorEvent(t=t, z=np.array([t, -t]))]
+
+
+@pytest.mark.parametrize("fail_at", [-1, 37])
+def test_a_run_ending_early_or_in_error_still_records_every_buffered_row(tmp_path, fail_at):
+    from sparsectl.config import validate
+    from sparsectl.pipeline import execute
+
+    reg = doubles_registry(RowInput)
+    run = validate(
+        {
+            "loop": {"rate_hz": 100, "duration_s": 1.0},
+            "input": {"type": "row-input", "fail_at": fail_at},
+        },
+        registry=reg,
+    )
+    result = execute(run, tmp_path / "run", registry=reg)
+    ticks = result.metrics["ticks"]
+    assert (result.status, ticks) == (("ok", 100) if fail_at < 0 else ("error", 37))
+    rows = recorded_rows(tmp_path / "run" / "recording.rrd")
+    assert rows["/input/cursor"] == rows["/input/echo"] == rows["/metrics/tick_ms"] == ticks
+    rec = result.metrics["recording"]
+    assert rec["batched_rows"] == 2 * ticks and "errors" not in rec
