@@ -190,9 +190,10 @@ def _parallel_edges(
     from scipy.sparse.csgraph import dijkstra
 
     e = edges[alive]
-    w = lengths[alive]
-    A = sp.csr_matrix((np.r_[w, w], (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), (n, n))
-    B = (A > 0).astype(np.float64)
+    # duplicate points give zero lengths: keep them as (tiny) edges of the weighted graph
+    w = np.maximum(lengths[alive], 1e-12 * max(float(lengths.max()), 1e-300))
+    rows, cols = np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]]
+    B = sp.csr_matrix((np.ones(rows.size), (rows, cols)), (n, n))
     # the balls are measured along edges that close a triangle (their ends share a neighbour):
     # they stay on the manifold instead of crossing over the other bad links themselves
     tri = np.asarray((B @ B)[e[:, 0], e[:, 1]]).ravel() > 0
