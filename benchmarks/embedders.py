@@ -4,7 +4,8 @@
   each fit in a fresh child process so its peak resident memory is its own (after one small
   warm-up fit, so that first-call imports are not timed on either side).
 - The BP kernel's throughput (messages and message entries per second, one asynchronous sweep)
-  and its speed ratio to the NumPy reference on the same messages.
+  and its speed ratio to the NumPy reference on the same messages, on the k = 8 graph of the
+  N = 1000 roll (``kernel``) and of the N = 3000 roll (``kernel_n3000``).
 - ``to_pose`` barycentric: time per single query.
 
 usage: python benchmarks/embedders.py [--json] [--sizes 1000 3000] [--reps 1]
@@ -71,13 +72,11 @@ def run_child(kind: str, n: int) -> dict:
 
 
 def kernel_throughput(n: int = 1000, numpy_messages: int = 4000, reps: int = 5) -> dict:
-    """One asynchronous sweep of the kernel versus the NumPy reference on the same messages.
+    """Asynchronous sweeps of the kernel versus the NumPy reference on the same messages.
 
-    Both start from uniform messages and follow the same random order (the reference runs its
-    first ``numpy_messages`` messages, extrapolated to the sweep); a sweep costs its message
-    updates plus 1/REFRESH of forming the incoming products afresh, each timed on its own;
-    ``reps`` repetitions, medians. CPU time (process time) is what is robust on a shared
-    machine; wall time is reported too.
+    Both start from uniform messages and follow the same random orders, as infer_beliefs runs
+    them (see the comments below for what is timed). CPU time (process time) is what is robust
+    on a shared machine; wall time is reported too.
     """
     from sparsectl.plugins.embedders._bp_kernel import openmp_threads
     from sparsectl.plugins.embedders._graph import graph_edges, knn_graph
@@ -120,35 +119,34 @@ def kernel_throughput(n: int = 1000, numpy_messages: int = 4000, reps: int = 5) 
         f(*args)
         return time.perf_counter() - t, time.process_time() - c
 
-    # an asynchronous sweep as infer_beliefs runs it: the products are formed afresh once every
-    # REFRESH sweeps and carried over in place otherwise. Timed separately for both
-    # implementations: the fresh products, and the message updates on carried products (the
-    # reference on its first numpy_messages messages, extrapolated to the sweep)
-    rows: dict[str, list[tuple[float, float]]] = {
-        "k": [],
-        "n": [],
-        "kf": [],
-        "nf": [],
-        "ks": [],
-        "ns": [],
-    }
+    # asynchronous sweeps as infer_beliefs runs them: back to back from uniform messages, the
+    # products formed afresh every REFRESH sweeps and carried over in place otherwise.
+    # Kernel: 2 * REFRESH whole sweeps (fresh products included), the mean per sweep.
+    # Reference: per sweep order, its first numpy_messages messages on carried products and,
+    # timed on their own, its fresh products; a sweep costs messages x the median time per
+    # message + 1/REFRESH of the fresh products.
     M = mrf.in_ptr.size - 1
-    none = np.zeros(0, dtype=np.int64)
-    for _ in range(reps):
-        order = rng.permutation(msgs).astype(np.int64)
-        sub = order[:numpy_messages]
-        mk, mn = uniform(), uniform()
-        Sk, Sn = np.empty((M, L)), np.empty((M, L))
-        # (a sweep over no messages with fresh=True: exactly the kernel's own fresh products)
-        rows["kf"].append(timed(kb.sweep_async, psi_k, phi, mk, mrf, none, 0.0, Sk, True))
-        rows["nf"].append(timed(nb_fresh, phi, mn, mrf, Sn))
-        rows["k"].append(timed(kb.sweep_async, psi_k, phi, mk, mrf, order, 0.0, Sk, False))
-        rows["n"].append(timed(nb.sweep_async, psi_n, phi, mn, mrf, sub, 0.0, Sn, False))
-        rows["ks"].append(timed(kb.sweep_sync, psi_k, phi, uniform(), mrf, 0.0))
-        rows["ns"].append(timed(nb.sweep_sync, psi_n, phi, uniform(), mrf, 0.0))
-    med = {key: np.median(np.array(v), axis=0) for key, v in rows.items()}
+    orders = [rng.permutation(msgs).astype(np.int64) for _ in range(2 * REFRESH)]
+    mk, Sk = uniform(), np.empty((M, L))
+    kern = [
+        timed(kb.sweep_async, psi_k, phi, mk, mrf, o, 0.0, Sk, i % REFRESH == 0)
+        for i, o in enumerate(orders)
+    ]
+    mn, Sn = uniform(), np.empty((M, L))
+    fresh_n, ref = [], []
+    for o in orders[:reps]:
+        fresh_n.append(timed(nb_fresh, phi, mn, mrf, Sn))
+        ref.append(timed(nb.sweep_async, psi_n, phi, mn, mrf, o[:numpy_messages], 0.0, Sn, False))
+    sync_k = [timed(kb.sweep_sync, psi_k, phi, uniform(), mrf, 0.0) for _ in range(reps)]
+    sync_n = [timed(nb.sweep_sync, psi_n, phi, uniform(), mrf, 0.0) for _ in range(reps)]
+    med = {
+        "nf": np.median(np.array(fresh_n), axis=0),
+        "n": np.median(np.array(ref), axis=0),
+        "ks": np.median(np.array(sync_k), axis=0),
+        "ns": np.median(np.array(sync_n), axis=0),
+    }
+    k_wall, k_cpu = np.mean(np.array(kern), axis=0)
     scale = msgs / min(numpy_messages, msgs)
-    k_wall, k_cpu = med["k"] + med["kf"] / REFRESH
     n_wall, n_cpu = med["n"] * scale + med["nf"] / REFRESH
     return {
         "n": n,
@@ -157,7 +155,8 @@ def kernel_throughput(n: int = 1000, numpy_messages: int = 4000, reps: int = 5) 
         "openmp_threads": int(openmp_threads()),
         "reps": reps,
         "refresh_every_sweeps": REFRESH,
-        "fresh_products_seconds": float(med["kf"][0]),
+        "kernel_sweeps_timed": len(kern),
+        "kernel_sweep_seconds_each": [float(w) for w, _ in kern],
         "numpy_fresh_products_seconds": float(med["nf"][0]),
         "async_sweep_seconds": float(k_wall),
         "async_sweep_cpu_seconds": float(k_cpu),
@@ -241,7 +240,8 @@ def main() -> None:
     report = {
         "machine": {"cpus": os.cpu_count(), "load_avg_1min": os.getloadavg()[0]},
         "fits": fits,
-        "kernel": kernel_throughput(),
+        "kernel": kernel_throughput(1000),
+        "kernel_n3000": kernel_throughput(3000),
         "to_pose": to_pose_speed(),
     }
     print(json.dumps(report, indent=1 if a.json else None))

@@ -59,7 +59,8 @@ cdef extern from *:
 cdef extern from *:
     """
     #if defined(__GNUC__) || defined(__clang__)
-    #define SPARSECTL_PREFETCH(p) __builtin_prefetch((const void*)(p), 0, 1)
+    /* into all cache levels (measured 5-10 % faster than into L2 only, and than NTA) */
+    #define SPARSECTL_PREFETCH(p) __builtin_prefetch((const void*)(p), 0, 3)
     #else
     #define SPARSECTL_PREFETCH(p) ((void)0)
     #endif
