@@ -12,9 +12,11 @@ Representation (the same in both implementations)
 - psi[p] is an L x L table, symmetric (psi depends on x_a and x_b only through
   d^2 = x_a^2 + x_b^2 - 2 x_a x_b cos, which is symmetric in floating point too), so both
   directions of an MRF edge use the same product ``psi[p] @ h``. The kernel stores only its
-  upper triangle, row by row, in single precision: 544 bytes per MRF edge at 16 levels instead
-  of 2 KB, because reading one table per message at random is the cost that bounds the random
-  schedule. The arithmetic on messages stays in double precision.
+  upper triangle, row by row, in single precision, followed by the MRF edge's two graph edges
+  (int32), in one 64-byte-aligned record per MRF edge (576 bytes, 9 cache lines at 16 levels,
+  instead of a 2 KB table plus two index arrays): reading one table per message at random is
+  the cost that bounds the random schedule. The arithmetic on messages stays in double
+  precision.
 - S[e] is the evidence phi[e] (scaled to a largest entry of 1) times the messages into edge e,
   up to a positive factor per edge (only ratios matter, every message is normalised). It is
   formed afresh when the caller asks (every synchronous sweep; every few asynchronous ones),
@@ -87,24 +89,34 @@ def build_psi(
     const double[::1] cos,
     const double[::1] y_third,
     const unsigned char[::1] gaussian,
+    const int64_t[::1] a,
+    const int64_t[::1] b,
     double sigma,
     double slope,
     double ratio,
     double floor,
     float[:, ::1] psi,
 ):
-    """Fill psi[p] with the upper triangle of psi(x_a = grid[u], x_b = grid[v]) of eq. 6, row
-    by row (u = 0..L-1, v = u..L-1): L (L + 1) / 2 entries per MRF edge.
+    """Fill the record psi[p] of every MRF edge: the upper triangle of
+    psi(x_a = grid[u], x_b = grid[v]) of eq. 6, row by row (u = 0..L-1, v = u..L-1),
+    T = L (L + 1) / 2 floats, then the edge's graph edges a[p], b[p] as two int32 (the
+    asynchronous sweep reads a message's source and target from the record it reads anyway;
+    the caller makes sure they fit, and that psi has at least T + 2 columns).
 
     Each value is computed in double precision, floored, then rounded once to single precision.
     """
     cdef Py_ssize_t P = psi.shape[0]
     cdef Py_ssize_t L = grid.shape[0]
+    cdef Py_ssize_t T = L * (L + 1) // 2
     cdef Py_ssize_t p, u, v, t
     cdef double d2, d, yt, c, val, inv2s2 = 1.0 / (2.0 * sigma * sigma)
-    if psi.shape[1] != L * (L + 1) // 2 or cos.shape[0] != P:
+    cdef int* ends
+    if psi.shape[1] < T + 2 or cos.shape[0] != P or a.shape[0] != P or b.shape[0] != P:
         raise ValueError("build_psi: inconsistent shapes")
     for p in prange(P, nogil=True, schedule="static"):
+        ends = <int*> &psi[p, T]
+        ends[0] = <int> a[p]
+        ends[1] = <int> b[p]
         c = cos[p]
         yt = y_third[p]
         t = 0
@@ -277,8 +289,6 @@ def sweep_async(
     const double[:, ::1] phi,
     double[:, ::1] m,
     double[:, ::1] S,
-    const int64_t[::1] src,
-    const int64_t[::1] dst,
     const int64_t[::1] in_ptr,
     const int64_t[::1] in_msg,
     const int64_t[::1] order,
@@ -286,6 +296,8 @@ def sweep_async(
     bint fresh=True,
 ):
     """Update messages one at a time in ``order``, each from the newest state (m in place).
+
+    psi holds the records written by :func:`build_psi` (a message's ends come from there).
 
     S (M, L) holds the incoming products: formed afresh first when ``fresh``, otherwise taken
     as they are (the in-place state of the previous sweep). Returns the largest change of any
@@ -295,13 +307,16 @@ def sweep_async(
     cdef Py_ssize_t n = order.shape[0]
     cdef Py_ssize_t M = S.shape[0]
     cdef Py_ssize_t t, k, kn, c, v, e
-    cdef Py_ssize_t T = psi.shape[1]
+    cdef Py_ssize_t T = L * (L + 1) // 2
+    cdef Py_ssize_t R = psi.shape[1]
+    cdef Py_ssize_t p, s_, d_
+    cdef const int* ends
     cdef double delta = 0.0, dk, mx, inv
     cdef double h[LMAX]
     cdef double out[LMAX]
     cdef double* Sd
     cdef double* mk
-    if L > LMAX or S.shape[1] != L or m.shape[1] != L or T != L * (L + 1) // 2:
+    if L > LMAX or S.shape[1] != L or m.shape[1] != L or R < T + 2:
         raise ValueError("sweep_async: inconsistent shapes")
     with nogil:
         if fresh:
@@ -310,34 +325,37 @@ def sweep_async(
         for t in range(n):
             k = order[t]
             if t + AHEAD < n:
-                # the schedule is random: fetch the table and rows of the message AHEAD places
-                # later early, so memory latency overlaps the arithmetic (results are unchanged)
+                # the schedule is random: fetch what later messages need early, so memory
+                # latency overlaps the arithmetic (results are unchanged): the record (table
+                # and ends) of the message 2 AHEAD places later, and the message rows and
+                # incoming products of the one AHEAD places later, whose ends are in its
+                # record, fetched AHEAD messages ago
+                if t + 2 * AHEAD < n:
+                    kn = order[t + 2 * AHEAD]
+                    c = 0
+                    while c < R:
+                        SPARSECTL_PREFETCH(&psi[kn >> 1, 0] + c)
+                        c = c + 16  # floats per 64-byte cache line
                 kn = order[t + AHEAD]
-                c = 0
-                while c < T:
-                    SPARSECTL_PREFETCH(&psi[kn >> 1, 0] + c)
-                    c = c + 16  # floats per 64-byte cache line
                 c = 0
                 while c < 2 * L:  # messages kn and kn ^ 1 are adjacent rows
                     SPARSECTL_PREFETCH(&m[kn & ~1, 0] + c)
                     c = c + 8
-                SPARSECTL_PREFETCH(&S[src[kn], 0])
-                SPARSECTL_PREFETCH(&S[src[kn], 0] + 8)
-                SPARSECTL_PREFETCH(&S[dst[kn], 0])
-                SPARSECTL_PREFETCH(&S[dst[kn], 0] + 8)
-                if t + 2 * AHEAD < n:
-                    # the indices of a message further ahead, so that the row addresses above
-                    # are at hand (not a cache miss) when that message's turn comes
-                    kn = order[t + 2 * AHEAD]
-                    SPARSECTL_PREFETCH(&src[kn])
-                    SPARSECTL_PREFETCH(&dst[kn])
+                ends = <const int*> &psi[kn >> 1, T]
+                s_ = ends[kn & 1]
+                d_ = ends[(kn & 1) ^ 1]
+                SPARSECTL_PREFETCH(&S[s_, 0])
+                SPARSECTL_PREFETCH(&S[s_, 0] + 8)
+                SPARSECTL_PREFETCH(&S[d_, 0])
+                SPARSECTL_PREFETCH(&S[d_, 0] + 8)
+            p = k >> 1
+            ends = <const int*> &psi[p, T]
+            s_ = ends[k & 1]  # even k: a[p] -> b[p]; odd k: b[p] -> a[p]
+            d_ = ends[(k & 1) ^ 1]
             mk = &m[k, 0]
-            dk = _message(
-                L, &psi[k >> 1, 0], &S[src[k], 0], &m[k ^ 1, 0], mk,
-                damping, h, out,
-            )
+            dk = _message(L, &psi[p, 0], &S[s_, 0], &m[k ^ 1, 0], mk, damping, h, out)
             delta = dk if dk > delta else delta
-            Sd = &S[dst[k], 0]
+            Sd = &S[d_, 0]
             mx = 0.0
             for v in range(L):
                 Sd[v] = Sd[v] * (out[v] / mk[v])
@@ -376,7 +394,7 @@ def sweep_sync(
     cdef double delta = 0.0
     if (
         L > LMAX or S.shape[1] != L or m.shape[1] != L or new.shape[0] != n
-        or psi.shape[1] != L * (L + 1) // 2
+        or psi.shape[1] < L * (L + 1) // 2 + 2
     ):
         raise ValueError("sweep_sync: inconsistent shapes")
     if n == 0:

@@ -25,9 +25,10 @@ Representation (shared by both implementations)
   ``psi[p] @ h``. Their values are rounded to single precision (about 7 significant digits,
   relative error at most 6e-8: far below the model's own approximations) because one table is
   read per message at random and that memory traffic is what bounds the random schedule. The
-  kernel stores the upper triangle row by row (``L (L + 1) / 2`` floats per MRF edge, 544 bytes
-  at 16 levels); the reference keeps full tables holding the same values (widened to float64,
-  so its per-message products need no conversion).
+  kernel stores the upper triangle row by row (``L (L + 1) / 2`` floats per MRF edge) with the
+  MRF edge's two graph edges in one cache-line-aligned record (576 bytes at 16 levels); the
+  reference keeps full tables holding the same values (widened to float64, so its per-message
+  products need no conversion).
 """
 
 from __future__ import annotations
@@ -201,11 +202,30 @@ class _KernelBackend:
     def build_psi(
         self, mrf: MRF, grid: FloatArray, sigma: float, slope: float, ratio: float
     ) -> np.ndarray:
-        L = grid.size
-        # the upper triangles, row by row, single precision (see the module notes)
-        psi = np.empty((mrf.a.size, L * (L + 1) // 2), dtype=np.float32)
+        L, P = grid.size, mrf.a.size
+        if P and int(max(mrf.a.max(), mrf.b.max())) >= 2**31:
+            raise ValueError("more than 2**31 graph edges: the kernel indexes them with int32")
+        # one record per MRF edge: the upper triangle, row by row, in single precision, then
+        # its two graph edges as int32; records padded to whole 64-byte cache lines and the
+        # array aligned to one, so a record is exactly its cache lines
+        T = L * (L + 1) // 2
+        R = -(-(T + 2) // 16) * 16
+        buf = np.empty(P * R + 16, dtype=np.float32)
+        off = (-buf.ctypes.data % 64) // 4
+        psi = buf[off : off + P * R].reshape(P, R)
+        psi[:, T + 2 :] = 0.0
         self.mod.build_psi(
-            grid, mrf.cos, mrf.y_third, mrf.gaussian, sigma, slope, ratio, PSI_FLOOR, psi
+            grid,
+            mrf.cos,
+            mrf.y_third,
+            mrf.gaussian,
+            np.ascontiguousarray(mrf.a, dtype=np.int64),
+            np.ascontiguousarray(mrf.b, dtype=np.int64),
+            sigma,
+            slope,
+            ratio,
+            PSI_FLOOR,
+            psi,
         )
         return psi
 
@@ -223,9 +243,7 @@ class _KernelBackend:
         if S is None:
             S, fresh = np.empty((mrf.in_ptr.size - 1, m.shape[1])), True
         return float(
-            self.mod.sweep_async(
-                psi, phi, m, S, mrf.src, mrf.dst, mrf.in_ptr, mrf.in_msg, order, damping, fresh
-            )
+            self.mod.sweep_async(psi, phi, m, S, mrf.in_ptr, mrf.in_msg, order, damping, fresh)
         )
 
     def sweep_sync(

@@ -120,10 +120,13 @@ def test_kernel_psi_matches_reference():
     a = NumpyBackend.build_psi(mrf, grid, 0.7, 0.15, 1.8)
     b = kernel_backend().build_psi(mrf, grid, 0.7, 0.15, 1.8)
     assert (mrf.gaussian == 0).any() and (mrf.gaussian == 1).any()
-    assert b.dtype == np.float32 and b.shape == (mrf.a.size, 16 * 17 // 2)
+    # one 64-byte-aligned record per MRF edge: 136 values, the two graph edges, padding
+    assert b.dtype == np.float32 and b.shape == (mrf.a.size, 144) and b.ctypes.data % 64 == 0
     np.testing.assert_array_equal(a, a.transpose(0, 2, 1))  # symmetric, exactly
     iu = np.triu_indices(16)
-    np.testing.assert_array_equal(b.astype(np.float64), a[:, iu[0], iu[1]])
+    np.testing.assert_array_equal(b[:, :136].astype(np.float64), a[:, iu[0], iu[1]])
+    np.testing.assert_array_equal(b.view(np.int32)[:, 136], mrf.a)
+    np.testing.assert_array_equal(b.view(np.int32)[:, 137], mrf.b)
     exact = psi_values(mrf, grid, 0.7, 0.15, 1.8)
     np.testing.assert_array_equal(a, exact.astype(np.float32).astype(np.float64))
     assert np.abs(a / exact - 1.0).max() < 2.0**-24  # one rounding to single precision
@@ -184,9 +187,9 @@ def test_incremental_products_stay_exact():
     m = np.full((mrf.src.size, 16), 1.0 / 16)
     S = np.empty((mrf.in_ptr.size - 1, 16))
     rng = np.random.default_rng(5)
-    for _ in range(3):
+    for i in range(3):  # formed afresh in the first sweep only
         order = rng.permutation(mrf.src.size).astype(np.int64)
-        kb.mod.sweep_async(psi, phi, m, S, mrf.src, mrf.dst, mrf.in_ptr, mrf.in_msg, order, 0.0)
+        kb.mod.sweep_async(psi, phi, m, S, mrf.in_ptr, mrf.in_msg, order, 0.0, i == 0)
     fresh = incoming_product(phi, m, mrf)
     # a level whose evidence underflowed (phi = 0: more than 745 nats below the edge's best)
     # stays exactly 0 in both
