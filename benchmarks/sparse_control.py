@@ -37,6 +37,8 @@ EMBEDDERS: dict[str, dict[str, Any]] = {
     "windowed-isomap": {"type": "windowed-isomap", "n_neighbors": 8},
     "bp-isomap": {"type": "bp-isomap", "n_neighbors": 8},
 }
+# the quickstart's robot settings (physics at 120 Hz); --robot overrides them
+ROBOT: dict[str, Any] = {"time_step": 1.0 / 120.0}
 SCENE = {
     "objects": [
         {"name": "water_bottle", "position": [0.3, -0.15]},
@@ -80,7 +82,7 @@ def trial(
 
     robot = build(
         "robots",
-        {"type": "dlr-hit-hand", "scene": SCENE, **(robot_cfg or {})},
+        {"type": "dlr-hit-hand", "scene": SCENE, **ROBOT, **(robot_cfg or {})},
         rng=np.random.default_rng(seed),
     )
     robot.open()
@@ -236,7 +238,8 @@ def main(argv: list[str] | None = None) -> int:
         "--robot",
         type=json.loads,
         default={},
-        help="dlr-hit-hand config overrides as JSON, e.g. '{\"time_step\": 0.008333}'",
+        help="dlr-hit-hand config overrides as JSON (default: the quickstart's 120 Hz "
+        "physics), e.g. '{\"time_step\": 0.0041666}' for PyBullet's 240 Hz",
     )
     ap.add_argument("--json", action="store_true", help="print JSON (else a table)")
     args = ap.parse_args(argv)

@@ -40,7 +40,7 @@ grasp:
         approach: [0.0, 0.0, 0.2]
         approach_s: 1.2
       approach: {hand: open, open_joints: {thumb_opp: 1.5707963}}
-      success: {min_fingers: 2, min_force_n: 5.0}
+      success: {min_fingers: 2, min_force_n: 5.0, grip_s: 0.3}
       timeout_s: 90
     - name: precision-eraser
       object: eraser

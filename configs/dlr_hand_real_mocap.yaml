@@ -51,6 +51,6 @@ grasp:
       approach:
         hand: open
         open_joints: {thumb_opp: 1.5707963}
-      success: {min_fingers: 2, min_force_n: 5.0}
+      success: {min_fingers: 2, min_force_n: 5.0, grip_s: 0.3}
 record:
   rrd: true

@@ -17,7 +17,9 @@ embedder:
   to_pose_method: barycentric
 robot:
   type: dlr-hit-hand
-  record_every: 6       # log the 3-D hand at 10 Hz (the physics runs at 240 Hz regardless)
+  time_step: 0.008333333333333333  # physics at 120 Hz, 2 steps per tick: the demo runs >= 10x
+                                   # real time; both grasps held for 20 of 20 simulated users
+  record_every: 6       # log the 3-D hand at 10 Hz
   scene:
     objects:
       - {name: water_bottle, position: [0.3, -0.15]}

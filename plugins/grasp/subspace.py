@@ -419,7 +419,12 @@ class SubspacePlanner(GraspPlanner[Any]):
             s = min_jerk(el / task.wrist.approach_s)
             return Pose(path["approach"] + s * (path["grasp"] - path["approach"]), path["quat"])
         if self._phase in ("lift", "hold"):
-            s = min_jerk(el / task.success.lift_s) if self._phase == "lift" else 1.0
+            grip = task.success.grip_s  # the grip reflex closes before the wrist rises
+            s = (
+                min_jerk(max(el - grip, 0.0) / task.success.lift_s)
+                if self._phase == "lift"
+                else 1.0
+            )
             up = np.array([0.0, 0.0, task.success.lift_height * s])
             return Pose(path["grasp"] + up, path["quat"])
         return Pose(path["grasp"], path["quat"])
@@ -464,7 +469,7 @@ class SubspacePlanner(GraspPlanner[Any]):
             if self._settle >= task.success.settle_s:
                 self._grasp_t = t - self._t0
                 self._set_phase("lift", t)
-        elif self._phase == "lift" and el >= task.success.lift_s:
+        elif self._phase == "lift" and el >= task.success.grip_s + task.success.lift_s:
             self._set_phase("hold", t)
         elif self._phase == "hold":
             mon = self.monitor

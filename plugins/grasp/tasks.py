@@ -134,6 +134,13 @@ class SuccessCondition(BaseModel):
         0.10, gt=0, le=0.5, description="How far the wrist is raised once grasped (m)."
     )
     lift_s: float = Field(1.0, gt=0, le=10, description="Time of the lift (s).")
+    grip_s: float = Field(
+        0.0,
+        ge=0,
+        le=5,
+        description="Once grasped, the wrist waits this long before it rises, while the grip "
+        "reflex (squeeze_rad) closes the fingers on the object (s).",
+    )
     lift_m: float = Field(0.05, gt=0, le=0.5, description="Success: least lift of the object (m).")
     hold_s: float = Field(2.0, gt=0, le=30, description="Success: time held up (s).")
     slip_m: float = Field(
@@ -207,7 +214,9 @@ DEFAULT_TASKS: tuple[Task, ...] = (
         # the thumb and one finger pressing with 5 N are enough to start the lift: the grip
         # reflex then closes the rest (with 3 fingers required, 3 of 10 simulated users timed
         # out waiting while the middle finger stayed off the bottle)
-        success=SuccessCondition(min_fingers=2, min_force_n=5.0),
+        # the grip reflex closes for 0.3 s before the lift: lifting while it tightened let the
+        # bottle settle about 1 cm in the hand (the slip limit) for 1 of 10 users at 120 Hz
+        success=SuccessCondition(min_fingers=2, min_force_n=5.0, grip_s=0.3),
     ),
     Task(
         name="precision-eraser",

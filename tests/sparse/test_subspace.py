@@ -353,3 +353,24 @@ def test_a_reset_event_starts_the_current_task_over(hand_space):
         assert hand.time == 0.0  # the robot was reset
         assert planner.metrics()["restarts"] == 1
         planner.close()
+
+
+def test_the_wrist_waits_grip_s_before_it_lifts(hand_space):
+    """The power task's grip reflex closes for grip_s with the wrist still at the grasp pose;
+    then the lift rises lift_height in lift_s, and the hold phase starts after both."""
+    data, emb = hand_space
+    with DlrHitHand(
+        {"scene": {"objects": [{"name": "water_bottle", "position": [0.3, -0.15]}]}}
+    ) as hand:
+        power = SubspacePlanner.Config().tasks[0]
+        assert power.success.grip_s == pytest.approx(0.3)
+        planner = _hand_planner(hand, emb, data, tasks=[power.model_dump()])
+        grasp_z = planner._wrist_path["grasp"][2]
+        planner._set_phase("lift", 10.0)
+        for t in (10.0, 10.15, 10.3):
+            assert planner._wrist(t).position[2] == pytest.approx(grasp_z, abs=1e-12)
+        mid = planner._wrist(10.3 + power.success.lift_s / 2).position[2]
+        assert grasp_z < mid < grasp_z + power.success.lift_height
+        top = planner._wrist(10.3 + power.success.lift_s).position[2]
+        assert top == pytest.approx(grasp_z + power.success.lift_height, abs=1e-12)
+        planner.close()
