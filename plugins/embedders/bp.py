@@ -23,9 +23,11 @@ Choices where the seed is silent (also in docs/embedders.md)
   median edge length, so the denoiser behaves the same whatever the units of the poses
   (``bp_scale=1`` takes the seed's constants literally). sigma is never below one step of the
   candidate grid, so the discrete Gaussians stay resolved.
-- Messages are normalised to sum 1 and stored as logs; the product of incoming messages is
-  formed in the log domain, so nothing underflows. Compatibilities are floored at 1e-12 (a
-  robust potential): a message can never become all zeros.
+- Messages are probabilities normalised to sum 1; the products of incoming messages are kept
+  rescaled per edge so that nothing underflows (the representation, shared by the kernel and
+  the NumPy reference, is described in :mod:`sparsectl.plugins.embedders.bp_inference`).
+  Compatibilities are floored at 1e-12 (a robust potential): a message can never become all
+  zeros.
 - Random schedule: a sweep updates every directed message once, in a fresh random order drawn
   from the seeded generator, each update using the newest messages (asynchronous). The
   synchronous schedule updates all messages from the previous sweep's (parallel, deterministic).
