@@ -184,12 +184,12 @@ class GraphConfig(MappingConfig):
         30, ge=1, le=10000, description="At most this many sweeps over all messages per round."
     )
     bp_rounds: int = Field(
-        1,
+        5,
         ge=1,
         le=20,
-        description="Denoising rounds: after removing edges, rebuild the MRF on the denoised "
-        "graph and run again with its own tau (the slides' second iteration); stops early "
-        "when a round removes nothing.",
+        description="Denoising rounds at most: later rounds re-run BP on the denoised graph but "
+        "remove only edges parallel to a short circuit the previous round removed (the slides' "
+        "second iteration); stops early when a round removes nothing.",
     )
     bp_backend: Literal["cython", "numpy"] = Field(
         "cython",

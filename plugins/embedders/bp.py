@@ -82,7 +82,7 @@ class BPConfig(BaseModel):
     damping: float = Field(0.0, ge=0.0, lt=1.0, description="Message damping.")
     tol: float = Field(1e-4, gt=0.0, description="Convergence tolerance on message entries.")
     max_sweeps: int = Field(30, ge=1, le=10000, description="Sweeps per round at most.")
-    rounds: int = Field(1, ge=1, le=20, description="Denoising rounds at most.")
+    rounds: int = Field(5, ge=1, le=20, description="Denoising rounds at most.")
     backend: Literal["cython", "numpy"] = Field("cython", description="Implementation.")
     seed: int | None = Field(None, ge=0, description="Seed of the random schedule.")
 
@@ -191,6 +191,9 @@ def _parallel_edges(
     import scipy.sparse as sp
     from scipy.sparse.csgraph import dijkstra
 
+    out = np.zeros(edges.shape[0], dtype=bool)
+    if not alive.any():  # nothing left to re-examine
+        return out
     e = edges[alive]
     # duplicate points give zero lengths: keep them as (tiny) edges of the weighted graph
     w = np.maximum(lengths[alive], 1e-12 * max(float(lengths.max()), 1e-300))
@@ -203,7 +206,6 @@ def _parallel_edges(
     T = sp.csr_matrix(
         (np.r_[wt, wt], (np.r_[et[:, 0], et[:, 1]], np.r_[et[:, 1], et[:, 0]])), (n, n)
     )
-    out = np.zeros(edges.shape[0], dtype=bool)
     u, v = edges[:, 0], edges[:, 1]
     for r in removed:
         i, j = int(edges[r, 0]), int(edges[r, 1])
