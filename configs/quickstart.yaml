@@ -19,7 +19,7 @@ robot:
   type: dlr-hit-hand
   time_step: 0.008333333333333333  # physics at 120 Hz, 2 steps per tick: the demo runs >= 10x
                                    # real time; both grasps held for 20 of 20 simulated users
-  record_every: 6       # log the 3-D hand at 10 Hz
+  record_every: 6       # log the 3-D hand and its joints at 10 Hz
   scene:
     objects:
       - {name: water_bottle, position: [0.3, -0.15]}

@@ -2,10 +2,12 @@
 
 Each cursor event ``z`` (control-space coordinates) becomes joint targets::
 
-    pose = embedder.to_pose(z)          # a hand pose of the training data (12 fingertip values)
-    q    = retarget(pose)               # fingertip IK on the robot (subspace_retarget)
-    q_s  = low_pass(q, smoothing_s)     # first-order filter: no step from a jittery cursor
-    q_c  = rate_limit(q_s, max_joint_speed)   # no violent pose change from a small cursor move
+    Q    = [retarget(x) for x in X_fit]     # once: fingertip IK of every training pose
+    q    = embedder.to_pose(z, values=Q)    # the embedder's blend of them (interpolate: joints)
+    #  or  retarget(embedder.to_pose(z))    # the blended pose retargeted (interpolate: poses,
+    #                                       # and always in a pinch task)
+    q_s  = low_pass(q, smoothing_s)         # first-order filter: no step from a jittery cursor
+    q_c  = rate_limit(q_s, max_joint_speed) # no violent pose change from a small cursor move
 
 The user controls only the fingers. The wrist is placed by the current :class:`Task`: a
 minimum-jerk transit to the approach pose, a straight approach to the grasp pose, and, once the
@@ -207,9 +209,8 @@ class SubspacePlanner(GraspPlanner[Any]):
         if hasattr(self.retarget, "pinch_points"):
             self.retarget.pinch_points()  # now, not on the first pinch inside the loop
         self._k = -1  # no task yet
-        self._joint_tables: dict[float | None, FloatArray] = {}
-        for w in {self._pinch_weight(t) for t in cfg.tasks} | {None}:
-            self._joint_table(w)  # now, not inside the loop
+        self._joints_of_poses: FloatArray | None = None
+        self._joint_table(None)  # now, not inside the loop
         emb_pts = getattr(self.embedder, "embedding_", None)
         if emb_pts is not None and len(emb_pts):
             # warm the embedder's lazy structures (hull, trees) before the loop measures latency
@@ -542,13 +543,9 @@ class SubspacePlanner(GraspPlanner[Any]):
         X = getattr(self.embedder, "X_fit_", None)
         if self.config.interpolate != "joints" or X is None or pinch_weight is not None:
             return None
-        table = self._joint_tables.get(pinch_weight)
-        if table is None:
-            table = np.array(
-                [self.retarget(x, pinch_weight=pinch_weight) for x in np.asarray(X, float)]
-            )
-            self._joint_tables[pinch_weight] = table
-        return table
+        if self._joints_of_poses is None:
+            self._joints_of_poses = np.array([self.retarget(x) for x in np.asarray(X, float)])
+        return self._joints_of_poses
 
     def joint_targets_for(self, z: FloatArray, q0: FloatArray | None = None) -> FloatArray:
         """The unfiltered joint targets of one control point for the current task (a pinch
@@ -650,10 +647,12 @@ class SubspacePlanner(GraspPlanner[Any]):
                 self._log_robot_in_space(rec, rr)
 
     def _log_robot_in_space(self, rec: Any, rr: Any) -> None:
-        """The robot's pose seen from the control space (its tips as human tips), when it moved
-        since the last time (``to_control`` is the costly part of a logged tick)."""
+        """The robot's pose seen from the control space (its tips as human tips), on every
+        third logged tick and only when it moved since (``to_control`` is the costly part of a
+        logged tick: about 0.17 ms for Isomap's out-of-sample extension)."""
         q = self._q_cmd
-        if q is None or getattr(self.robot, "ik", None) is None:
+        self._logged_ticks = self.__dict__.get("_logged_ticks", 0) + 1
+        if q is None or getattr(self.robot, "ik", None) is None or self._logged_ticks % 3 != 1:
             return
         last = self.__dict__.get("_q_logged")
         if last is not None and float(np.abs(q - last).max()) < 1e-3:
