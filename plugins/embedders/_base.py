@@ -324,7 +324,6 @@ class BaseEmbedder(Embedder[Any]):
         same weights (e.g. the robot joint angles retargeted from each training pose): every
         method is a weighted sum of training rows (one-hot, barycentric or kernel weights).
         """
-        V = self.__dict__.get("X_fit_") if values is None else values
         if (
             self.to_pose_method == "barycentric"
             and isinstance(z, np.ndarray)
@@ -342,8 +341,9 @@ class BaseEmbedder(Embedder[Any]):
             # the cursor's hot path: one point, no array bookkeeping
             zx, zy = float(z[0]), float(z[1])
             if math.isfinite(zx) and math.isfinite(zy):
-                return self._barycentric_single(zx, zy, V)
+                return self._barycentric_single(zx, zy, self.X_fit_ if values is None else values)
         self._check_fitted()
+        V: FloatArray
         if values is not None:
             V = np.asarray(values, dtype=np.float64)
             if V.ndim != 2 or V.shape[0] != self.embedding_.shape[0]:
