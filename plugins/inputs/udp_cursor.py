@@ -2,7 +2,8 @@
 
 The gateway the seeds anticipate for neural decoding: any program sends one JSON object per UDP
 datagram to a loopback port, ``{"x": 0.1, "y": -0.2}`` or ``{"z": [0.1, -0.2]}``, optionally
-with ``"click": true``. Coordinates are in control-space units (those of the embedding). Each
+with ``"click": true`` and ``"reset": true`` (start the current trial over, as the mouse
+window's r key). Coordinates are in control-space units (those of the embedding). Each
 poll drains the socket without blocking; a malformed datagram (not UTF-8 JSON, not an object,
 no finite x/y, too large) is counted by reason and dropped, never raised. Only loopback
 addresses are accepted: the decoder runs on the same machine.
@@ -31,8 +32,8 @@ __all__ = ["UdpCursor", "parse_datagram"]
 MAX_DATAGRAM = 4096
 
 
-def parse_datagram(data: bytes) -> tuple[tuple[float, float], bool] | str:
-    """A datagram's point and click flag, or the reason it is malformed."""
+def parse_datagram(data: bytes) -> tuple[tuple[float, float], bool, bool] | str:
+    """A datagram's point, click and reset flags, or the reason it is malformed."""
     if len(data) > MAX_DATAGRAM:
         return "too large"
     try:
@@ -59,7 +60,10 @@ def parse_datagram(data: bytes) -> tuple[tuple[float, float], bool] | str:
     click = msg.get("click", False)
     if not isinstance(click, bool):
         return "bad click"
-    return (float(x), float(y)), click
+    reset = msg.get("reset", False)
+    if not isinstance(reset, bool):
+        return "bad reset"
+    return (float(x), float(y)), click, reset
 
 
 class UdpCursor(CursorDevice):
@@ -128,10 +132,10 @@ class UdpCursor(CursorDevice):
             if isinstance(parsed, str):
                 self.malformed[parsed] = self.malformed.get(parsed, 0) + 1
                 continue
-            (x, y), click = parsed
+            (x, y), click, reset = parsed
             self.received += 1
             self._last_valid = t
-            out.append(self._emit(t, np.array([x, y]), click))
+            out.append(self._emit(t, np.array([x, y]), click, reset))
         return out
 
     def done(self) -> bool:

@@ -267,6 +267,7 @@ def test_replay_reads_back_the_cursor_of_a_recorded_run(tmp_path):
         (b'{"x": NaN, "y": 1}', "not finite"),
         (b'{"z": [1]}', "bad z"),
         (b'{"x": 1, "y": 2, "click": "yes"}', "bad click"),
+        (b'{"x": 1, "y": 2, "reset": 1}', "bad reset"),
         (b" " * 5000, "too large"),
     ],
 )
@@ -284,19 +285,21 @@ def test_udp_cursor_receives_and_drops(tmp_path):
                 b"garbage",
                 b'{"z": [1, 2], "click": true}',
                 b'{"x": 1}',
+                b'{"x": 0, "y": 0, "reset": true}',
             ):
                 tx.sendto(msg, ("127.0.0.1", dev.port))
             events = []
             for k in range(200):  # loopback delivery is quick but not instantaneous
                 events += dev.poll(k / 60)
-                if len(events) == 2 and sum(dev.malformed.values()) == 2:
+                if len(events) == 3 and sum(dev.malformed.values()) == 2:
                     break
         finally:
             tx.close()
-        assert [e.z.tolist() for e in events] == [[0.5, -0.25], [1.0, 2.0]]
-        assert [e.click for e in events] == [False, True]
+        assert [e.z.tolist() for e in events] == [[0.5, -0.25], [1.0, 2.0], [0.0, 0.0]]
+        assert [e.click for e in events] == [False, True, False]
+        assert [e.reset for e in events] == [False, False, True]
         m = dev.metrics()
-        assert m["received"] == 2 and m["malformed"] == 2
+        assert m["received"] == 3 and m["malformed"] == 2
         assert m["malformed_by_reason"] == {"not json": 1, "no x/y": 1}
     assert dev.poll(1.0) == []  # closed: nothing, no error
 
