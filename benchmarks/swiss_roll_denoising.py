@@ -88,8 +88,8 @@ def table1_setting(seed: int, n: int = 1000, k: int = 8):
     return X, U, G, Gb, bad, truth
 
 
-def table1(seed: int, with_mvu: bool) -> dict:
-    X, U, G, Gb, bad, truth = table1_setting(seed)
+def table1(seed: int, with_mvu: bool, k: int = 8) -> dict:
+    X, U, G, Gb, bad, truth = table1_setting(seed, k=k)
     from sparsectl.plugins.embedders._graph import graph_edges
 
     ce, cl = graph_edges(G)
@@ -112,13 +112,13 @@ def table1(seed: int, with_mvu: bool) -> dict:
     }
     methods = {
         "PCA": (PCAEmbedder(), None),
-        "Isomap (clean graph)": (IsomapEmbedder(n_neighbors=8), None),
-        "Isomap": (IsomapEmbedder(n_neighbors=8), Gb),
-        "BP-Isomap": (BPIsomapEmbedder(n_neighbors=8, bp_seed=seed), Gb),
+        "Isomap (clean graph)": (IsomapEmbedder(n_neighbors=k), None),
+        "Isomap": (IsomapEmbedder(n_neighbors=k), Gb),
+        "BP-Isomap": (BPIsomapEmbedder(n_neighbors=k, bp_seed=seed), Gb),
     }
     if with_mvu:
-        methods["FastMVU"] = (MVUEmbedder(n_neighbors=8), Gb)
-        methods["BP-FastMVU"] = (BPMVUEmbedder(n_neighbors=8, bp_seed=seed), Gb)
+        methods["FastMVU"] = (MVUEmbedder(n_neighbors=k), Gb)
+        methods["BP-FastMVU"] = (BPMVUEmbedder(n_neighbors=k, bp_seed=seed), Gb)
     for name, (est, graph) in methods.items():
         t = time.perf_counter()
         try:
@@ -248,10 +248,13 @@ def main() -> None:
         "--mvu-seeds", type=int, default=3, help="FastMVU/BP-FastMVU on the first N seeds only"
     )
     ap.add_argument("--harder-seeds", type=int, default=20, help="seeds of the slides' case")
+    ap.add_argument(
+        "--k", type=int, default=8, help="Table I's k-NN graph (the seed does not give it)"
+    )
     a = ap.parse_args()
     runs = []
     for s in range(a.seeds):
-        runs.append(table1(s, with_mvu=s < a.mvu_seeds))
+        runs.append(table1(s, with_mvu=s < a.mvu_seeds, k=a.k))
         print(json.dumps({"table1_run": runs[-1]}), file=sys.stderr, flush=True)
     crit: dict = {
         "all_injected_removed": all(r["removed_pr"]["recall"] == 1.0 for r in runs),
@@ -314,7 +317,7 @@ def main() -> None:
         for r in (1, HARDER_ROUNDS)
     }
     report = {
-        "table1": {"criteria": crit, "median_errors": median_errors, "runs": runs},
+        "table1": {"k": a.k, "criteria": crit, "median_errors": median_errors, "runs": runs},
         "harder_case": {"summary": hard_summary, "runs": hard},
         "table2": t2,
     }
