@@ -393,8 +393,10 @@ class BulletRobot(Robot[BulletConfigT]):
             step_simulation(physicsClientId=cid)
             self._t += h
             self._steps += 1
-            if self._monitor is not None:
-                self._update_monitor(h)
+        # the grasp monitor samples once per step() call (a control tick): its hold time and
+        # slip need no finer resolution than the commands, and it reads two poses per sample
+        if self._monitor is not None:
+            self._update_monitor(n * h)
         self._ticks += 1
         if self._ticks % cfg.record_every == 0 and self.recorder.enabled:
             self._log_dynamic()
