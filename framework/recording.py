@@ -216,11 +216,8 @@ class _Batcher:
         if not n:
             return
         try:
-            # the same nanoseconds as RecordingStream.set_time(duration=s): round(1e9 * s)
-            sim_ns = np.round(np.asarray(g.sim, float) * 1e9).astype(np.int64)
             indexes = [
-                rr.TimeColumn("tick", sequence=np.asarray(g.ticks, np.int64)),
-                rr.TimeColumn("sim_time", duration=sim_ns.astype("timedelta64[ns]")),
+                *_run_time_columns(g.ticks, g.sim),
                 rr.TimeColumn(
                     "log_time", timestamp=np.asarray(g.wall, np.int64).astype("datetime64[ns]")
                 ),
@@ -262,6 +259,18 @@ class _Batcher:
         if lengths:
             raise ValueError(f"{g.cls.__name__}: could not convert {', '.join(lengths)}")
         return columns
+
+
+def _run_time_columns(ticks: Any, sim_times: Any) -> list[Any]:
+    """The run's ``tick`` and ``sim_time`` timelines as ``rr.TimeColumn`` s for send_columns."""
+    import rerun as rr
+
+    # the same nanoseconds as RecordingStream.set_time(duration=s): round(1e9 * s)
+    sim_ns = np.round(np.asarray(sim_times, float) * 1e9).astype(np.int64)
+    return [
+        rr.TimeColumn("tick", sequence=np.asarray(ticks, np.int64)),
+        rr.TimeColumn("sim_time", duration=sim_ns.astype("timedelta64[ns]")),
+    ]
 
 
 def _key_of(g: _Group) -> tuple[Any, ...]:
@@ -367,14 +376,9 @@ class Recorder:
         :meth:`scalar` call per sample: one chunk instead of one row each)."""
         import rerun as rr
 
-        # the same nanoseconds as RecordingStream.set_time(duration=s): round(1e9 * s)
-        sim_ns = np.round(np.asarray(sim_times, float) * 1e9).astype(np.int64)
         self.send_columns(
             path,
-            indexes=[
-                rr.TimeColumn("tick", sequence=np.asarray(ticks, np.int64)),
-                rr.TimeColumn("sim_time", duration=sim_ns.astype("timedelta64[ns]")),
-            ],
+            indexes=_run_time_columns(ticks, sim_times),
             columns=rr.Scalars.columns(scalars=values),
         )
 

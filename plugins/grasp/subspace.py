@@ -210,7 +210,9 @@ class SubspacePlanner(GraspPlanner[Any]):
             self.retarget.pinch_points()  # now, not on the first pinch inside the loop
         self._k = -1  # no task yet
         self._joints_of_poses: FloatArray | None = None
-        self._joint_table(None)  # now, not inside the loop
+        self._joint_table()  # now, not inside the loop
+        self._logged_ticks = 0
+        self._q_logged: FloatArray | None = None
         emb_pts = getattr(self.embedder, "embedding_", None)
         if emb_pts is not None and len(emb_pts):
             # warm the embedder's lazy structures (hull, trees) before the loop measures latency
@@ -533,15 +535,11 @@ class SubspacePlanner(GraspPlanner[Any]):
         """The retargeting's pinch weight a task holds (None: from the pose itself)."""
         return 1.0 if task is not None and task.pinch else None
 
-    def _joint_table(self, pinch_weight: float | None) -> FloatArray | None:
-        """Joint angles retargeted from every training pose (``interpolate: joints``).
-
-        None for a pinch task: its thumb and index go on the hand's pinch line, which only
-        retargeting the blended pose keeps them on (a blend of joint angles leaves the line,
-        and in simulated eraser pinches it slipped or dropped 2 of 10 times instead of 0).
-        """
+    def _joint_table(self) -> FloatArray | None:
+        """Joint angles retargeted from every training pose (``interpolate: joints``; None for
+        ``poses`` or an embedder without training poses)."""
         X = getattr(self.embedder, "X_fit_", None)
-        if self.config.interpolate != "joints" or X is None or pinch_weight is not None:
+        if self.config.interpolate != "joints" or X is None:
             return None
         if self._joints_of_poses is None:
             self._joints_of_poses = np.array([self.retarget(x) for x in np.asarray(X, float)])
@@ -553,7 +551,10 @@ class SubspacePlanner(GraspPlanner[Any]):
         retargeted training poses, or the retargeted blend of the poses (``interpolate``)."""
         z = np.asarray(z, float)
         w = self._pinch_weight(self.task)
-        table = self._joint_table(w)
+        # a pinch task retargets the blended pose: only that keeps its thumb and index on the
+        # pinch line (a blend of joint angles leaves it, and in simulated eraser pinches it
+        # slipped or dropped 2 of 10 times instead of 0)
+        table = self._joint_table() if w is None else None
         if table is not None:
             return cast(FloatArray, self.embedder.to_pose(z, values=table))
         return self.retarget(self.embedder.to_pose(z), q0, pinch_weight=w)
@@ -651,10 +652,10 @@ class SubspacePlanner(GraspPlanner[Any]):
         third logged tick and only when it moved since (``to_control`` is the costly part of a
         logged tick: about 0.17 ms for Isomap's out-of-sample extension)."""
         q = self._q_cmd
-        self._logged_ticks = self.__dict__.get("_logged_ticks", 0) + 1
+        self._logged_ticks += 1
         if q is None or getattr(self.robot, "ik", None) is None or self._logged_ticks % 3 != 1:
             return
-        last = self.__dict__.get("_q_logged")
+        last = self._q_logged
         if last is not None and float(np.abs(q - last).max()) < 1e-3:
             return
         self._q_logged = q.copy()

@@ -588,7 +588,7 @@ class BulletRobot(Robot[BulletConfigT]):
             )
         _, obj_body, hand_id = plan
         # the same numbers as scene.pose() and link_pose(), read without the wrappers: this
-        # runs every physics step
+        # runs every control tick
         obj = np.array(pb.getBasePositionAndOrientation(obj_body, physicsClientId=cid)[0])
         if hand_id < 0:
             hand_pos, hand_rot = self.base_pose()
@@ -769,15 +769,15 @@ class BulletRobot(Robot[BulletConfigT]):
         q = _canonical(q / np.linalg.norm(q, axis=1, keepdims=True))
         centers = _qrot(link_q, xyz) + pos[rows] - _qrot(q, shift)
         for kind, part in kinds:
-            c, r = centers[part], q[part]
-            if kind == "capsule":
-                rec.row(f"geometry/{_PLURAL[kind]}", rr.Capsules3D, translations=c, quaternions=r)
-            elif kind == "box":
-                rec.row(f"geometry/{_PLURAL[kind]}", rr.Boxes3D, centers=c, quaternions=r)
-            elif kind == "cylinder":
-                rec.row(f"geometry/{_PLURAL[kind]}", rr.Cylinders3D, centers=c, quaternions=r)
-            else:
-                rec.row(f"geometry/{_PLURAL[kind]}", rr.Ellipsoids3D, centers=c, quaternions=r)
+            # a capsule is placed by its start point (translations), the others by their centre
+            arch, where = {
+                "capsule": (rr.Capsules3D, "translations"),
+                "box": (rr.Boxes3D, "centers"),
+                "cylinder": (rr.Cylinders3D, "centers"),
+            }.get(kind, (rr.Ellipsoids3D, "centers"))
+            rec.row(
+                f"geometry/{_PLURAL[kind]}", arch, **{where: centers[part]}, quaternions=q[part]
+            )
         for label, obj in movable:
             p, o = pb.getBasePositionAndOrientation(obj, physicsClientId=cid)
             rec.row(f"/scene/{label}", rr.Transform3D, translation=[p], quaternion=[o])
