@@ -1,20 +1,21 @@
 """Reproduce seed 000's experiments with the built-in embedders; prints JSON with --json.
 
-- Table I: 1000-point Swiss roll sampled uniformly on its sheet, k = 8, three non-adjacent
-  short circuits between disparate points (on the manifold at least half the sheet's diagonal
-  apart, in space at most 1.5 layer gaps: across the roll's gap); PCA, FastMVU, Isomap,
-  BP-FastMVU, BP-Isomap on the corrupted graph (and Isomap on the clean one); each method's
-  Table I error and the edges BP removed, over --seeds seeds, with the issue's criteria. The
-  error is against the sheet's k-NN geodesics (docs/embedders.md); the exact-geodesic and
-  squared-distance forms are reported alongside.
+- Table I: 1000-point Swiss roll sampled uniformly on its sheet, k = 10 (--k), three
+  non-adjacent short circuits between disparate points (on the manifold at least half the
+  sheet's diagonal apart, in space at most 1.5 layer gaps: across the roll's gap); PCA,
+  FastMVU, Isomap, BP-FastMVU, BP-Isomap on the corrupted graph (and Isomap on the clean one);
+  each method's Table I error and the edges BP removed, over --seeds seeds, with the issue's
+  criteria. The criteria's error is against the exact geodesics (distances on the sheet); the
+  same against the sheet's own k-NN geodesics, and the squared-distance forms, are reported
+  alongside (docs/embedders.md).
 - The slides' harder case: k = 5 and three adjacent bad links (side by side on the sheet),
   1 round versus the multi-round rule (5 rounds at most), and what both remove from the
   clean graph; --harder-seeds seeds.
 - Table II-style figures (consistency / continuity errors, k = 8) on the synthetic rss2007 hand
   data and on the real Qualisys recording (when ../shared/data is present).
 
-usage: python benchmarks/swiss_roll_denoising.py [--json] [--seeds 20] [--mvu-seeds 3]
-       [--harder-seeds 20]
+usage: python benchmarks/swiss_roll_denoising.py [--json] [--seeds 20] [--mvu-seeds 20]
+       [--harder-seeds 20] [--k 10]
 """
 
 from __future__ import annotations
@@ -31,10 +32,10 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "tests" / "embedders"))  # the seeded manifold generators
 
 from embedders_data import (  # noqa: E402
+    TABLE1_K,
     add_adjacent_bad_links,
-    add_short_circuits,
-    graph_geodesics,
     swiss_roll,
+    table1_setting,
 )
 
 from sparsectl.plugins.embedders._graph import knn_graph  # noqa: E402
@@ -49,7 +50,6 @@ from sparsectl.plugins.embedders.metrics import (  # noqa: E402
 from sparsectl.plugins.embedders.mvu import BPMVUEmbedder, MVUEmbedder  # noqa: E402
 from sparsectl.plugins.embedders.pca import PCAEmbedder  # noqa: E402
 
-LAYER_GAP = 2.0 * np.pi  # radial distance between turns of the roll r = t
 HARDER_ROUNDS = 5  # the multi-round denoiser's rounds (at most) in both experiments
 
 
@@ -61,34 +61,17 @@ def squared_distance_error(X: np.ndarray, true_dist: np.ndarray) -> float:
     return float(np.sum((pdist(X) ** 2 - true_dist**2) ** 2))
 
 
-def table1_setting(seed: int, n: int = 1000, k: int = 8):
-    """Seed 000's Table I data: the roll, its clean k-NN graph, the graph with three short
-    circuits, the injected edges, and the two ground truths (docs/embedders.md).
-
-    Short circuits ("three noisy non-adjacent edges added between disparate points"): each
-    joins two points at least half the sheet's diagonal apart on the manifold whose Euclidean
-    distance is at most 1.5 layer gaps (so the edge jumps across the roll's gap to the next
-    turn, as a k-NN mistake would); the edge's length is that Euclidean distance.
-    """
-    from scipy.spatial.distance import pdist
-
-    X, U = swiss_roll(n, seed=seed, sampling="area")
-    G = knn_graph(X, k)
-    extent = float(np.hypot(np.ptp(U[:, 0]), np.ptp(U[:, 1])))
-    Gb, bad = add_short_circuits(
-        X,
-        U,
-        G,
-        3,
-        np.random.default_rng(seed),
-        min_geodesic=0.5 * extent,
-        max_euclid=1.5 * LAYER_GAP,
-    )
-    truth = {"graph": graph_geodesics(U, k), "exact": pdist(U)}
-    return X, U, G, Gb, bad, truth
+# Table I error forms: key suffix -> (ground truth of table1_setting, error). The first is the
+# criteria's (the issue's form against the true manifold distances); the others are reported.
+ERROR_FORMS = {
+    "": ("exact", ground_truth_error),
+    "_graph_geodesics": ("graph", ground_truth_error),
+    "_squared_distances": ("exact", squared_distance_error),
+    "_squared_graph_geodesics": ("graph", squared_distance_error),
+}
 
 
-def table1(seed: int, with_mvu: bool, k: int = 8) -> dict:
+def table1(seed: int, with_mvu: bool, k: int = TABLE1_K) -> dict:
     X, U, G, Gb, bad, truth = table1_setting(seed, k=k)
     from sparsectl.plugins.embedders._graph import graph_edges
 
@@ -104,11 +87,8 @@ def table1(seed: int, with_mvu: bool, k: int = 8) -> dict:
         "clean_graph_max_geodesic_over_euclidean": round(
             float((np.linalg.norm(U[ce[:, 0]] - U[ce[:, 1]], axis=1) / cl).max()), 3
         ),
-        "errors": {},
-        "errors_exact_geodesics": {},
-        "errors_squared_distances": {},
-        "errors_squared_exact_geodesics": {},
         "seconds": {},
+        **{"errors" + tag: {} for tag in ERROR_FORMS},
     }
     methods = {
         "PCA": (PCAEmbedder(), None),
@@ -127,14 +107,8 @@ def table1(seed: int, with_mvu: bool, k: int = 8) -> dict:
             out.setdefault("failed", {})[name] = str(exc)
             continue
         out["seconds"][name] = round(time.perf_counter() - t, 3)
-        out["errors"][name] = ground_truth_error(est.embedding_, truth["graph"])
-        out["errors_exact_geodesics"][name] = ground_truth_error(est.embedding_, truth["exact"])
-        out["errors_squared_distances"][name] = squared_distance_error(
-            est.embedding_, truth["graph"]
-        )
-        out["errors_squared_exact_geodesics"][name] = squared_distance_error(
-            est.embedding_, truth["exact"]
-        )
+        for tag, (truth_name, error) in ERROR_FORMS.items():
+            out["errors" + tag][name] = error(est.embedding_, truth[truth_name])
         if name == "BP-Isomap":
             out["removed"] = est.removed_edges_.tolist()
             out["removed_pr"] = edge_precision_recall(est.removed_edges_, bad)
@@ -153,13 +127,8 @@ def table1(seed: int, with_mvu: bool, k: int = 8) -> dict:
     for rounds in (1, HARDER_ROUNDS):
         c = BPDenoiser({"seed": seed, "rounds": rounds}).fit(X, G)
         out[f"clean_graph_removed_rounds_{rounds}"] = int(c.removed_edges_.shape[0])
-    for key, tag in (
-        ("errors", ""),
-        ("errors_exact_geodesics", "_exact_geodesics"),
-        ("errors_squared_distances", "_squared_distances"),
-        ("errors_squared_exact_geodesics", "_squared_exact_geodesics"),
-    ):
-        e = out[key]
+    for tag in ERROR_FORMS:
+        e = out["errors" + tag]
         out["bp_over_clean_isomap" + tag] = e["BP-Isomap"] / e["Isomap (clean graph)"]
         out["noisy_isomap_over_bp" + tag] = e["Isomap"] / e["BP-Isomap"]
     return out
@@ -245,11 +214,11 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument(
-        "--mvu-seeds", type=int, default=3, help="FastMVU/BP-FastMVU on the first N seeds only"
+        "--mvu-seeds", type=int, default=20, help="FastMVU/BP-FastMVU on the first N seeds only"
     )
     ap.add_argument("--harder-seeds", type=int, default=20, help="seeds of the slides' case")
     ap.add_argument(
-        "--k", type=int, default=8, help="Table I's k-NN graph (the seed does not give it)"
+        "--k", type=int, default=TABLE1_K, help="Table I's k-NN graph (the seed does not give it)"
     )
     a = ap.parse_args()
     runs = []
@@ -278,7 +247,7 @@ def main() -> None:
         crit[f"clean_graph_removed_rounds_{rounds}_per_seed"] = [
             r[f"clean_graph_removed_rounds_{rounds}"] for r in runs
         ]
-    for tag in ("", "_exact_geodesics", "_squared_distances", "_squared_exact_geodesics"):
+    for tag in ERROR_FORMS:
         ratios = [r["noisy_isomap_over_bp" + tag] for r in runs]
         crit["noisy_isomap_over_bp" + tag] = {
             "min": min(ratios),
@@ -294,12 +263,7 @@ def main() -> None:
             for m in names
             if any(m in r[key] for r in runs)
         }
-        for key in (
-            "errors",
-            "errors_exact_geodesics",
-            "errors_squared_distances",
-            "errors_squared_exact_geodesics",
-        )
+        for key in ("errors" + tag for tag in ERROR_FORMS)
     }
     crit["fastmvu_failed"] = {str(r["seed"]): r["failed"] for r in runs if "failed" in r}
     t2 = hand_tables()

@@ -146,7 +146,7 @@ class GraphConfig(MappingConfig):
         description="Candidate distances span [0, bp_span x the largest observed edge].",
     )
     bp_sigma: float = Field(
-        1.5,
+        1.4,
         gt=0.0,
         description="sigma of the evidence phi and of the Gaussian compatibility (eqs. 3, 6), "
         "in units of bp_scale.",

@@ -73,7 +73,7 @@ class BPConfig(BaseModel):
 
     levels: int = Field(16, ge=4, le=256, description="Number of candidate latent distances.")
     span: float = Field(2.5, gt=1.0, le=20.0, description="Candidates span [0, span x max edge].")
-    sigma: float = Field(1.5, gt=0.0, description="sigma of eqs. 3 and 6, in units of scale.")
+    sigma: float = Field(1.4, gt=0.0, description="sigma of eqs. 3 and 6, in units of scale.")
     slope: float = Field(0.2, gt=0.0, description="Logistic slope of eq. 6, per unit of scale.")
     ratio: float = Field(1.8, gt=0.0, description="Logistic centre d_mi = ratio y_mi (eq. 6).")
     scale: float | None = Field(None, gt=0.0, description="Length unit; None: median edge.")

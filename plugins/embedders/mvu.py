@@ -74,7 +74,11 @@ def fast_mvu_sdp(
     r, c = svec_index(m)
     nv = r.size
     off = r != c
-    diff = Q[edges[:, 0]] - Q[edges[:, 1]]  # (E, m)
+    # Q's columns are orthonormal, so its entries are ~1/sqrt(N) and the constraint rows ~1/N:
+    # solving for P' = P / N over sqrt(N) Q keeps both O(1) (unscaled, clarabel stopped with
+    # NumericalError on a Table I roll)
+    scale = float(Q.shape[0])
+    diff = (Q[edges[:, 0]] - Q[edges[:, 1]]) * np.sqrt(scale)  # (E, m)
     A_edges = diff[:, r] * diff[:, c] * np.where(off, np.sqrt(2.0), 1.0)[None, :]
     q = -np.where(off, 0.0, 1.0)  # minimise -tr(P)
     A = sp.vstack([sp.csc_matrix(A_edges), -sp.identity(nv, format="csc")]).tocsc()
@@ -87,7 +91,7 @@ def fast_mvu_sdp(
     sol = solver.solve()
     x = np.asarray(sol.x)
     P = np.zeros((m, m))
-    vals = np.where(off, x / np.sqrt(2.0), x)
+    vals = np.where(off, x / np.sqrt(2.0), x) * scale
     P[r, c] = vals
     P[c, r] = vals
     return P, str(sol.status)

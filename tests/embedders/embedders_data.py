@@ -125,6 +125,44 @@ def add_short_circuits(X, U, G, n_bad, rng, min_geodesic, max_euclid=None, min_e
     return sp.csr_matrix(G), np.array(sorted(added), dtype=np.int64)
 
 
+# Seed 000's Table I: the seed gives no k for its roll (k = 8 is for hand data). With k = 8 on
+# 1000 points the clean graph's own discretisation keeps clean Isomap ~2e6 from the exact
+# geodesics, which caps noisy / BP-Isomap below 100x on 12 of 20 seeds (docs/embedders.md).
+TABLE1_K = 10
+LAYER_GAP = 2.0 * np.pi  # radial distance between turns of the roll r = t
+
+
+def table1_setting(seed: int, n: int = 1000, k: int = TABLE1_K):
+    """Seed 000's Table I data: the roll sampled on its sheet, its clean k-NN graph, the graph
+    with three short circuits, the injected edges, and two ground truths: ``exact`` (distances
+    on the sheet, "along the manifold") and ``graph`` (shortest paths over the sheet's own k-NN
+    graph), both condensed (docs/embedders.md).
+
+    Short circuits ("three noisy non-adjacent edges added between disparate points"): each
+    joins two points at least half the sheet's diagonal apart on the manifold whose Euclidean
+    distance is at most 1.5 layer gaps (so the edge jumps across the roll's gap to the next
+    turn, as a k-NN mistake would); the edge's length is that Euclidean distance.
+    """
+    from scipy.spatial.distance import pdist
+
+    from sparsectl.plugins.embedders._graph import knn_graph
+
+    X, U = swiss_roll(n, seed=seed, sampling="area")
+    G = knn_graph(X, k)
+    extent = float(np.hypot(np.ptp(U[:, 0]), np.ptp(U[:, 1])))
+    Gb, bad = add_short_circuits(
+        X,
+        U,
+        G,
+        3,
+        np.random.default_rng(seed),
+        min_geodesic=0.5 * extent,
+        max_euclid=1.5 * LAYER_GAP,
+    )
+    truth = {"exact": pdist(U), "graph": graph_geodesics(U, k)}
+    return X, U, G, Gb, bad, truth
+
+
 def add_adjacent_bad_links(X, U, G, rng, min_geodesic=40.0, span=13, step=6):
     """The slides' harder case: three bad links side by side (a "ribbon") between two far-apart
     patches: link the 0th, step-th and 2 step-th nearest neighbours of a point a to those of a

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from embedders_data import add_adjacent_bad_links, add_short_circuits, swiss_roll
+from embedders_data import add_adjacent_bad_links, swiss_roll
 
 from sparsectl.plugins.embedders._graph import edges_to_graph, knn_graph
 from sparsectl.plugins.embedders.bp import REEXAMINE_RADIUS, BPDenoiser, _parallel_edges
@@ -123,36 +123,29 @@ def test_extra_rounds_remove_nothing_more_from_a_clean_graph():
     assert len(many.taus_) <= 2  # stopped after round 1 or an empty re-examination
 
 
-def test_table1_short_circuits_all_go_in_round_one():
-    """Seed 000's Table I setting (benchmarks/swiss_roll_denoising.py, one seed) with the
+@pytest.mark.parametrize("seed", [2, 7])
+def test_table1_short_circuits_all_go_in_round_one(seed):
+    """Seed 000's Table I setting (embedders_data.table1_setting, as the benchmark) with the
     multi-round rule: exactly the injected short circuits are removed, all in the first round;
-    BP-Isomap equals clean Isomap and its error (against the sheet's 8-NN geodesics) is more
-    than 100x below noisy Isomap's (measured 1081x on this seed, 568x at worst over 20)."""
-    from embedders_data import graph_geodesics
+    BP-Isomap equals clean Isomap and its error against the exact geodesics is more than 100x
+    below noisy Isomap's (measured 147x and 121x on these seeds, k = 10). Seed 7 has a genuine
+    edge whose ends share no neighbour (every triangle through it is eq. 6's logistic case);
+    with sigma = 1.5 its belief mode crossed tau."""
+    from embedders_data import TABLE1_K, table1_setting
 
     from sparsectl.plugins.embedders.isomap import BPIsomapEmbedder, IsomapEmbedder
     from sparsectl.plugins.embedders.metrics import ground_truth_error
 
-    X, U = swiss_roll(1000, seed=2, sampling="area")
-    extent = float(np.hypot(np.ptp(U[:, 0]), np.ptp(U[:, 1])))
-    Gb, bad = add_short_circuits(
-        X,
-        U,
-        knn_graph(X, 8),
-        3,
-        np.random.default_rng(2),
-        min_geodesic=0.5 * extent,
-        max_euclid=1.5 * 2 * np.pi,
-    )
-    d = BPDenoiser({"seed": 2, "rounds": 5}).fit(X, Gb)
+    X, _, _, Gb, bad, truth = table1_setting(seed)
+    d = BPDenoiser({"seed": seed, "rounds": 5}).fit(X, Gb)
     assert sorted(map(tuple, d.removed_edges_.tolist())) == sorted(map(tuple, bad.tolist()))
     assert (d.removed_round_ == 0).all()
     # the denoised graph is the clean graph, so BP-Isomap is clean Isomap (the 1.1x criterion)
-    truth = graph_geodesics(U, 8)
-    noisy = ground_truth_error(IsomapEmbedder(n_neighbors=8).fit(X, graph=Gb).embedding_, truth)
-    bp = BPIsomapEmbedder(n_neighbors=8, bp_seed=2, bp_rounds=5).fit(X, graph=Gb)
+    noisy = IsomapEmbedder(n_neighbors=TABLE1_K).fit(X, graph=Gb).embedding_
+    bp = BPIsomapEmbedder(n_neighbors=TABLE1_K, bp_seed=seed, bp_rounds=5).fit(X, graph=Gb)
     assert bp.removed_edges_.tolist() == d.removed_edges_.tolist()
-    assert noisy >= 100 * ground_truth_error(bp.embedding_, truth)
+    exact = truth["exact"]
+    assert ground_truth_error(noisy, exact) >= 100 * ground_truth_error(bp.embedding_, exact)
 
 
 def test_rounds_stop_when_a_round_removes_nothing():

@@ -82,6 +82,19 @@ def test_mvu_satisfies_its_constraints_and_maximises_variance():
     assert abs(np.corrcoef(e.embedding_[:, 0], U[:, 0])[0, 1]) > 0.95
 
 
+def test_mvu_sdp_is_solved_on_table1_roll_that_needed_rescaling():
+    """Table I's seed-1 roll (8-NN graph with three short circuits): with Q's entries ~1/sqrt(N)
+    unscaled, clarabel stopped with NumericalError; over sqrt(N) Q it is solved, and P comes
+    back in Q's own scale (no edge stretched)."""
+    from embedders_data import table1_setting
+
+    X, _, _, Gb, _, _ = table1_setting(1, k=8)
+    e = MVUEmbedder(n_neighbors=8).fit(X, graph=Gb)
+    assert e.solver_status_ in ("Solved", "AlmostSolved")
+    assert e.max_stretch_ <= 1.0 + 1e-3
+    assert np.isfinite(e.embedding_).all()
+
+
 def test_bp_mvu_denoises_first():
     from embedders_data import add_short_circuits
 
