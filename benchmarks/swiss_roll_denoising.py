@@ -15,7 +15,7 @@
   data and on the real Qualisys recording (when ../shared/data is present).
 
 usage: python benchmarks/swiss_roll_denoising.py [--json] [--seeds 20] [--mvu-seeds 20]
-       [--harder-seeds 20] [--k 10]
+       [--harder-seeds 20] [--k 10] [--bp '{"sigma": 1.5}']
 """
 
 from __future__ import annotations
@@ -71,7 +71,9 @@ ERROR_FORMS = {
 }
 
 
-def table1(seed: int, with_mvu: bool, k: int = TABLE1_K) -> dict:
+def table1(seed: int, with_mvu: bool, k: int = TABLE1_K, bp: dict | None = None) -> dict:
+    bp = bp or {}
+    bp_params = {f"bp_{name}": v for name, v in bp.items()}
     X, U, G, Gb, bad, truth = table1_setting(seed, k=k)
     from sparsectl.plugins.embedders._graph import graph_edges
 
@@ -94,11 +96,11 @@ def table1(seed: int, with_mvu: bool, k: int = TABLE1_K) -> dict:
         "PCA": (PCAEmbedder(), None),
         "Isomap (clean graph)": (IsomapEmbedder(n_neighbors=k), None),
         "Isomap": (IsomapEmbedder(n_neighbors=k), Gb),
-        "BP-Isomap": (BPIsomapEmbedder(n_neighbors=k, bp_seed=seed), Gb),
+        "BP-Isomap": (BPIsomapEmbedder(n_neighbors=k, bp_seed=seed, **bp_params), Gb),
     }
     if with_mvu:
         methods["FastMVU"] = (MVUEmbedder(n_neighbors=k), Gb)
-        methods["BP-FastMVU"] = (BPMVUEmbedder(n_neighbors=k, bp_seed=seed), Gb)
+        methods["BP-FastMVU"] = (BPMVUEmbedder(n_neighbors=k, bp_seed=seed, **bp_params), Gb)
     for name, (est, graph) in methods.items():
         t = time.perf_counter()
         try:
@@ -116,7 +118,7 @@ def table1(seed: int, with_mvu: bool, k: int = TABLE1_K) -> dict:
                 est.removed_edges_.shape[0] - out["removed_pr"]["true_positives"]
             )
     # the multi-round denoiser on the same graph: must remove the same edges, all in round 1
-    d = BPDenoiser({"seed": seed, "rounds": HARDER_ROUNDS}).fit(X, Gb)
+    d = BPDenoiser({**bp, "seed": seed, "rounds": HARDER_ROUNDS}).fit(X, Gb)
     out[f"bp_rounds_{HARDER_ROUNDS}"] = {
         **edge_precision_recall(d.removed_edges_, bad),
         "removed": int(d.removed_edges_.shape[0]),
@@ -125,7 +127,7 @@ def table1(seed: int, with_mvu: bool, k: int = TABLE1_K) -> dict:
     }
     # and on the clean graph (what the denoiser costs when there is nothing to remove)
     for rounds in (1, HARDER_ROUNDS):
-        c = BPDenoiser({"seed": seed, "rounds": rounds}).fit(X, G)
+        c = BPDenoiser({**bp, "seed": seed, "rounds": rounds}).fit(X, G)
         out[f"clean_graph_removed_rounds_{rounds}"] = int(c.removed_edges_.shape[0])
     for tag in ERROR_FORMS:
         e = out["errors" + tag]
@@ -134,7 +136,7 @@ def table1(seed: int, with_mvu: bool, k: int = TABLE1_K) -> dict:
     return out
 
 
-def harder_case(seed: int, sampling: str = "area") -> dict:
+def harder_case(seed: int, sampling: str = "area", bp: dict | None = None) -> dict:
     """The slides' harder case: k = 5, three adjacent bad links; 1 round versus up to
     HARDER_ROUNDS rounds; and what the same denoiser removes from the clean graph."""
     X, U = swiss_roll(1000, seed=seed, sampling=sampling)
@@ -148,7 +150,7 @@ def harder_case(seed: int, sampling: str = "area") -> dict:
         ).tolist(),
     }
     for rounds in (1, HARDER_ROUNDS):
-        d = BPDenoiser({"seed": 0, "rounds": rounds}).fit(X, Gb)
+        d = BPDenoiser({**(bp or {}), "seed": 0, "rounds": rounds}).fit(X, Gb)
         pr = edge_precision_recall(d.removed_edges_, bad)
         res[f"rounds_{rounds}"] = {
             **pr,
@@ -158,7 +160,7 @@ def harder_case(seed: int, sampling: str = "area") -> dict:
             "examined_per_round": d.examined_,
             "tau_per_round": [round(t, 3) for t in d.taus_],
         }
-        c = BPDenoiser({"seed": 0, "rounds": rounds}).fit(X, G)
+        c = BPDenoiser({**(bp or {}), "seed": 0, "rounds": rounds}).fit(X, G)
         res[f"clean_graph_removed_rounds_{rounds}"] = int(c.removed_edges_.shape[0])
     return res
 
@@ -220,10 +222,20 @@ def main() -> None:
     ap.add_argument(
         "--k", type=int, default=TABLE1_K, help="Table I's k-NN graph (the seed does not give it)"
     )
+    ap.add_argument(
+        "--bp",
+        default="{}",
+        help="BP denoiser overrides as JSON, e.g. '{\"sigma\": 1.5}' (bp_* without the prefix)",
+    )
     a = ap.parse_args()
+    try:
+        bp = json.loads(a.bp)
+        BPDenoiser(bp)  # unknown or invalid fields are refused before any work
+    except (ValueError, TypeError) as exc:  # JSONDecodeError and pydantic's ValidationError
+        ap.error(f"--bp: {' '.join(str(exc).split())}")
     runs = []
     for s in range(a.seeds):
-        runs.append(table1(s, with_mvu=s < a.mvu_seeds, k=a.k))
+        runs.append(table1(s, with_mvu=s < a.mvu_seeds, k=a.k, bp=bp))
         print(json.dumps({"table1_run": runs[-1]}), file=sys.stderr, flush=True)
     crit: dict = {
         "all_injected_removed": all(r["removed_pr"]["recall"] == 1.0 for r in runs),
@@ -268,7 +280,7 @@ def main() -> None:
     crit["fastmvu_failed"] = {str(r["seed"]): r["failed"] for r in runs if "failed" in r}
     t2 = hand_tables()
     print("table2 done", file=sys.stderr, flush=True)
-    hard = [harder_case(s) for s in range(a.harder_seeds)]
+    hard = [harder_case(s, bp=bp) for s in range(a.harder_seeds)]
     hard_summary = {
         f"rounds_{r}": {
             "recall_per_seed": [round(h[f"rounds_{r}"]["recall"], 3) for h in hard],
@@ -281,6 +293,7 @@ def main() -> None:
         for r in (1, HARDER_ROUNDS)
     }
     report = {
+        "bp_overrides": bp,
         "table1": {"k": a.k, "criteria": crit, "median_errors": median_errors, "runs": runs},
         "harder_case": {"summary": hard_summary, "runs": hard},
         "table2": t2,
