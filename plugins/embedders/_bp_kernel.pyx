@@ -70,6 +70,59 @@ cdef extern from *:
     void SPARSECTL_PREFETCH(const void* p) noexcept nogil
 
 
+cdef extern from *:
+    """
+    #if defined(__SSE2__)
+    #include <emmintrin.h>
+    /* out = psi @ h for one packed 16-level table (row u holds columns u..15, single
+       precision), in double precision with SSE2 (part of every x86-64 target): the 16
+       outputs live in 8 register pairs; row u adds r[c-u] h[u] to out[c] (c > u) in aligned
+       pairs and sums r[c-u] h[c] into out[u]. Same products as the scalar loop, summed in
+       another order (rounding-level differences). */
+    #define SPARSECTL_HAVE_MATVEC16 1
+    static inline __m128d sparsectl_load2f(const float* p) {
+        return _mm_cvtps_pd(_mm_castsi128_ps(_mm_loadl_epi64((const __m128i*)p)));
+    }
+    static inline void sparsectl_matvec16(const float* r, const double* h, double* out) {
+        __m128d o[8];
+        double od[16];
+        int q, u, c;
+        for (q = 0; q < 8; ++q) o[q] = _mm_setzero_pd();
+    #pragma GCC unroll 16
+        for (u = 0; u < 16; ++u) {
+            const double hu = h[u];
+            const __m128d vhu = _mm_set1_pd(hu);
+            __m128d acc = _mm_setzero_pd();
+            double a = (double)r[0] * hu;
+            c = u + 1;
+            if ((c & 1) && c < 16) {
+                const double rc = (double)r[1];
+                o[c >> 1] = _mm_add_pd(o[c >> 1], _mm_set_pd(rc * hu, 0.0));
+                a += rc * h[c];
+                ++c;
+            }
+    #pragma GCC unroll 8
+            for (; c < 16; c += 2) {
+                const __m128d rd = sparsectl_load2f(r + (c - u));
+                o[c >> 1] = _mm_add_pd(o[c >> 1], _mm_mul_pd(rd, vhu));
+                acc = _mm_add_pd(acc, _mm_mul_pd(rd, _mm_loadu_pd(h + c)));
+            }
+            od[u] = a + (_mm_cvtsd_f64(acc) + _mm_cvtsd_f64(_mm_unpackhi_pd(acc, acc)));
+            r += 16 - u;
+        }
+        for (q = 0; q < 8; ++q) {
+            _mm_storeu_pd(out + 2 * q, _mm_add_pd(o[q], _mm_loadu_pd(od + 2 * q)));
+        }
+    }
+    #else
+    #define SPARSECTL_HAVE_MATVEC16 0
+    static inline void sparsectl_matvec16(const float* r, const double* h, double* out) {}
+    #endif
+    """
+    bint SPARSECTL_HAVE_MATVEC16
+    void sparsectl_matvec16(const float* r, const double* h, double* out) noexcept nogil
+
+
 cdef enum:
     # the largest number of levels the fixed-size scratch buffers hold (BPConfig allows 256)
     LMAX = 256
@@ -223,7 +276,10 @@ cdef inline void _matvec(const float* r, const double* h, double* out, Py_ssize_
     cdef Py_ssize_t u, j, n
     cdef double hu, a0, a1, r0, r1
     if L == 16:
-        _matvec16(r, h, out)
+        if SPARSECTL_HAVE_MATVEC16:
+            sparsectl_matvec16(r, h, out)
+        else:
+            _matvec16(r, h, out)
         return
     for j in range(L):
         out[j] = 0.0
