@@ -66,6 +66,11 @@ from sparsectl.types import FloatArray
 __all__ = ["BPConfig", "BPDenoiser", "MRF", "build_mrf"]
 
 
+# relative margin of the removal test modes > tau (rounding-level: a candidate length that
+# equals tau in exact arithmetic is not above it)
+TAU_MARGIN = 1e-9
+
+
 class BPConfig(BaseModel):
     """Parameters of the BP denoiser (an embedder's ``bp_*`` parameters without the prefix)."""
 
@@ -317,7 +322,9 @@ class BPDenoiser:
             sweeps.append(n_sw)
             converged.append(done)
             modes = grid[np.argmax(b, axis=1)]
-            bad = (modes > tau) & candidates[idx]
+            # "exceeds": a level equal to tau in exact arithmetic (span x i / (levels - 1) =
+            # tau, e.g. span 3 with 16 levels) must not count, whatever the rounding of the two
+            bad = (modes > tau * (1.0 + TAU_MARGIN)) & candidates[idx]
             if not bad.any():
                 break
             alive[idx[bad]] = False

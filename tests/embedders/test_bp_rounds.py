@@ -154,3 +154,16 @@ def test_rounds_stop_when_a_round_removes_nothing():
     G = edges_to_graph(e, np.linalg.norm(X[e[:, 0]] - X[e[:, 1]], axis=1), 4)
     d = BPDenoiser({"seed": 0, "rounds": 4, "tau": 10.0}).fit(X, G)
     assert d.removed_edges_.shape == (0, 2) and len(d.taus_) == 1
+
+
+def test_a_candidate_length_equal_to_tau_is_not_above_it():
+    """span 3 with 16 levels puts grid level 6 at 6 x 3 / 15 = 1.2 x the largest edge, which is
+    tau: an edge whose mode sits there does not exceed tau, however the two round (measured on
+    the slides' harder case seed 16: every link's mode was one ulp above tau)."""
+    X, U = swiss_roll(1000, seed=16, sampling="area")
+    Gb, bad = add_adjacent_bad_links(X, U, knn_graph(X, 5), np.random.default_rng(16))
+    d = BPDenoiser({"seed": 0, "rounds": 5, "span": 3.0}).fit(X, Gb)
+    at_tau = np.isclose(d.modes_, d.tau_, rtol=1e-12, atol=0.0)
+    assert at_tau.any()
+    removed = {tuple(e) for e in d.removed_edges_.tolist()}
+    assert not any(tuple(e) in removed for e in d.edges_[at_tau].tolist())
