@@ -15,7 +15,7 @@
   data and on the real Qualisys recording (when ../shared/data is present).
 
 usage: python benchmarks/swiss_roll_denoising.py [--json] [--seeds 20] [--mvu-seeds 20]
-       [--harder-seeds 20] [--k 10] [--bp '{"sigma": 1.5}']
+       [--harder-seeds 20] [--k 10] [--bp '{"sigma": 1.5}'] [--plot DIR]
 """
 
 from __future__ import annotations
@@ -71,7 +71,15 @@ ERROR_FORMS = {
 }
 
 
-def table1(seed: int, with_mvu: bool, k: int = TABLE1_K, bp: dict | None = None) -> dict:
+def table1(
+    seed: int,
+    with_mvu: bool,
+    k: int = TABLE1_K,
+    bp: dict | None = None,
+    figure: str | None = None,
+) -> dict:
+    """One Table I seed: every method's errors, BP's removed edges, the criteria's ratios; with
+    ``figure``, seed 000's Fig. 5 for this seed as a PNG."""
     bp = bp or {}
     bp_params = {f"bp_{name}": v for name, v in bp.items()}
     X, U, G, Gb, bad, truth = table1_setting(seed, k=k)
@@ -133,12 +141,19 @@ def table1(seed: int, with_mvu: bool, k: int = TABLE1_K, bp: dict | None = None)
         e = out["errors" + tag]
         out["bp_over_clean_isomap" + tag] = e["BP-Isomap"] / e["Isomap (clean graph)"]
         out["noisy_isomap_over_bp" + tag] = e["Isomap"] / e["BP-Isomap"]
+    if figure:
+        fitted = {n: est.embedding_ for n, (est, _) in methods.items() if n in out["seconds"]}
+        removed = np.asarray(out["removed"], dtype=np.int64).reshape(-1, 2)
+        plot_table1(figure, X, U, Gb, bad, removed, fitted, out["errors"], seed)
     return out
 
 
-def harder_case(seed: int, sampling: str = "area", bp: dict | None = None) -> dict:
+def harder_case(
+    seed: int, sampling: str = "area", bp: dict | None = None, figure: str | None = None
+) -> dict:
     """The slides' harder case: k = 5, three adjacent bad links; 1 round versus up to
-    HARDER_ROUNDS rounds; and what the same denoiser removes from the clean graph."""
+    HARDER_ROUNDS rounds; and what the same denoiser removes from the clean graph. With
+    ``figure``, the links on the sheet coloured by the round that removed them, as a PNG."""
     X, U = swiss_roll(1000, seed=seed, sampling=sampling)
     G = knn_graph(X, 5)
     Gb, bad = add_adjacent_bad_links(X, U, G, np.random.default_rng(seed))
@@ -162,7 +177,100 @@ def harder_case(seed: int, sampling: str = "area", bp: dict | None = None) -> di
         }
         c = BPDenoiser({**(bp or {}), "seed": 0, "rounds": rounds}).fit(X, G)
         res[f"clean_graph_removed_rounds_{rounds}"] = int(c.removed_edges_.shape[0])
+    if figure:
+        plot_harder_case(figure, X, U, Gb, bad, d, seed)  # d: the multi-round denoiser
     return res
+
+
+def _figure(ncols: int, nrows: int = 1, three_d: tuple[int, ...] = ()) -> tuple:
+    """A matplotlib figure (Agg, no display needed) with 3D axes at the panel indices given."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(4.2 * ncols, 4.0 * nrows))
+    axes = [
+        fig.add_subplot(nrows, ncols, i + 1, projection="3d" if i in three_d else None)
+        for i in range(nrows * ncols)
+    ]
+    return plt, fig, axes
+
+
+def _draw_edges(ax, P: np.ndarray, edges: np.ndarray, **style) -> None:
+    """Edges (E, 2) between points P (N, 2 or 3) as one line collection."""
+    from matplotlib.collections import LineCollection
+
+    if edges.size == 0:
+        return
+    if P.shape[1] == 3:
+        from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
+        ax.add_collection3d(Line3DCollection(P[edges], **style))
+    else:
+        ax.add_collection(LineCollection(P[edges], **style))
+
+
+def plot_table1(path, X, U, Gb, bad, removed, embeddings, errors, seed) -> None:
+    """Seed 000's Fig. 5: the corrupted k-NN graph on the roll and on its sheet (injected short
+    circuits red, what BP removed circled by a thick black line), then every embedding coloured
+    by the arc length along the roll, with its Table I error against the exact geodesics."""
+    from sparsectl.plugins.embedders._graph import graph_edges
+
+    edges, _ = graph_edges(Gb)
+    names = [n for n in ("PCA", "FastMVU", "Isomap", "BP-FastMVU", "BP-Isomap") if n in embeddings]
+    plt, fig, axes = _figure(4, 2, three_d=(0,))
+    colour = U[:, 0]
+    for ax, P, title in ((axes[0], X, "corrupted k-NN graph (roll)"), (axes[1], U, "on the sheet")):
+        _draw_edges(ax, P, edges, colors="0.75", linewidths=0.3)
+        _draw_edges(ax, P, removed, colors="black", linewidths=3.0)
+        _draw_edges(ax, P, bad, colors="red", linewidths=1.2)
+        ax.scatter(*P.T, c=colour, s=2, cmap="viridis")
+        ax.set_title(title, fontsize=9)
+    axes[1].set_aspect("equal", adjustable="datalim")
+    for ax, name in zip(axes[2:], names, strict=False):
+        Y = embeddings[name]
+        ax.scatter(Y[:, 0], Y[:, 1], c=colour, s=2, cmap="viridis")
+        ax.set_title(f"{name}: error {errors[name]:.3g}", fontsize=9)
+        ax.set_aspect("equal", adjustable="datalim")
+    for ax in axes[2 + len(names) :]:
+        ax.axis("off")
+    fig.suptitle(
+        f"Table I, seed {seed}: {len(bad)} short circuits (red), BP removed {len(removed)} (black)"
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_harder_case(path, X, U, Gb, bad, denoiser, seed) -> None:
+    """The slides' harder case: the bad links on the roll and on the sheet, each coloured by the
+    denoising round that removed it (grey: kept)."""
+    from sparsectl.plugins.embedders._graph import graph_edges
+
+    edges, _ = graph_edges(Gb)
+    removed = {
+        tuple(e): int(r)
+        for e, r in zip(denoiser.removed_edges_.tolist(), denoiser.removed_round_, strict=True)
+    }
+    palette = ["tab:red", "tab:orange", "tab:purple", "tab:brown", "tab:pink"]
+    plt, fig, axes = _figure(2, three_d=(0,))
+    for ax, P in ((axes[0], X), (axes[1], U)):
+        _draw_edges(ax, P, edges, colors="0.75", linewidths=0.3)
+        ax.scatter(*P.T, c=U[:, 0], s=2, cmap="viridis")
+        for e in bad:
+            rnd = removed.get(tuple(e.tolist()))
+            c = "0.3" if rnd is None else palette[rnd % len(palette)]
+            label = "kept" if rnd is None else f"removed in round {rnd + 1}"
+            _draw_edges(ax, P, e[None, :], colors=c, linewidths=2.0, label=label)
+    axes[1].set_aspect("equal", adjustable="datalim")
+    handles, labels = axes[1].get_legend_handles_labels()
+    unique = dict(zip(labels, handles, strict=True))
+    axes[1].legend(unique.values(), unique.keys(), fontsize=8, loc="upper right")
+    fig.suptitle(f"slides' harder case, seed {seed}: k = 5, three adjacent bad links")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def table2(name: str, poses: np.ndarray, k: int = 8) -> dict:
@@ -227,7 +335,14 @@ def main() -> None:
         default="{}",
         help="BP denoiser overrides as JSON, e.g. '{\"sigma\": 1.5}' (bp_* without the prefix)",
     )
+    ap.add_argument(
+        "--plot",
+        metavar="DIR",
+        help="write table1_seed0.png (seed 000's Fig. 5) and harder_case_seed0.png into DIR",
+    )
     a = ap.parse_args()
+    if a.plot:
+        Path(a.plot).mkdir(parents=True, exist_ok=True)
     try:
         bp = json.loads(a.bp)
         BPDenoiser(bp)  # unknown or invalid fields are refused before any work
@@ -235,7 +350,8 @@ def main() -> None:
         ap.error(f"--bp: {' '.join(str(exc).split())}")
     runs = []
     for s in range(a.seeds):
-        runs.append(table1(s, with_mvu=s < a.mvu_seeds, k=a.k, bp=bp))
+        fig = str(Path(a.plot) / f"table1_seed{s}.png") if a.plot and s == 0 else None
+        runs.append(table1(s, with_mvu=s < a.mvu_seeds, k=a.k, bp=bp, figure=fig))
         print(json.dumps({"table1_run": runs[-1]}), file=sys.stderr, flush=True)
     crit: dict = {
         "all_injected_removed": all(r["removed_pr"]["recall"] == 1.0 for r in runs),
@@ -280,7 +396,14 @@ def main() -> None:
     crit["fastmvu_failed"] = {str(r["seed"]): r["failed"] for r in runs if "failed" in r}
     t2 = hand_tables()
     print("table2 done", file=sys.stderr, flush=True)
-    hard = [harder_case(s, bp=bp) for s in range(a.harder_seeds)]
+    hard = [
+        harder_case(
+            s,
+            bp=bp,
+            figure=str(Path(a.plot) / "harder_case_seed0.png") if a.plot and s == 0 else None,
+        )
+        for s in range(a.harder_seeds)
+    ]
     hard_summary = {
         f"rounds_{r}": {
             "recall_per_seed": [round(h[f"rounds_{r}"]["recall"], 3) for h in hard],
