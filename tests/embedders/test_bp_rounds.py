@@ -128,7 +128,7 @@ def test_table1_short_circuits_all_go_in_round_one(seed):
     """Seed 000's Table I setting (embedders_data.table1_setting, as the benchmark) with the
     multi-round rule: exactly the injected short circuits are removed, all in the first round;
     BP-Isomap equals clean Isomap and its error against the exact geodesics is more than 100x
-    below noisy Isomap's (measured 147x and 121x on these seeds, k = 10). Seed 7 has a genuine
+    below noisy Isomap's (measured 147x and 125x on these seeds, k = 10). Seed 7 has a genuine
     edge whose ends share no neighbour (every triangle through it is eq. 6's logistic case);
     with sigma = 1.5 its belief mode crossed tau."""
     from embedders_data import TABLE1_K, table1_setting
