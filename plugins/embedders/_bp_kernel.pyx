@@ -235,39 +235,6 @@ def incoming_product(
         _product_into(phi, m, in_ptr, in_msg, &S[e, 0], e, L)
 
 
-cdef inline void _matvec16(const float* r, const double* h, double* out) noexcept nogil:
-    """:func:`_matvec` for the default 16 levels (fixed trip counts: the compiler keeps the
-    accumulators in registers and unrolls the rows)."""
-    cdef Py_ssize_t u, j, n
-    cdef double hu, a0, a1, r0, r1
-    cdef double o[16]
-    for j in range(16):
-        o[j] = 0.0
-    for u in range(16):
-        hu = h[u]
-        n = 16 - u
-        a0 = 0.0
-        a1 = 0.0
-        o[u] = o[u] + r[0] * hu
-        j = 1
-        while j + 1 < n:
-            r0 = r[j]
-            r1 = r[j + 1]
-            o[u + j] = o[u + j] + r0 * hu
-            o[u + j + 1] = o[u + j + 1] + r1 * hu
-            a0 = a0 + r0 * h[u + j]
-            a1 = a1 + r1 * h[u + j + 1]
-            j = j + 2
-        if j < n:
-            r0 = r[j]
-            o[u + j] = o[u + j] + r0 * hu
-            a0 = a0 + r0 * h[u + j]
-        o[u] = o[u] + (a0 + a1)
-        r = r + n
-    for j in range(16):
-        out[j] = o[j]
-
-
 cdef inline void _matvec(const float* r, const double* h, double* out, Py_ssize_t L) noexcept nogil:
     """out = psi @ h for one packed symmetric table (row u holds columns u..L-1).
 
@@ -275,11 +242,8 @@ cdef inline void _matvec(const float* r, const double* h, double* out, Py_ssize_
     psi[v, u] h[u] into out[v]; the row sums run in two interleaved partial sums."""
     cdef Py_ssize_t u, j, n
     cdef double hu, a0, a1, r0, r1
-    if L == 16:
-        if SPARSECTL_HAVE_MATVEC16:
-            sparsectl_matvec16(r, h, out)
-        else:
-            _matvec16(r, h, out)
+    if L == 16 and SPARSECTL_HAVE_MATVEC16:  # the default levels, vectorised (x86-64)
+        sparsectl_matvec16(r, h, out)
         return
     for j in range(L):
         out[j] = 0.0
