@@ -34,6 +34,7 @@ sys.path.insert(0, str(HERE.parent / "tests" / "embedders"))  # the seeded manif
 from embedders_data import (  # noqa: E402
     TABLE1_K,
     add_adjacent_bad_links,
+    pillow_fingertip_poses,
     swiss_roll,
     table1_setting,
 )
@@ -300,19 +301,7 @@ def hand_tables() -> list[dict]:
     rows = [table2("synthetic-hand rss2007 (fingertips, 12-D)", seq.poses[seq.mask])]
     tsv = HERE.parent.parent / "shared" / "data" / "hand_mocap_pillow_grasp" / "recording.tsv"
     if tsv.is_file():
-        from sparsectl.plugins.datasets.loaders import QualisysTSVDataset
-
-        # as configs/datasets_pillow.yaml: seed 000's 12-D fingertip feature, short gaps bridged
-        real = QualisysTSVDataset(
-            {
-                "path": str(tsv),
-                "marker_map": "pillow21",
-                "feature": "fingertips",
-                "dropout": "interpolate",
-                "max_gap": 20,
-            }
-        ).load()
-        P = real.poses[real.mask][::10]  # 100 Hz -> 10 Hz: about 600 frames, as the seed's ~500
+        P = pillow_fingertip_poses(tsv)
         rows.append(table2(f"real Qualisys pillow grasp ({P.shape[1]}-D, every 10th frame)", P))
     else:
         rows.append({"data": "real recording", "skipped": f"{tsv} not found"})

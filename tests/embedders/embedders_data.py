@@ -195,3 +195,21 @@ def add_adjacent_bad_links(X, U, G, rng, min_geodesic=40.0, span=13, step=6):
         G[j, i] = d
         bad.append((min(i, j), max(i, j)))
     return G.tocsr(), np.array(sorted(bad), dtype=np.int64)
+
+
+def pillow_fingertip_poses(tsv) -> np.ndarray:
+    """The real Qualisys pillow grasp as configs/datasets_pillow.yaml reads it (seed 000's 12-D
+    fingertip feature, short gaps bridged), every 10th valid frame: 100 Hz -> 10 Hz, about 600
+    frames, as the seed's ~500 (the Table II data of the benchmark and the tests)."""
+    from sparsectl.plugins.datasets.loaders import QualisysTSVDataset
+
+    seq = QualisysTSVDataset(
+        {
+            "path": str(tsv),
+            "marker_map": "pillow21",
+            "feature": "fingertips",
+            "dropout": "interpolate",
+            "max_gap": 20,
+        }
+    ).load()
+    return seq.poses[seq.mask][::10]

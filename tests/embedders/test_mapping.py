@@ -231,19 +231,9 @@ def test_graph_argument_is_validated():
 def test_real_recording_bp_isomap_equals_isomap(shared_data):
     """Seed 000, section IV-B: on clean hand data BP removes nothing, so BP-Isomap and Isomap
     are identical, and Isomap keeps consecutive frames closer than PCA (Table II's ordering)."""
-    from sparsectl.plugins.datasets.loaders import QualisysTSVDataset
+    from embedders_data import pillow_fingertip_poses
 
-    tsv = shared_data / "hand_mocap_pillow_grasp" / "recording.tsv"
-    seq = QualisysTSVDataset(
-        {
-            "path": str(tsv),
-            "marker_map": "pillow21",
-            "feature": "fingertips",
-            "dropout": "interpolate",
-            "max_gap": 20,
-        }
-    ).load()
-    P = seq.poses[seq.mask][::10]
+    P = pillow_fingertip_poses(shared_data / "hand_mocap_pillow_grasp" / "recording.tsv")
     assert P.shape[1] == 12
     iso = IsomapEmbedder(n_neighbors=8).fit(P)
     bp = BPIsomapEmbedder(n_neighbors=8, bp_seed=0).fit(P)
