@@ -34,6 +34,27 @@ def test_contact_frames_are_right_handed_rotations(rng):
         np.testing.assert_allclose(Ri[:, 2], ni)
 
 
+def test_default_frames_are_continuous_in_the_normal():
+    # the tie: (0, 1, 2.6e-17) against (0, 1, 0) once picked different first tangents
+    a = contact_frames(np.array([[0.0, 1.0, 2.6e-17], [0.6, 0.8, 0.0]]))
+    b = contact_frames(np.array([[0.0, 1.0, 0.0], [0.6, 0.8, -1e-17]]))
+    np.testing.assert_allclose(a, b, atol=1e-15)
+    # and a small move of the normal moves the frame by as little, everywhere but at n = -z
+    rng = np.random.default_rng(5)
+    n = rng.normal(size=(2000, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    n = n[n[:, 2] > -0.99]
+    m = n + 1e-7 * rng.normal(size=n.shape)
+    m /= np.linalg.norm(m, axis=1, keepdims=True)
+    jump = np.abs(contact_frames(n) - contact_frames(m)).max(axis=(1, 2))
+    assert jump.max() < 1e-4
+    # the convention: z's frame is (x, y, z); -z is the one singular normal, with t1 = -x
+    np.testing.assert_allclose(contact_frames(np.array([[0, 0, 1.0]]))[0], np.eye(3), atol=0)
+    np.testing.assert_allclose(
+        contact_frames(np.array([[0, 0, -1.0]]))[0], np.diag([-1.0, 1.0, -1.0]), atol=0
+    )
+
+
 def test_grasp_matrix_torque_is_p_cross_force(rng):
     p = rng.normal(size=(4, 3)) * 0.05
     n = rng.normal(size=(4, 3))
@@ -127,6 +148,33 @@ def test_pulling_a_supported_object_off_is_infeasible(solver):
     nrm = np.tile([0, 0, 1.0], (3, 1))  # fingers below the object, pushing up
     r = optimize_grasp_forces(pts, nrm, 0.5, np.array([0, 0, 5.0, 0, 0, 0]), solver=solver)
     assert r.status == "infeasible"
+
+
+# Two contacts side by side with opposed normals, found by a random search where clarabel
+# stopped with NumericalError on the exact cones (about one in ten such pairs).
+SIDE_BY_SIDE = (
+    [[-0.0235, -0.0077, 0.0002], [-0.0262, -0.0096, 0.0001]],
+    [[-0.8226797417607857, -0.18199551841553785, -0.5385867374648828]],
+)
+
+
+@pytest.mark.parametrize("solver", ["socp", "qp", "neurodynamic"])
+def test_an_uncertified_infeasible_grasp_is_reported_infeasible(solver):
+    pts, (n0,) = SIDE_BY_SIDE
+    nrm = np.array([n0, np.negative(n0)])
+    w = np.array([0, 0, -50.0, 0, 0, 0])
+    prob = GraspForceProblem(pts, nrm, 0.05, solver=solver)
+    r = prob.solve(w)
+    assert r.status == "infeasible", r.info
+    assert np.all(np.isnan(r.forces_local))
+    assert "balance the wrench" in r.info["why"]
+    gap, status = prob.feasibility_gap(w)
+    assert status == "Solved" and gap > 1.0  # tens of newtons short, not a rounding matter
+
+
+def test_the_feasibility_check_finds_the_balancing_forces_of_a_feasible_grasp():
+    gap, status = seed003_grasp_problem("socp").feasibility_gap(gravity_wrench(G3["mass"]))
+    assert status == "Solved" and gap < 1e-6
 
 
 def test_torque_limits_bind_and_are_respected():

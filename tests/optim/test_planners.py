@@ -254,8 +254,6 @@ class ContactRobot(KinematicArm):
 
 
 def test_forces_come_from_the_robots_measured_contacts(rng):
-    from sparsectl.plugins.grasp.optim.grasp_force import grasp_matrix
-
     robot = ContactRobot(rng)
     planner = HybridMotionForcePlanner({"object_name": "cup", "mass": 0.1}, robot=robot).open()
     q = np.array([0.3, 0.3, 0.3, 0.0, 0.2, 0.4])
@@ -264,13 +262,18 @@ def test_forces_come_from_the_robots_measured_contacts(rng):
     pts = (robot.world_pts - robot.obj_pos) @ robot.obj_rot
     nrm = robot.world_in @ robot.obj_rot
     np.testing.assert_allclose(prob.points, pts, atol=1e-12)
-    np.testing.assert_allclose(prob.G, grasp_matrix(pts, nrm), atol=1e-12)
     np.testing.assert_allclose(down, robot.obj_rot.T @ [0, 0, -1.0], atol=1e-12)
-    # the hand Jacobian in each contact frame: R_i^T R_obj^T R_base Jb[:3, hand]
+    # frame-invariant comparisons (a tangent basis is a convention; what it spans is not):
+    # the normals, each contact's wrench map G_i R_i^T in object coordinates, and the hand
+    # Jacobian of the contact points R_i J_i = R_obj^T R_base Jb[:3, hand]
     R = prob.frames
+    np.testing.assert_allclose(R[:, :, 2], nrm, atol=1e-12)
     for i, link in enumerate(robot.links):
-        expect = R[i].T @ robot.obj_rot.T @ robot.rot @ robot.Jb[link][:3, 4:6]
-        np.testing.assert_allclose(prob.J[3 * i : 3 * i + 3], expect, atol=1e-12)
+        blk = slice(3 * i, 3 * i + 3)
+        px = np.cross(pts[i], np.eye(3)).T  # [p_i]_x: px @ f == p_i x f
+        np.testing.assert_allclose(prob.G[:, blk] @ R[i].T, np.vstack([np.eye(3), px]), atol=1e-12)
+        expect = robot.obj_rot.T @ robot.rot @ robot.Jb[link][:3, 4:6]
+        np.testing.assert_allclose(R[i] @ prob.J[blk], expect, atol=1e-12)
     np.testing.assert_allclose(prob.tau_hi, [0.5, 0.5])
     targets = planner._hold_targets(q)
     res = planner._forces

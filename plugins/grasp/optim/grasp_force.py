@@ -52,7 +52,21 @@ __all__ = [
 GRAVITY = 9.81
 """Standard gravity used for object weights (m/s^2)."""
 
+DEFAULT_MAX_NORMAL_FORCE = 1e4
+"""Normal force bound (N) of the feasibility decision: a wrench that needs more than 10 kN at a
+contact is beyond every hand this package models, and the bound keeps the decision a bounded
+problem (a weakly infeasible grasp, balanced only by infinite squeezing, has none)."""
+
 Solver = Literal["socp", "qp", "neurodynamic"]
+
+_CERTIFIED_BY = {
+    "socp": "clarabel certified primal infeasibility: no forces inside the friction cones "
+    "balance the wrench",
+    "qp": "the QP backend found no forces inside the inscribed friction pyramid that balance "
+    "the wrench",
+    "neurodynamic": "the network's multipliers grew without bound (its infeasibility "
+    "signature): no forces inside the friction cones balance the wrench",
+}
 SOLVERS: tuple[str, ...] = ("socp", "qp", "neurodynamic")
 
 
@@ -87,8 +101,10 @@ def contact_frames(normals: Any, tangents: Any = None) -> FloatArray:
     ----------
     normals : (l, 3) unit inward normals.
     tangents : optional (l, 3) first tangents ``t1``; each is made orthogonal to its normal
-        (Gram-Schmidt) and normalised. Default: the object axis least aligned with the normal
-        (ties: x before y before z), projected onto the tangent plane.
+        (Gram-Schmidt) and normalised. Default: :func:`sparsectl.geometry.tangent_basis`'s
+        ``t1``, the image of the x axis under the rotation taking z to the normal along their
+        great circle: a smooth function of the normal except at ``n = -z``, so the same
+        contact gets the same frame on every code path whatever the rounding of its normal.
 
     Returns
     -------
@@ -98,7 +114,9 @@ def contact_frames(normals: Any, tangents: Any = None) -> FloatArray:
     if n.ndim != 2 or n.shape[1] != 3:
         raise ValueError(f"normals must have shape (l, 3), got {n.shape}")
     if tangents is None:
-        axes = np.eye(3)[np.argmin(np.abs(n), axis=1)]
+        from sparsectl.geometry import tangent_basis
+
+        axes, _ = tangent_basis(n)
     else:
         axes = np.asarray(tangents, dtype=np.float64)
         if axes.shape != n.shape:
@@ -249,8 +267,10 @@ class GraspForceResult:
         solution was found.
     forces_object : (l, 3) the same forces in the object frame (N).
     status : ``"optimal"``, ``"infeasible"`` (no forces satisfy the cones, balance and torque
-        limits: e.g. the object is too heavy for mu), ``"max_iter"``, ``"inaccurate"`` or
-        ``"numerical_error"``.
+        limits: e.g. the object is too heavy for mu; certified by the solver, or decided by
+        :meth:`GraspForceProblem.feasibility_gap` when the solver could not certify it),
+        ``"max_iter"``, ``"inaccurate"`` or ``"numerical_error"`` (the solver stopped and a
+        balancing force does exist). ``info["why"]`` explains every decided outcome.
     objective : ``f^T W f / 2`` at the solution (NaN when none).
     solve_time : wall-clock seconds of the solve (excluding the problem build).
     solver : which solver produced it; iterations : its iteration count.
@@ -307,6 +327,10 @@ class GraspForceProblem:
         first available).
     tol : the neurodynamic network's residual tolerance; net_max_iter its step budget.
     socp_tol : clarabel's gap and feasibility tolerances for ``socp`` (its defaults are 1e-8).
+    max_normal_force : the largest normal force (N) any contact may apply when deciding a
+        solve that its solver could not certify (``numerical_error``, ``max_iter``,
+        ``inaccurate``): if no forces up to it balance the wrench, the result is
+        ``infeasible`` and ``info["why"]`` says so. Default :data:`DEFAULT_MAX_NORMAL_FORCE`.
     """
 
     def __init__(
@@ -325,6 +349,7 @@ class GraspForceProblem:
         tol: float = 1e-10,
         net_max_iter: int = 100_000,
         socp_tol: float = 1e-9,
+        max_normal_force: float | None = None,
     ) -> None:
         if solver not in SOLVERS:
             raise ValueError(f"solver {solver!r} is not one of {', '.join(SOLVERS)}")
@@ -383,6 +408,9 @@ class GraspForceProblem:
         if not 0 < socp_tol < 1e-3:
             raise ValueError(f"socp_tol must be in (0, 1e-3), got {socp_tol}")
         self.socp_tol = float(socp_tol)
+        if max_normal_force is not None and not (0 < max_normal_force < np.inf):
+            raise ValueError(f"max_normal_force must be finite and > 0, got {max_normal_force}")
+        self.max_normal_force = float(max_normal_force or DEFAULT_MAX_NORMAL_FORCE)
         self._built: Any = None
 
     # ------------------------------------------------------------------ shared pieces
@@ -437,10 +465,99 @@ class GraspForceProblem:
         """
         w, te = self._check_wrench(wrench, tau_e)
         if self.solver == "socp":
-            return self._solve_socp(w, te)
-        if self.solver == "qp":
-            return self._solve_qp(w, te)
-        return self._solve_neuro(w, te)
+            res = self._solve_socp(w, te)
+        elif self.solver == "qp":
+            res = self._solve_qp(w, te)
+        else:
+            res = self._solve_neuro(w, te)
+        if res.status not in ("optimal", "infeasible"):
+            self._decide_feasibility(res, w, te)
+        elif res.status == "infeasible" and "why" not in res.info:
+            res.info["why"] = _CERTIFIED_BY[self.solver]
+        return res
+
+    # ---- deciding what a solver could not certify
+
+    def feasibility_gap(self, wrench: Any, tau_e: Any = None) -> tuple[float, str]:
+        """How far the contacts are from balancing ``wrench``: the least ``||S (G f + w)||_2``
+        (N; S divides the torque rows by the largest contact distance from the origin) over
+        forces inside the exact cones and torque limits with every normal force at most
+        :attr:`max_normal_force`, and clarabel's status of that problem.
+
+        Unlike the force optimisation this problem is always feasible (f = 0) and bounded, so an
+        interior-point solver decides it even where the optimisation is only weakly infeasible
+        (a wrench balanced only in the limit of infinite squeezing).
+        """
+        import clarabel
+        from scipy import sparse
+
+        w, te = self._check_wrench(wrench, tau_e)
+        l, nv = self.l, 3 * self.l
+        # x = (f, r); minimise r subject to (r, G f + w) in SOC(7), s = b - A x in each cone
+        q = np.zeros(nv + 1)
+        q[-1] = 1.0
+        rows: list[Any] = []
+        b: list[FloatArray] = []
+        cones: list[Any] = []
+        top = np.zeros((7, nv + 1))
+        top[0, -1] = -1.0
+        # torques over the grasp's radius: the gap is in newtons whatever the object's size
+        radius = max(float(np.max(np.linalg.norm(self.points, axis=1))), 1e-3)
+        scale = np.array([1.0, 1.0, 1.0, 1 / radius, 1 / radius, 1 / radius])
+        top[1:, :nv] = -scale[:, None] * self.G
+        rows.append(top)
+        b.append(np.concatenate([[0.0], scale * w]))
+        cones.append(clarabel.SecondOrderConeT(7))
+        for i in range(l):
+            c = np.zeros((3, nv + 1))
+            c[0, 3 * i + 2] = -self.mu[i]
+            c[1, 3 * i] = -1.0
+            c[2, 3 * i + 1] = -1.0
+            rows.append(c)
+            b.append(np.zeros(3))
+            cones.append(clarabel.SecondOrderConeT(3))
+        ineq = [np.eye(nv + 1)[2:nv:3]]  # f_n <= max normal force
+        rhs = [np.full(l, self.max_normal_force)]
+        if self.J is not None and self.n_torque_rows:
+            hi, lo = self._torque_rhs(te)
+            JT = np.hstack([self.J.T, np.zeros((self.J.shape[1], 1))])
+            ineq += [JT[self._hi_rows], -JT[self._lo_rows]]
+            rhs += [hi, lo]
+        A_in = np.vstack(ineq)
+        rows.append(A_in)
+        b.append(np.concatenate(rhs))
+        cones.append(clarabel.NonnegativeConeT(A_in.shape[0]))
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        A = sparse.csc_matrix(np.vstack(rows))
+        P = sparse.csc_matrix((nv + 1, nv + 1))
+        sol = clarabel.DefaultSolver(P, q, A, np.concatenate(b), cones, settings).solve()
+        return float(sol.x[-1]), str(sol.status)
+
+    def _decide_feasibility(self, res: GraspForceResult, w: FloatArray, te: FloatArray) -> None:
+        """Turn a solver's uncertified outcome into ``infeasible`` when the contacts cannot
+        balance the wrench, saying why in ``res.info``; otherwise leave the status as it is."""
+        gap, status = self.feasibility_gap(w, te)
+        tol = 1e-6 * max(1.0, float(np.linalg.norm(w)))
+        res.info["feasibility_gap"] = gap
+        if status not in ("Solved", "AlmostSolved"):
+            res.info["why"] = f"{res.status}; the feasibility check was inconclusive ({status})"
+            return
+        if gap > tol:
+            res.info["why"] = (
+                f"{self.solver} stopped with {res.status}; no forces inside the friction cones"
+                f"{' and torque limits' if self.n_torque_rows else ''} with normal forces "
+                f"<= {self.max_normal_force:g} N balance the wrench (the closest misses it by "
+                f"{gap:.3g} N)"
+            )
+            res.info["solver_status"] = res.status
+            res.status = "infeasible"
+            res.forces_local = np.full((self.l, 3), np.nan)
+            res.forces_object = res.forces_local.copy()
+            res.objective = float("nan")
+            res.torques = None
+        else:
+            res.info["why"] = f"{res.status}; a balancing force exists (gap {gap:.2g})"
 
     # ---- socp: clarabel's native API, structure built once, b updated per solve
 

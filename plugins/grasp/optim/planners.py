@@ -25,6 +25,7 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 from pydantic import Field, field_validator
 
+from sparsectl.geometry import tangent_basis
 from sparsectl.plugin import GraspPlanner, PluginConfig, Tick
 from sparsectl.types import DecisionEvent, Event, FloatArray, RobotCommand
 
@@ -250,11 +251,9 @@ class _ArmMixin:
             self.config.palm_axis_world if override is None else override, dtype=np.float64
         )
         ad = ad / np.linalg.norm(ad)
-        helper = np.eye(3)[int(np.argmin(np.abs(a)))]
-        b1 = np.cross(a, helper)
-        b1 /= np.linalg.norm(b1)
-        b2 = np.cross(a, b1)
-        B = np.vstack([b1, b2])
+        # any basis of the plane perpendicular to a serves; the continuous one keeps the
+        # QP's rows from flipping when a crosses a coordinate tie
+        B = np.vstack(tangent_basis(a))
         Jw = rot @ np.asarray(self._robot.jacobian(self._ee_link, q))[3:6, self._arm_idx]
         w_d = self.config.orientation_gain * np.cross(a, ad)
         self._axis_error = float(np.arccos(np.clip(a @ ad, -1.0, 1.0)))
