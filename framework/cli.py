@@ -128,6 +128,34 @@ def _schema(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cache(args: argparse.Namespace) -> int:
+    import time
+
+    from sparsectl.cache import cache_root, clear, entries
+
+    root = cache_root()
+    if args.action == "clear":
+        n, size = clear(kind=args.kind)
+        print(f"removed {n} cached model(s), {size / 1e6:.1f} MB, from {root}")
+        return 0
+    found = entries(kind=args.kind)
+    if args.json:
+        print(json.dumps([e.as_json() for e in found], indent=2))
+        return 0
+    if not found:
+        print(f"no cached models in {root}")
+        return 0
+    now = time.time()
+    for e in found:
+        age = now - e.created
+        when = f"{age / 86400:.1f} d" if age > 86400 else f"{age / 3600:.1f} h"
+        what = e.meta.get("plugin", "")
+        print(f"{e.kind:<11} {what:<16} {e.size / 1e3:>9.1f} kB  {when:>7} ago  {e.path.name}")
+    total = sum(e.size for e in found)
+    print(f"{len(found)} model(s), {total / 1e6:.1f} MB in {root}")
+    return 0
+
+
 def _add_set(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--set",
@@ -138,7 +166,7 @@ def _add_set(p: argparse.ArgumentParser) -> None:
     )
 
 
-BUILTIN_COMMANDS = ("run", "fit", "validate", "plugins", "schema")
+BUILTIN_COMMANDS = ("run", "fit", "validate", "plugins", "schema", "cache")
 
 
 def build_parser(plugin_commands: bool = True) -> argparse.ArgumentParser:
@@ -196,6 +224,12 @@ def build_parser(plugin_commands: bool = True) -> argparse.ArgumentParser:
     p = sub.add_parser("schema", help="write the JSON Schema of configs (for editors)")
     p.add_argument("-o", "--output", metavar="FILE", help="file to write (default stdout)")
     p.set_defaults(func=_schema)
+
+    p = sub.add_parser("cache", help="list or empty the cache of fitted models")
+    p.add_argument("action", choices=("list", "clear"), help="list the entries, or delete them")
+    p.add_argument("--kind", help="only this kind (embedders, semg, gestures, ...)")
+    p.add_argument("--json", action="store_true", help="machine-readable list")
+    p.set_defaults(func=_cache)
 
     if plugin_commands:
         _register_plugin_commands(sub)

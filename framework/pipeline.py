@@ -66,14 +66,6 @@ TICK_LOG_BATCH = 256
 EXIT_OK, EXIT_ERROR, EXIT_USER, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
-def cache_dir() -> Path:
-    """Where fitted embedders are cached: ``$SPARSECTL_CACHE_DIR`` or ``~/.cache/sparsectl``."""
-    root = os.environ.get("SPARSECTL_CACHE_DIR") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "sparsectl"
-    )
-    return Path(root) / "fits"
-
-
 def slot_rng(seed: int, slot: str) -> np.random.Generator:
     """The generator of one slot: independent per slot, the same whichever slots are present."""
     key = int.from_bytes(hashlib.sha256(slot.encode()).digest()[:4], "little")
@@ -81,15 +73,20 @@ def slot_rng(seed: int, slot: str) -> np.random.Generator:
 
 
 def fit_key(data: PoseSequence, embedder: Embedder) -> str:
-    """Content hash of what a fit depends on: the data, the embedder's class and config."""
-    from sparsectl import __version__
+    """Cache key of a fit: the data's content, the embedder's class, config and code, and
+    the seed's generator state when the fit draws from it (see :mod:`sparsectl.cache`)."""
+    from sparsectl.cache import Cache, code_fingerprint
 
-    h = hashlib.sha256()
-    h.update(data.content_hash().encode())
-    h.update(f"{type(embedder).__module__}.{type(embedder).__qualname__}".encode())
-    h.update(json.dumps(embedder.config.model_dump(mode="json"), sort_keys=True).encode())
-    h.update(__version__.encode())
-    return h.hexdigest()[:24]
+    cls = type(embedder)
+    extra: dict[str, Any] = {"class": f"{cls.__module__}.{cls.__qualname__}"}
+    if embedder.fit_draws_from_rng():
+        extra["rng"] = embedder.rng.bit_generator.state
+    return Cache.key(
+        data=data.content_hash(),
+        config=embedder.config.model_dump(mode="json"),
+        code=code_fingerprint(cls),
+        **extra,
+    )
 
 
 def default_run_dir(run: RunConfig, root: Path = Path("runs"), suffix: str = "") -> Path:
@@ -148,7 +145,7 @@ class Pipeline:
     ----------
     run : a validated config (:func:`sparsectl.config.load`).
     run_dir : the run folder (created); ``None`` for no folder (no files at all).
-    use_cache : reuse fitted embedders from :func:`cache_dir`.
+    use_cache : reuse fitted models from the model cache (:mod:`sparsectl.cache`).
     registry : where plugin classes come from (default: the installed distributions).
     """
 
@@ -210,33 +207,43 @@ class Pipeline:
 
         if self.data is None:
             raise UserError("the embedder needs a `dataset` section to fit from")
+        from sparsectl.cache import Cache
+
+        cache = Cache("embedders", enabled=self.use_cache)
         key = fit_key(self.data, embedder)
-        path = cache_dir() / f"{embedder.name()}-{key}.npz"
+        path = cache.path(embedder.name(), key)
         frames = int(np.count_nonzero(np.asarray(self.data.mask, bool)))  # always set
         self.fit_info = {"key": key, "frames": frames, "cached": False}
-        if self.use_cache and path.exists():
-            try:
-                fitted = type(embedder).load(str(path), **context)
-                self.fit_info.update(cached=True, path=str(path))
-                fitted.log_fitted(self.data)
-                return fitted
-            except (OSError, ValueError, KeyError) as exc:  # a stale or torn file: refit
-                self.fit_info["cache_error"] = str(exc)
+        fitted, why = cache.load(path, lambda p: type(embedder).load(str(p), **context))
+        if fitted is not None:
+            self.fit_info.update(cached=True, path=str(path))
+            fitted.log_fitted(self.data)
+            return fitted
+        if why and why.startswith("unreadable"):
+            self.fit_info["cache_error"] = why
+        rng_before = embedder.rng.bit_generator.state
         start = time.perf_counter()
         with stage(f"fitting {embedder.name()} on {frames} frames"):
             embedder.fit_sequence(self.data)
         self.fit_info["fit_s"] = round(time.perf_counter() - start, 4)
-        if self.use_cache:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(f".tmp{os.getpid()}")
-            try:
-                embedder.save(str(tmp))
-                os.replace(tmp, path)  # atomic: a reader never sees half a file
+        if embedder.rng.bit_generator.state != rng_before and not embedder.fit_draws_from_rng():
+            # the key has no seed in it, so this fit must not serve another seed's run
+            self.fit_info["cache_error"] = (
+                f"not cached: {embedder.name()}'s fit drew from its rng but "
+                "fit_draws_from_rng() says it does not"
+            )
+        else:
+            error = cache.store(
+                path,
+                lambda p: embedder.save(str(p)),
+                plugin=embedder.name(),
+                frames=frames,
+                data=self.data.content_hash(),
+            )
+            if error:
+                self.fit_info["cache_error"] = error
+            elif self.use_cache:
                 self.fit_info["path"] = str(path)
-            except (OSError, TypeError) as exc:
-                self.fit_info["cache_error"] = str(exc)
-                with contextlib.suppress(OSError):
-                    tmp.unlink()
         embedder.log_fitted(self.data)
         return embedder
 

@@ -297,6 +297,16 @@ class Embedder(Plugin[ConfigT]):
         """Pose(s) (D,) or (M, D) -> control point(s) (2,) or (M, 2)."""
         raise NotImplementedError
 
+    def fit_draws_from_rng(self) -> bool:
+        """Whether :meth:`fit` draws from the plugin's seeded ``rng`` with this config.
+
+        Then the run's seed joins the fit's cache key (two seeds, two fits); otherwise the fit
+        is a function of the data and config and one cached fit serves every seed. The
+        pipeline checks the claim: a fit that moved the rng without declaring it is not
+        cached. Default False.
+        """
+        return False
+
     def fit_sequence(self, data: PoseSequence) -> Self:
         """Fit on the valid frames of a dataset (what the pipeline calls)."""
         mask = np.asarray(data.mask, bool)

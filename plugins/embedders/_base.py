@@ -37,7 +37,14 @@ from sparsectl.types import FloatArray, PoseSequence
 if typing.TYPE_CHECKING:
     from typing import Self
 
-__all__ = ["BaseEmbedder", "MappingConfig", "sklearn_params", "check_poses", "classical_mds"]
+__all__ = [
+    "BaseEmbedder",
+    "MappingConfig",
+    "arpack_start",
+    "sklearn_params",
+    "check_poses",
+    "classical_mds",
+]
 
 
 class MappingConfig(PluginConfig):
@@ -130,6 +137,16 @@ def check_poses(X: Any, *, min_samples: int = 2, name: str = "X") -> FloatArray:
     return typing.cast(FloatArray, arr)
 
 
+def arpack_start(n: int) -> FloatArray:
+    """ARPACK's start vector (n,) for every embedder's sparse eigensolve.
+
+    Without ``v0`` ARPACK draws one from its own unseeded generator, so two fits of one config
+    differ. The vector is a fixed function of ``n`` (not of the run's seed): the fit is then a
+    function of the data and config alone, which is what the fit cache keys on.
+    """
+    return np.random.default_rng(0).uniform(-1.0, 1.0, n)
+
+
 def classical_mds(
     D: FloatArray, n_components: int = 2
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -154,8 +171,7 @@ def classical_mds(
         # vector keeps it deterministic, tol=0 asks for machine precision
         from scipy.sparse.linalg import eigsh
 
-        v0 = np.random.default_rng(0).uniform(-1.0, 1.0, n)
-        w, V = eigsh(B, k=k, which="LA", v0=v0, tol=0.0)
+        w, V = eigsh(B, k=k, which="LA", v0=arpack_start(n), tol=0.0)
     else:
         w, V = eigh(B, subset_by_index=[n - k, n - 1])
     order = np.argsort(w)[::-1]

@@ -215,6 +215,10 @@ class GraphEmbedder(BaseEmbedder):
     Config = GraphConfig
     uses_graph = True
 
+    def fit_draws_from_rng(self) -> bool:
+        """BP's random message schedule is drawn from the rng unless ``bp_seed`` fixes it."""
+        return self.denoise == "bp" and self.bp_seed is None
+
     def _features(self, X: FloatArray, times: Any) -> FloatArray:
         """The space the graph is built in (windowed embedders override)."""
         return X

@@ -13,7 +13,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field
 
-from sparsectl.plugins.embedders._base import sklearn_params
+from sparsectl.plugins.embedders._base import arpack_start, sklearn_params
 from sparsectl.plugins.embedders._graph import GraphConfig, GraphEmbedder
 from sparsectl.types import FloatArray
 
@@ -98,7 +98,7 @@ class HLLEEmbedder(GraphEmbedder):
         else:
             from scipy.sparse.linalg import eigsh
 
-            w, V = eigsh(H, k=_D + 1, sigma=-1e-6, which="LM")
+            w, V = eigsh(H, k=_D + 1, sigma=-1e-6, which="LM", v0=arpack_start(n))
             order = np.argsort(w)
             w, V = w[order], V[:, order]
         # drop the constant vector (smallest eigenvalue); make the rest orthonormal, then unit

@@ -23,7 +23,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field
 
-from sparsectl.plugins.embedders._base import sklearn_params
+from sparsectl.plugins.embedders._base import arpack_start, sklearn_params
 from sparsectl.plugins.embedders._graph import GraphConfig, GraphEmbedder, graph_edges
 from sparsectl.types import FloatArray
 
@@ -46,7 +46,7 @@ def laplacian_basis(G: Any, m: int) -> FloatArray:
         from scipy.sparse.linalg import eigsh
 
         shift = -1e-3 * max(float(deg.mean()), 1.0)
-        w, V = eigsh(Lap.tocsc(), k=m + 1, sigma=shift, which="LM")
+        w, V = eigsh(Lap.tocsc(), k=m + 1, sigma=shift, which="LM", v0=arpack_start(n))
         order = np.argsort(w)
         w, V = w[order], V[:, order]
     return np.asarray(V[:, 1 : m + 1])

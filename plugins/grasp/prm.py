@@ -53,7 +53,14 @@ class PRMSettings(BaseModel):
         0.04, gt=0, le=0.5, description="Largest joint step between checked configurations (rad)."
     )
     margin: float = Field(0.01, ge=0, le=0.1, description="Clearance from obstacles (m).")
-    time_budget: float = Field(3.0, gt=0, le=120, description="Planning time limit (s).")
+    time_budget: float | None = Field(
+        None,
+        gt=0,
+        le=120,
+        description="Wall-clock planning limit (s) for real-time use; a plan it cuts short "
+        "reports 'time budget exceeded'. None (default): planning is bounded by max_nodes only, "
+        "so a headless run gives the same plan on any machine.",
+    )
     shortcut_iters: int = Field(60, ge=0, le=10000, description="Shortcutting attempts.")
     velocity_scale: float = Field(
         0.5, gt=0, le=1, description="Fraction of each joint's velocity limit used."

@@ -284,7 +284,8 @@ def _bisection_order(n: int) -> list[int]:
 @dataclass
 class PlanResult:
     """Outcome of one query. ``status``: 'ok', 'start in collision', 'goal in collision',
-    'no path' (no collision-free path within the node and time budget)."""
+    'no path' (no collision-free path within the node budget), 'time budget exceeded' (only
+    with a wall-clock ``time_budget``)."""
 
     status: str
     path: np.ndarray | None = None  # (M, n) waypoints after shortcutting
@@ -333,7 +334,7 @@ class PRM:
     batch: int = 150
     max_nodes: int = 1200
     resolution: float = 0.04
-    time_budget: float = 5.0
+    time_budget: float | None = None
     sampler: Any = None
     nodes: list[np.ndarray] = field(default_factory=list)
     edges: dict[int, dict[int, float]] = field(default_factory=dict)
@@ -447,10 +448,13 @@ class PRM:
         while True:
             route = self._astar(s, g)
             if route is None:
-                out_of_budget = time.perf_counter() - t0 > self.time_budget
                 exhausted = self._sampled >= 5 * self.max_nodes  # the sampler finds nothing
-                if len(self.nodes) >= self.max_nodes or out_of_budget or exhausted:
+                if len(self.nodes) >= self.max_nodes or exhausted:
                     return result("no path")
+                # the wall clock only where asked for: it makes the outcome machine-dependent
+                budget = self.time_budget
+                if budget is not None and time.perf_counter() - t0 > budget:
+                    return result("time budget exceeded")
                 self.grow(self.batch)
                 self._connect([s, g])
                 continue

@@ -49,14 +49,25 @@ _MODEL_CACHE: dict[tuple[Any, ...], GestureMLP] = {}
 
 
 def train_default_classifier(
-    seed: int, n_segments: int = 36, hidden: Sequence[int] = (20, 20)
+    seed: int, n_segments: int = 36, hidden: Sequence[int] = (20, 20), use_cache: bool = True
 ) -> GestureMLP:
     """The gesture MLP trained on labelled synthetic frames (steady segments only).
 
-    Cached per process by its arguments: training takes about a second.
+    Kept per process and in the model cache (:mod:`sparsectl.cache`, kind ``gestures``) under
+    its arguments and the code that generates the frames and trains: training takes seconds.
     """
+    from sparsectl.cache import Cache, code_fingerprint
+
     key = (int(seed), int(n_segments), tuple(hidden))
-    model = _MODEL_CACHE.get(key)
+    model = _MODEL_CACHE.get(key) if use_cache else None
+    if model is not None:
+        return model
+    cache = Cache("gestures", enabled=use_cache)
+    path = cache.path(
+        "default-mlp",
+        Cache.key(data="synthetic", config=list(key), code=code_fingerprint(__name__)),
+    )
+    model, _ = cache.load(path, GestureMLP.load)
     if model is None:
         gen = SyntheticLeap(
             SynthConfig(n_segments=n_segments, no_hand_prob=0.0), np.random.default_rng(seed)
@@ -69,7 +80,8 @@ def train_default_classifier(
             X.append(hand_features(s.frame.hands[0]))
             y.append(s.label)
         model = GestureMLP(hidden=hidden, seed=int(seed) % (2**31)).fit(np.asarray(X), y)
-        _MODEL_CACHE[key] = model
+        cache.store(path, model.save, plugin="leap", seed=int(seed), segments=int(n_segments))
+    _MODEL_CACHE[key] = model
     return model
 
 
@@ -203,7 +215,9 @@ class LeapInput(InputDevice["LeapInput.Config"]):
         if cfg.model:
             self.model = GestureMLP.load(cfg.model)
         elif cfg.features == "bending":
-            self.model = train_default_classifier(seed, cfg.train_segments, cfg.hidden)
+            self.model = train_default_classifier(
+                seed, cfg.train_segments, cfg.hidden, self.context.get("use_cache", True)
+            )
         else:
             raise ValueError(
                 "features 'bending+geometry' needs a trained model (the synthetic hand has "

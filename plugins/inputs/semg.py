@@ -172,20 +172,23 @@ class SemgInput(InputDevice["SemgInput.Config"]):
         self._model_source = f"trained ({self.decoder.train_info_.get('windows')} windows)"
         return self.decoder
 
-    def _cache_path(self, rec: EmgRecording) -> Path:
-        """Where a pipeline run caches the decoder trained on ``rec`` with this config."""
+    def _cache_key(self, rec: EmgRecording) -> str:
+        """The decoder's cache key: the recording, the decoder config, the seed (training
+        draws from the rng) and the code of the decoder (see :mod:`sparsectl.cache`)."""
         import hashlib
-        import json
 
-        from sparsectl.pipeline import cache_dir
+        from sparsectl.cache import Cache, code_fingerprint
 
-        h = hashlib.sha256()
-        h.update(json.dumps(self.config.decoder.model_dump(mode="json"), sort_keys=True).encode())
-        h.update(f"{rec.fs}|{self._seed()}".encode())
+        h = hashlib.sha256(f"{rec.fs}".encode())
         for arr in (rec.data, rec.segment):
             h.update(np.ascontiguousarray(arr).tobytes())
         h.update("\x00".join(rec.labels.tolist()).encode())
-        return cache_dir() / f"semg-{h.hexdigest()[:24]}.npz"
+        return Cache.key(
+            data=h.hexdigest(),
+            config=self.config.decoder.model_dump(mode="json"),
+            code=code_fingerprint(EmgDecoder),
+            seed=self._seed(),
+        )
 
     def _get_decoder(self) -> EmgDecoder:
         cfg = self.config
@@ -198,26 +201,26 @@ class SemgInput(InputDevice["SemgInput.Config"]):
             return self.fit(path)
         # inside a pipeline run without a model_path: reuse a decoder trained on the same data
         # with the same settings (the content-hash cache the embedders use), else train it
+        from sparsectl.cache import Cache
+
         rec = self.load_recording(self._train_config())
-        cached = self._cache_path(rec)
-        use_cache = self.context.get("use_cache", True)  # `sparsectl run/fit --no-cache`
-        if cached.exists() and not cfg.retrain and use_cache:
-            try:
-                decoder = EmgDecoder.load(cached, expect=cfg.decoder)
-                self._model_source = f"cached {cached}"
-                # the run folder always holds the model the run used (`sparsectl fit` output)
-                with contextlib.suppress(OSError):
-                    decoder.save(Path(self.context["run_dir"]) / "semg_model.npz")
-                return decoder
-            except ModelMismatchError:
-                pass  # a stale file from another version: retrain and overwrite it
+        use_cache = self.context.get("use_cache", True) and not cfg.retrain  # --no-cache
+        cache = Cache("semg", enabled=use_cache)
+        cached = cache.path("decoder", self._cache_key(rec))
+        run_model = Path(self.context["run_dir"]) / "semg_model.npz"
+        decoder, _ = cache.load(cached, lambda p: EmgDecoder.load(p, expect=cfg.decoder))
+        if decoder is not None:
+            self._model_source = f"cached {cached}"
+            # the run folder always holds the model the run used (`sparsectl fit` output)
+            with contextlib.suppress(OSError):
+                decoder.save(run_model)
+            return decoder
         self.decoder = EmgDecoder(cfg.decoder).fit(rec, rng=self.rng)
         self._model_source = f"trained ({self.decoder.train_info_.get('windows')} windows)"
-        for target in (Path(self.context["run_dir"]) / "semg_model.npz", cached):
-            try:
-                self.decoder.save(target)
-            except OSError:
-                pass  # a read-only cache must not stop the run; the model is in memory
+        with contextlib.suppress(OSError):
+            self.decoder.save(run_model)
+        # a read-only cache must not stop the run; the model is in memory
+        cache.store(cached, self.decoder.save, plugin=self.name(), source=self._model_source)
         return self.decoder
 
     # ------------------------------------------------------------------ lifecycle
