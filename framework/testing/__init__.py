@@ -87,11 +87,13 @@ class PluginCase:
     def model(self) -> PluginConfig:
         return self.cls.Config.model_validate({"type": self.name, **self.config})
 
-    def build(self) -> Plugin[Any]:
+    def build(self, **context: Any) -> Plugin[Any]:
+        """The plugin built from the case's config with seed 0 (and ``context``, as the
+        pipeline hands it down: ``data``, ``embedder``, ``robot``, ...)."""
         from sparsectl.recording import NullRecorder
 
         return self.cls.from_config(
-            self.model(), rng=np.random.default_rng(0), recorder=NullRecorder()
+            self.model(), rng=np.random.default_rng(0), recorder=NullRecorder(), **context
         )
 
     def __str__(self) -> str:
@@ -444,6 +446,185 @@ def check_robot_state(case: PluginCase) -> None:
         raise AssertionError(f"{case.name}: state q {np.shape(state.q)} for {n} joints")
 
 
+# --------------------------------------------------------------------------- determinism
+
+
+def _differences(a: Any, b: Any, where: str = "") -> Iterator[str]:
+    """Where two outputs differ, exactly (NaN equals NaN; arrays compare bit for bit)."""
+    import dataclasses
+
+    if dataclasses.is_dataclass(a) and not isinstance(a, type):
+        if type(a) is not type(b):
+            yield f"{where or 'value'}: {type(a).__name__} vs {type(b).__name__}"
+            return
+        for f in dataclasses.fields(a):
+            yield from _differences(getattr(a, f.name), getattr(b, f.name), f"{where}.{f.name}")
+    elif isinstance(a, np.ndarray | np.generic) or isinstance(b, np.ndarray | np.generic):
+        x, y = np.asarray(a), np.asarray(b)
+        same = x.shape == y.shape and (
+            np.array_equal(x, y, equal_nan=True)
+            if x.dtype.kind in "fc" and y.dtype.kind in "fc"
+            else np.array_equal(x, y)
+        )
+        if not same:
+            yield f"{where or 'array'}: arrays differ"
+    elif isinstance(a, Mapping) and isinstance(b, Mapping):
+        if set(a) != set(b):
+            yield f"{where or 'mapping'}: keys {sorted(map(str, set(a) ^ set(b)))} differ"
+        for k in a:
+            if k in b:
+                yield from _differences(a[k], b[k], f"{where}[{k!r}]")
+    elif isinstance(a, list | tuple) and isinstance(b, list | tuple):
+        if len(a) != len(b):
+            yield f"{where or 'sequence'}: {len(a)} vs {len(b)} items"
+        for i, (x, y) in enumerate(zip(a, b, strict=False)):
+            yield from _differences(x, y, f"{where}[{i}]")
+    elif isinstance(a, float) and isinstance(b, float) and np.isnan(a) and np.isnan(b):
+        return
+    elif a != b:
+        yield f"{where or 'value'}: {a!r} vs {b!r}"
+
+
+def _assert_same(case: PluginCase, what: str, a: Any, b: Any) -> None:
+    diffs = list(_differences(a, b))
+    if diffs:
+        raise AssertionError(
+            f"{case.name}: {what} differ between two runs with one seed ({'; '.join(diffs[:3])}"
+            f"{'; ...' if len(diffs) > 3 else ''}). Draw every random number from self.rng "
+            "(numpy's seeded Generator; ARPACK's v0, sklearn's random_state and shuffles "
+            "included) and never from the wall clock or an unseeded generator"
+        )
+
+
+def _curve(n: int = 120) -> tuple[np.ndarray, np.ndarray]:
+    t = np.linspace(0.0, 3.0 * np.pi, n)
+    rng = np.random.default_rng(0)
+    X = np.c_[np.cos(t), np.sin(t), 0.3 * t] + 1e-3 * rng.standard_normal((t.size, 3))
+    return X, t / 100.0
+
+
+def _embedder_outputs(obj: Embedder[Any], X: np.ndarray) -> dict[str, Any]:
+    emb = np.asarray(getattr(obj, "embedding_", np.zeros((0, 2))))
+    return {
+        "embedding_": emb,
+        "to_control": np.asarray(obj.to_control(X[::7])),
+        "to_pose": np.asarray(obj.to_pose(emb[::7])),
+    }
+
+
+def check_embedder_same_seed_same_fit(case: PluginCase) -> None:
+    """Two fits with one seed give bit-identical embeddings and maps."""
+    X, t = _curve()
+    runs = []
+    for _ in range(2):
+        obj = typing.cast(Embedder[Any], case.build())
+        obj.fit(X, times=t)
+        runs.append(_embedder_outputs(obj, X))
+    _assert_same(case, "fitted embeddings", *runs)
+
+
+def check_embedder_save_load_round_trip(case: PluginCase) -> None:
+    """``save`` then ``load`` gives a model with the same embedding and maps, bit for bit
+    (what the fit cache and the run folder rely on)."""
+    import tempfile
+
+    X, t = _curve()
+    obj = typing.cast(Embedder[Any], case.build())
+    obj.fit(X, times=t)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = str(Path(tmp) / "model.npz")
+        try:
+            obj.save(path)
+            back = type(obj).load(path)
+        except Exception as exc:
+            raise AssertionError(
+                f"{case.name}: save/load failed ({type(exc).__name__}: {exc}); override "
+                "_fitted_state/_restore_state for fitted attributes that are not arrays or "
+                "JSON scalars"
+            ) from exc
+    diffs = list(_differences(_embedder_outputs(obj, X), _embedder_outputs(back, X)))
+    if diffs:
+        raise AssertionError(
+            f"{case.name}: the loaded model differs from the saved one ({'; '.join(diffs[:3])}); "
+            "save every fitted attribute the maps use"
+        )
+
+
+def check_dataset_same_seed_same_data(case: PluginCase) -> None:
+    """Two loads with one seed give identical sequences."""
+    runs = []
+    for _ in range(2):
+        obj = case.build()
+        try:
+            obj.open()
+            runs.append(typing.cast(Dataset[Any], obj).load())
+        finally:
+            obj.close()
+    _assert_same(case, "loaded sequences", *runs)
+
+
+_TICKS = 40
+_DT = 0.01
+
+
+def _input_context() -> dict[str, Any]:
+    """What an input may need from a run: a dataset (the kit's curve) and a fitted embedder."""
+    from sparsectl.testing.doubles import PCA2D, CurveDataset
+
+    data = CurveDataset({"frames": 120}).load()
+    embedder = PCA2D({}).fit(data.poses, times=data.times)
+    return {"data": data, "embedder": embedder}
+
+
+def check_input_same_seed_same_events(case: PluginCase) -> None:
+    """Opened with the kit's dataset and fitted embedder in its context and polled for 40
+    ticks twice with one seed, an input emits the same events (an input that cannot open
+    there, a window or a file it needs, declares this check as an expected failure with the
+    reason)."""
+    from sparsectl.plugin import Tick
+
+    runs = []
+    for _ in range(2):
+        obj = typing.cast(InputDevice[Any], case.build(**_input_context()))
+        events: list[Any] = []
+        try:
+            obj.open()
+            for i in range(_TICKS):
+                got = list(obj.poll(i * _DT))
+                events.append(got)
+                obj.feedback(Tick(index=i, t=i * _DT, dt=_DT, events=got))
+        finally:
+            obj.close()
+        runs.append(events)
+    _assert_same(case, "polled events", *runs)
+
+
+def check_robot_same_seed_same_motion(case: PluginCase) -> None:
+    """Reset with one seed and driven by the same commands twice, a robot reports the same
+    states (its physics is deterministic for a seed)."""
+    from sparsectl.types import RobotCommand
+
+    runs = []
+    for _ in range(2):
+        obj = typing.cast(Robot[Any], case.build())
+        states = []
+        try:
+            obj.open()
+            obj.reset(0)
+            lim = np.asarray(obj.joint_limits, dtype=float)
+            lo = np.where(np.isfinite(lim[:, 0]), lim[:, 0], -1.0)
+            hi = np.where(np.isfinite(lim[:, 1]), lim[:, 1], 1.0)
+            obj.apply(RobotCommand(joint_targets=lo + 0.3 * (hi - lo)))
+            for _ in range(10):
+                obj.step(_DT)
+                st = obj.state()
+                states.append((np.asarray(st.q), np.asarray(st.qd)))
+        finally:
+            obj.close()
+        runs.append(states)
+    _assert_same(case, "robot states", *runs)
+
+
 _COMMON: tuple[Callable[[PluginCase], None], ...] = (
     check_name_declared_once,
     check_fields_described,
@@ -456,11 +637,16 @@ _COMMON: tuple[Callable[[PluginCase], None], ...] = (
 )
 
 _PER_FAMILY: dict[type, tuple[Callable[[PluginCase], None], ...]] = {
-    InputDevice: (check_input_declares_events,),
+    InputDevice: (check_input_declares_events, check_input_same_seed_same_events),
     GraspPlanner: (check_planner_declares_wiring,),
-    Embedder: (check_embedder_sklearn_conventions, check_embedder_fits_a_curve),
-    Dataset: (check_dataset_loads,),
-    Robot: (check_robot_state,),
+    Embedder: (
+        check_embedder_sklearn_conventions,
+        check_embedder_fits_a_curve,
+        check_embedder_same_seed_same_fit,
+        check_embedder_save_load_round_trip,
+    ),
+    Dataset: (check_dataset_loads, check_dataset_same_seed_same_data),
+    Robot: (check_robot_state, check_robot_same_seed_same_motion),
 }
 
 

@@ -134,8 +134,12 @@ def test_same_time_rows_of_two_archetypes_keep_their_order(tmp_path: Path) -> No
         if str(chunk.entity_path) == "/e":
             batch = chunk.to_record_batch()
             kinds = [n for n in batch.schema.names if ":" in n]
+            # a RowId is a TUID, 16 bytes big-endian (nanoseconds, then a counter): its order
+            # is the bytes' order. (Sorting their repr() strings, as this test once did, is
+            # not: it passed or failed with the clock's digits.)
             for k, rid in enumerate(batch.column("rerun.controls.RowId").to_pylist()):
-                rows.append((str(rid), [n for n in kinds if batch.column(n)[k].is_valid]))
+                assert isinstance(rid, bytes) and len(rid) == 16
+                rows.append((rid, [n for n in kinds if batch.column(n)[k].is_valid]))
     assert [kinds for _, kinds in sorted(rows)] == [
         ["Points2D:positions"],
         ["Clear:is_recursive"],

@@ -86,6 +86,33 @@ class NoEvents(InputDevice):
     class Config(PluginConfig):
         type: Literal["kit-silent"] = "kit-silent"
 
+    def poll(self, t):
+        return []
+
+
+class Unseeded(Good):
+    """Draws from numpy's global generator instead of self.rng."""
+
+    class Config(PluginConfig):
+        type: Literal["kit-unseeded"] = "kit-unseeded"
+
+    def poll(self, t):
+        import numpy as np
+
+        return [CursorEvent(t=t, z=np.random.random(2))]  # noqa: NPY002 - the defect under test
+
+
+class WallClock(Good):
+    """Puts the wall clock into its output."""
+
+    class Config(PluginConfig):
+        type: Literal["kit-wall-clock"] = "kit-wall-clock"
+
+    def poll(self, t):
+        import time
+
+        return [CursorEvent(t=t, z=[time.perf_counter(), 0.0])]
+
 
 def test_a_good_plugin_passes():
     check_plugin(Good)
@@ -99,6 +126,8 @@ def test_a_good_plugin_passes():
         (CloseNeedsOpen, "check_close_twice", False),  # every check that builds also closes
         (NameTwice, "check_name_declared_once", True),
         (NoEvents, "check_input_declares_events", True),
+        (Unseeded, "check_input_same_seed_same_events", True),
+        (WallClock, "check_input_same_seed_same_events", True),
     ],
 )
 def test_each_defect_is_named(cls, check, alone):
@@ -106,6 +135,33 @@ def test_each_defect_is_named(cls, check, alone):
     assert f"{check}:" in report
     if alone:
         assert report.count("check_") == 1, report  # only that one check fails
+
+
+def test_the_determinism_message_says_what_to_fix():
+    report = failures(Unseeded)
+    assert "kit-unseeded: polled events differ between two runs with one seed" in report
+    assert "Draw every random number from self.rng" in report
+
+
+def test_an_embedder_with_unseeded_randomness_in_its_fit_is_caught():
+    import numpy as np
+
+    from sparsectl.testing.doubles import PCA2D
+
+    class Jittery(PCA2D):
+        """Breaks ties with numpy's global generator (as ARPACK without v0 does)."""
+
+        class Config(PCA2D.Config):
+            type: Literal["kit-jittery"] = "kit-jittery"
+
+        def fit(self, X, times=None, graph=None):
+            super().fit(X, times, graph)
+            jitter = 1e-12 * np.random.standard_normal(self.embedding_.shape)  # noqa: NPY002
+            self.embedding_ = self.embedding_ + jitter
+            return self
+
+    report = failures(Jittery)
+    assert "check_embedder_same_seed_same_fit: kit-jittery: fitted embeddings differ" in report
 
 
 def test_heavy_import_at_module_level_is_caught(tmp_path: Path, monkeypatch):
