@@ -37,7 +37,8 @@ def fit_twice(name: str, X: np.ndarray, times: np.ndarray) -> dict[str, Any]:
     info = next(i for i in registry.discover("sparsectl.embedders") if i.name == name)
     outs, secs = [], []
     for _ in range(2):
-        emb = info.cls.from_config({}, rng=np.random.default_rng(0), recorder=NullRecorder())
+        config = info.cls.Config(type=name)
+        emb = info.cls.from_config(config, rng=np.random.default_rng(0), recorder=NullRecorder())
         t0 = time.perf_counter()
         emb.fit(X, times=times)
         secs.append(round(time.perf_counter() - t0, 3))

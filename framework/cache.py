@@ -189,7 +189,7 @@ class CacheEntry:
 
 
 class Cache:
-    """The entries of one kind of model (``embedders``, ``semg``, ``gestures``, ...).
+    """The entries of one kind of model (``embedders``, ``decoders``, ``gestures``, ...).
 
     Parameters
     ----------

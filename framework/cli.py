@@ -227,7 +227,7 @@ def build_parser(plugin_commands: bool = True) -> argparse.ArgumentParser:
 
     p = sub.add_parser("cache", help="list or empty the cache of fitted models")
     p.add_argument("action", choices=("list", "clear"), help="list the entries, or delete them")
-    p.add_argument("--kind", help="only this kind (embedders, semg, gestures, ...)")
+    p.add_argument("--kind", help="only this kind (embedders, decoders, gestures, ...)")
     p.add_argument("--json", action="store_true", help="machine-readable list")
     p.set_defaults(func=_cache)
 

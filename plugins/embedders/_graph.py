@@ -233,12 +233,15 @@ class GraphEmbedder(BaseEmbedder):
         G = self._build_graph(F, times, graph)
         self.removed_edges_ = np.zeros((0, 2), dtype=np.int64)
         self.denoiser_ = None
+        # BP's report of the fit, saved with the model so a cached fit reports it too
+        self.bp_report_: dict[str, Any] | None = None
         if self.denoise == "bp":
             from sparsectl.plugins.embedders.bp import BPDenoiser
 
             den = BPDenoiser.from_embedder_params(self.get_params(), rng=self.rng)
             den.fit(F, graph=G)
             self.denoiser_ = den
+            self.bp_report_ = den.metrics()
             self.removed_edges_ = den.removed_edges_
             # the beliefs over the initial graph's edges (bp_edges_), on the support bp_support_
             self.beliefs_ = den.beliefs_
@@ -284,6 +287,7 @@ class GraphEmbedder(BaseEmbedder):
             "bridge_edges": typing.cast(list[Any], self.bridge_edges_.tolist()),
             "graph_components_before_bridging": int(self.n_graph_components_),
         }
-        if self.denoiser_ is not None:
-            out["bp"] = self.denoiser_.metrics()
+        report = getattr(self, "bp_report_", None)  # absent in models saved before it was
+        if report is not None:
+            out["bp"] = report
         return out

@@ -205,8 +205,8 @@ class SemgInput(InputDevice["SemgInput.Config"]):
 
         rec = self.load_recording(self._train_config())
         use_cache = self.context.get("use_cache", True) and not cfg.retrain  # --no-cache
-        cache = Cache("semg", enabled=use_cache)
-        cached = cache.path("decoder", self._cache_key(rec))
+        cache = Cache("decoders", enabled=use_cache)
+        cached = cache.path("emg", self._cache_key(rec))
         run_model = Path(self.context["run_dir"]) / "semg_model.npz"
         decoder, _ = cache.load(cached, lambda p: EmgDecoder.load(p, expect=cfg.decoder))
         if decoder is not None:

@@ -23,7 +23,6 @@ from sparsectl.plugins.perception.stereo import (
     q_from_opencv,
     q_matrix,
 )
-from sparsectl.testing import parametrize_with_checks
 
 SCENE = {
     "objects": [
@@ -34,11 +33,6 @@ SCENE = {
 }
 NOISY = {"depth_noise": 0.002, "flying_pixels": 0.01}
 EMPTY = {"objects": []}
-
-
-@parametrize_with_checks([ColorSegment, RGBD, Stereo, ObjectPose])
-def test_conformance(plugin, check) -> None:  # type: ignore[no-untyped-def]
-    check(plugin)
 
 
 # --------------------------------------------------------------------------- colour

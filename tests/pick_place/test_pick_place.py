@@ -13,7 +13,6 @@ import pytest
 from sparsectl.plugin import Tick
 from sparsectl.plugins.grasp.gesture_fsm import Selection
 from sparsectl.plugins.grasp.pick_place import GesturePickPlace, pointing_offset
-from sparsectl.testing import parametrize_with_checks
 from sparsectl.types import GestureEvent, HandFrameEvent
 
 SCENE = {
@@ -24,11 +23,6 @@ SCENE = {
 }
 TARGET = np.array([0.28, 0.18, 0.72])
 DT = 1 / 30
-
-
-@parametrize_with_checks([GesturePickPlace])
-def test_conformance(plugin, check) -> None:  # type: ignore[no-untyped-def]
-    check(plugin)
 
 
 def test_pointing_offset_aims_the_synthetic_hand() -> None:

@@ -20,7 +20,6 @@ from sparsectl.plugins.grasp.prm_core import (
     path_length,
     shortcut,
 )
-from sparsectl.testing import parametrize_with_checks
 from sparsectl.types import ObjectEstimate, Pose
 
 WALL_SCENE = {
@@ -31,11 +30,6 @@ WALL_SCENE = {
 }
 START = np.array([0.3, -0.3, 0.84])
 GOAL = np.array([0.3, 0.3, 0.84])
-
-
-@parametrize_with_checks([PRMPlanner])
-def test_conformance(plugin, check) -> None:  # type: ignore[no-untyped-def]
-    check(plugin)
 
 
 # --------------------------------------------------------------------------- pure parts

@@ -11,16 +11,10 @@ import pytest
 from sparsectl import Tick
 from sparsectl.errors import UserError
 from sparsectl.plugins.grasp.posture import DLR_HAND_POSTURES, PosturePlanner
-from sparsectl.testing import parametrize_with_checks
 from sparsectl.testing.doubles import PointRobot
 from sparsectl.types import DecisionEvent, RobotState
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
-
-
-@parametrize_with_checks([PosturePlanner])
-def test_conformance(plugin, check):
-    check(plugin)
 
 
 def planner(**cfg) -> tuple[PosturePlanner, PointRobot]:
