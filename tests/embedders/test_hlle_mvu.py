@@ -108,3 +108,21 @@ def test_bp_mvu_denoises_first():
     e = BPMVUEmbedder(n_neighbors=8, n_eigenvectors=8, bp_seed=0).fit(X, graph=Gb)
     assert {tuple(r) for r in e.removed_edges_.tolist()} >= {tuple(r) for r in bad.tolist()}
     assert e.embedding_.shape == (500, 2)
+
+
+def test_the_sparse_eigensolvers_are_deterministic_above_their_thresholds():
+    # HLLE and MVU switch to ARPACK above 2,500 and 1,500 frames; without a fixed start vector
+    # every fit there gave another embedding (issue "Same results on any machine")
+    import scipy.sparse as sp
+
+    from sparsectl.plugins.embedders._graph import knn_graph
+    from sparsectl.plugins.embedders.mvu import laplacian_basis
+
+    rng = np.random.default_rng(3)
+    u = rng.random((2600, 2))
+    X = np.c_[u, 0.2 * np.sin(3 * u[:, 0])] + 1e-3 * rng.standard_normal((2600, 3))
+    a, b = (HLLEEmbedder().fit(X).embedding_ for _ in range(2))
+    np.testing.assert_array_equal(a, b)
+    G = knn_graph(X[:1600], 8)
+    assert sp.issparse(G)
+    np.testing.assert_array_equal(laplacian_basis(G, 6), laplacian_basis(G, 6))
