@@ -51,10 +51,10 @@ def scene(seed: int) -> tuple[dict, np.ndarray, np.ndarray]:
 
 
 def run(seed: int, variant: str, execute: bool) -> dict:
+    from sparsectl.geometry import matrix_to_quat
     from sparsectl.plugins.grasp.prm import ArmMotion, PRMSettings, down_rotation
     from sparsectl.plugins.grasp.prm_core import PlanningWorld, obstacles_from_scene
     from sparsectl.plugins.robots.aubo_i5 import AuboI5
-    from sparsectl.plugins.robots.kinematics import quat_from_rot
 
     sc, start, goal = scene(seed)
     robot = AuboI5({"scene": sc}, rng=np.random.default_rng(seed)).open()
@@ -83,7 +83,13 @@ def run(seed: int, variant: str, execute: bool) -> dict:
         pos, rot = robot.base_pose()
         fixed = {n: v for n, v in robot.all_joint_positions().items() if n not in motion.joints}
         with PlanningWorld(
-            robot.urdf(), pos, quat_from_rot(rot), motion.joints, obstacles, margin=0.0, fixed=fixed
+            robot.urdf(),
+            pos,
+            matrix_to_quat(rot),
+            motion.joints,
+            obstacles,
+            margin=0.0,
+            fixed=fixed,
         ) as check:
             free = all(
                 check.segment_free(a, b, settings.resolution / 4)

@@ -1,7 +1,10 @@
-"""Geometry shared by every family: tangent frames of unit vectors.
+"""Geometry shared by every family: rotations, quaternions and tangent frames.
 
 One home for the conventions that more than one plugin needs, so that two code paths never build
-different frames for the same vector.
+different frames for the same vector. Quaternions are ``(x, y, z, w)`` (scalar last: PyBullet's,
+Rerun's and scipy's order) and Hamilton products; rotation matrices act on column vectors. The
+rotations are scipy's :class:`scipy.spatial.transform.Rotation`; this module only fixes the
+conventions around it (the sign of a quaternion, URDF's roll-pitch-yaw, axis-angle ranges).
 """
 
 from __future__ import annotations
@@ -12,7 +15,21 @@ import numpy as np
 
 from sparsectl.types import FloatArray
 
-__all__ = ["SINGULAR_AXIS", "tangent_basis"]
+__all__ = [
+    "SINGULAR_AXIS",
+    "axis_angle_matrix",
+    "canonical_quat",
+    "matrix_to_quat",
+    "quat_from_axis_angle",
+    "quat_from_rpy",
+    "quat_inverse",
+    "quat_multiply",
+    "quat_to_axis_angle",
+    "quat_to_matrix",
+    "rotate",
+    "skew",
+    "tangent_basis",
+]
 
 SINGULAR_AXIS = np.array([0.0, 0.0, -1.0])
 """The one direction where :func:`tangent_basis` is not continuous (any tangent field on the
@@ -63,3 +80,85 @@ def tangent_basis(vectors: Any) -> tuple[FloatArray, FloatArray]:
     if single:
         return t1[0], t2[0]
     return t1, t2
+
+
+def _rotation(q: Any) -> Any:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_quat(np.asarray(q, dtype=np.float64))  # normalises
+
+
+def quat_to_matrix(q: Any) -> FloatArray:
+    """Rotation matrix (3, 3) or (N, 3, 3) of quaternion(s) (4,) or (N, 4); normalises them."""
+    return np.asarray(_rotation(q).as_matrix(), dtype=np.float64)
+
+
+def matrix_to_quat(m: Any) -> FloatArray:
+    """The unit quaternion (4,) or (N, 4) of rotation matrix(es), with ``w >= 0``."""
+    from scipy.spatial.transform import Rotation
+
+    return np.asarray(Rotation.from_matrix(np.asarray(m, dtype=np.float64)).as_quat(canonical=True))
+
+
+def canonical_quat(q: Any) -> FloatArray:
+    """Quaternion(s) with ``w >= 0`` (q and -q are one rotation; this is the sign
+    :func:`matrix_to_quat` gives)."""
+    q = np.asarray(q, dtype=np.float64)
+    return np.where(q[..., 3:4] < 0, -q, q)
+
+
+def quat_multiply(a: Any, b: Any) -> FloatArray:
+    """The Hamilton product ``a * b`` (rotate by b, then by a), normalised."""
+    return np.asarray((_rotation(a) * _rotation(b)).as_quat(), dtype=np.float64)
+
+
+def quat_inverse(q: Any) -> FloatArray:
+    """The inverse rotation of unit quaternion(s) (the conjugate)."""
+    q = np.asarray(q, dtype=np.float64)
+    return np.concatenate([-q[..., :3], q[..., 3:]], axis=-1)
+
+
+def quat_from_axis_angle(axis: Any, angle: float) -> FloatArray:
+    """``(axis sin(angle/2), cos(angle/2))`` for a non-zero axis (normalised); identity for a
+    zero axis or angle."""
+    a = np.asarray(axis, dtype=np.float64)
+    n = float(np.linalg.norm(a))
+    if n < 1e-12 or angle == 0.0:
+        return np.array([0.0, 0.0, 0.0, 1.0])
+    return np.append(a / n * np.sin(angle / 2.0), np.cos(angle / 2.0))
+
+
+def quat_to_axis_angle(q: Any) -> tuple[FloatArray, float]:
+    """The unit axis and the angle in [0, pi] of a quaternion (the shorter of q and -q);
+    the axis is z for the identity."""
+    rotvec = np.asarray(_rotation(q).as_rotvec(), dtype=np.float64)
+    angle = float(np.linalg.norm(rotvec))
+    if angle < 1e-9:
+        return np.array([0.0, 0.0, 1.0]), 0.0
+    return rotvec / angle, angle
+
+
+def axis_angle_matrix(axis: Any, angle: float) -> FloatArray:
+    """3 x 3 rotation by ``angle`` rad about ``axis`` (normalised)."""
+    from scipy.spatial.transform import Rotation
+
+    a = np.asarray(axis, dtype=np.float64)
+    return np.asarray(Rotation.from_rotvec(a / np.linalg.norm(a) * angle).as_matrix())
+
+
+def quat_from_rpy(rpy: Any) -> FloatArray:
+    """Quaternion of URDF roll-pitch-yaw: fixed axes, ``R = Rz(yaw) Ry(pitch) Rx(roll)``."""
+    from scipy.spatial.transform import Rotation
+
+    return np.asarray(Rotation.from_euler("xyz", np.asarray(rpy, dtype=np.float64)).as_quat())
+
+
+def rotate(q: Any, v: Any) -> FloatArray:
+    """Vector(s) ``v`` (3,) or (N, 3) rotated by quaternion(s) ``q`` (4,) or (N, 4)."""
+    return np.asarray(_rotation(q).apply(np.asarray(v, dtype=np.float64)), dtype=np.float64)
+
+
+def skew(p: Any) -> FloatArray:
+    """The cross-product matrix ``[p]_x`` (3, 3): ``skew(p) @ v == p x v``."""
+    x, y, z = np.asarray(p, dtype=np.float64)
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])

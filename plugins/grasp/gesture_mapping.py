@@ -28,13 +28,13 @@ from numpy.typing import NDArray
 from pydantic import Field
 
 from sparsectl import GestureEvent, GraspPlanner, HandFrameEvent, PluginConfig, Pose, Tick
+from sparsectl.geometry import matrix_to_quat
 from sparsectl.plugins.grasp.gesture_fsm import STATES, ModeFSM, Selection
 from sparsectl.plugins.grasp.mapping import (
     LeapCalibration,
     MappingLimits,
     MotionMapper,
     point_on_plane,
-    quat_from_matrix,
 )
 from sparsectl.types import Event, RobotCommand
 
@@ -181,7 +181,7 @@ class GestureMapping(GraspPlanner["GestureMapping.Config"]):
         except (RuntimeError, KeyError, AttributeError):  # not opened / no such link
             return None
         rot = np.asarray(rot, float)
-        q = quat_from_matrix(rot) if rot.shape == (3, 3) else rot / np.linalg.norm(rot)
+        q = matrix_to_quat(rot) if rot.shape == (3, 3) else rot / np.linalg.norm(rot)
         return np.asarray(pos, float), q
 
     def _blocked_normals(self) -> list[FloatArray]:

@@ -14,17 +14,21 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from sparsectl.geometry import (
+    matrix_to_quat,
+    quat_from_axis_angle,
+    quat_inverse,
+    quat_multiply,
+    quat_to_axis_angle,
+    quat_to_matrix,
+)
+
 __all__ = [
     "LeapCalibration",
     "MotionMapper",
     "MappingLimits",
     "hand_quaternion",
     "point_on_plane",
-    "quat_mul",
-    "quat_conj",
-    "quat_from_matrix",
-    "quat_to_matrix",
-    "quat_axis_angle",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -44,79 +48,6 @@ def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
     )
 
 
-def quat_mul(a: FloatArray, b: FloatArray) -> FloatArray:
-    """Hamilton product a * b of (x, y, z, w) quaternions."""
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    return np.array(
-        [
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ]
-    )
-
-
-def quat_conj(q: FloatArray) -> FloatArray:
-    """The inverse of a unit quaternion."""
-    return np.array([-q[0], -q[1], -q[2], q[3]])
-
-
-def quat_from_axis_angle(axis: FloatArray, angle: float) -> FloatArray:
-    """Eq. 13: Q = (axis sin(theta/2), cos(theta/2))."""
-    n = float(np.linalg.norm(axis))
-    if n < 1e-12 or angle == 0.0:
-        return np.array([0.0, 0.0, 0.0, 1.0])
-    s = math.sin(angle / 2) / n
-    return np.array([axis[0] * s, axis[1] * s, axis[2] * s, math.cos(angle / 2)])
-
-
-def quat_axis_angle(q: FloatArray) -> tuple[FloatArray, float]:
-    """Eqs. 14-15: angle 2 arccos(w) in [0, pi] and the unit axis (the shorter rotation)."""
-    q = np.asarray(q, float)
-    if q[3] < 0:  # q and -q are one rotation; take the one with angle <= pi
-        q = -q
-    w = min(1.0, q[3])
-    angle = 2.0 * math.acos(w)
-    s = math.sqrt(max(0.0, 1.0 - w * w))
-    if s < 1e-9:
-        return np.array([0.0, 0.0, 1.0]), 0.0
-    return q[:3] / s, angle
-
-
-def quat_to_matrix(q: FloatArray) -> FloatArray:
-    """Rotation matrix of a unit quaternion (x, y, z, w)."""
-    x, y, z, w = np.asarray(q, float) / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-def quat_from_matrix(m: FloatArray) -> FloatArray:
-    """Unit quaternion (x, y, z, w) of a rotation matrix (Shepperd's method, stable)."""
-    m = np.asarray(m, float)
-    tr = m[0, 0] + m[1, 1] + m[2, 2]
-    if tr > 0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4]
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        q = [s / 4, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
-    elif m[1, 1] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        q = [(m[0, 1] + m[1, 0]) / s, s / 4, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
-    else:
-        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, s / 4, (m[1, 0] - m[0, 1]) / s]
-    out = np.asarray(q, float)
-    return out / _norm(out)
-
-
 def hand_quaternion(direction: FloatArray, palm_normal: FloatArray) -> FloatArray:
     """Orientation of a hand from its direction and palm normal (frame [s, d, n], s = d x n)."""
     d = np.asarray(direction, float)
@@ -125,7 +56,7 @@ def hand_quaternion(direction: FloatArray, palm_normal: FloatArray) -> FloatArra
     n = n - np.dot(n, d) * d  # the device's vectors are only nearly orthogonal
     n = n / _norm(n)
     s = _cross(d, n)
-    return quat_from_matrix(np.column_stack([s, d, n]))
+    return matrix_to_quat(np.column_stack([s, d, n]))
 
 
 # --------------------------------------------------------------------------- calibration
@@ -180,7 +111,7 @@ class LeapCalibration(BaseModel):
 
     def quaternion(self, q_leap: FloatArray) -> FloatArray:
         """An orientation in the Leap frame -> world."""
-        return quat_mul(np.asarray(self.rotation_xyzw), q_leap)
+        return quat_multiply(np.asarray(self.rotation_xyzw), q_leap)
 
 
 def point_on_plane(
@@ -283,7 +214,7 @@ class MotionMapper:
             self._hand_p, self._hand_q = p_h, q_h
             return self.position, self.orientation
         delta = self.k * (p_h - self._hand_p)
-        dq = quat_mul(q_h, quat_conj(self._hand_q))  # Eq. 12
+        dq = quat_multiply(q_h, quat_inverse(self._hand_q))  # Eq. 12
         self._hand_p, self._hand_q = p_h, q_h
         clipped = False
         for n in blocked_normals or []:
@@ -310,7 +241,7 @@ class MotionMapper:
         clipped |= bool((boxed != new_p).any())
         self.position = boxed
         if self.rotation != "off":
-            axis, theta = quat_axis_angle(dq)  # Eqs. 14-15
+            axis, theta = quat_to_axis_angle(dq)  # Eqs. 14-15
             if self.rotation == "yaw":
                 # twist of dq about the vertical: angle of its z-projection
                 theta = 2.0 * math.atan2(float(dq[2]), float(dq[3]))
@@ -322,7 +253,7 @@ class MotionMapper:
                 theta_m = math.copysign(wmax, theta_m)
                 clipped = True
             dq_m = quat_from_axis_angle(axis, theta_m)
-            q = quat_mul(dq_m, self.orientation)  # Eq. 17
+            q = quat_multiply(dq_m, self.orientation)  # Eq. 17
             self.orientation = q / _norm(q)
         self.clipped_steps += int(clipped)
         return self.position, self.orientation

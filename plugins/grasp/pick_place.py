@@ -200,11 +200,11 @@ class GesturePickPlace(GestureMapping):
         return np.asarray(pos), np.asarray(rot)
 
     def _sync_mapper(self) -> None:
-        from sparsectl.plugins.grasp.mapping import quat_from_matrix
+        from sparsectl.geometry import matrix_to_quat
 
         pos, rot = self._tcp()
         self.mapper.position = pos.copy()
-        self.mapper.orientation = quat_from_matrix(rot)
+        self.mapper.orientation = matrix_to_quat(rot)
         self.mapper.anchor()
         self._ref = None
 
@@ -261,10 +261,10 @@ class GesturePickPlace(GestureMapping):
                 best, best_d = est, d
         if best is None:
             return None
-        from sparsectl.plugins.robots.kinematics import rot_from_quat
+        from sparsectl.geometry import quat_to_matrix
 
         center = np.asarray(best.pose.position, float)
-        rot = rot_from_quat(best.pose.orientation)
+        rot = quat_to_matrix(best.pose.orientation)
         extents = None
         perception = self.context.get("perception")
         for box in getattr(perception, "boxes", lambda: [])():
@@ -460,12 +460,12 @@ class GesturePickPlace(GestureMapping):
             self._go(t, "done")
 
     def _attach(self) -> None:
+        from sparsectl.geometry import matrix_to_quat
         from sparsectl.plugins.grasp.prm_core import Obstacle
-        from sparsectl.plugins.robots.kinematics import quat_from_rot
 
         assert self._motion is not None and self._object is not None
         obj = self._object
-        ex, ce, qu = obj["extents"], obj["center"], quat_from_rot(obj["rotation"])
+        ex, ce, qu = obj["extents"], obj["center"], matrix_to_quat(obj["rotation"])
         ob = Obstacle(
             "box",
             (float(ex[0]), float(ex[1]), float(ex[2])),
@@ -515,9 +515,9 @@ class GesturePickPlace(GestureMapping):
         if robot is None or self._label is None or self._target is None:
             return {}
         pos, quat = robot.scene.pose(self._label)
-        from sparsectl.plugins.robots.kinematics import rot_from_quat
+        from sparsectl.geometry import quat_to_matrix
 
-        z_axis = rot_from_quat(np.asarray(quat))[:, 2]
+        z_axis = quat_to_matrix(np.asarray(quat))[:, 2]
         tilt = math.degrees(math.acos(max(-1.0, min(1.0, abs(float(z_axis[2]))))))
         err = float(np.linalg.norm(np.asarray(pos)[:2] - self._target[:2]))
         spec = robot.scene.specs[self._label]

@@ -96,8 +96,8 @@ class ArmMotion:
         joints: Sequence[str] | None = None,
         attached: Any = None,
     ) -> None:
+        from sparsectl.geometry import matrix_to_quat
         from sparsectl.plugins.grasp.prm_core import PRM, PlanningWorld
-        from sparsectl.plugins.robots.kinematics import quat_from_rot
 
         self.robot = robot
         self.settings = settings
@@ -118,7 +118,7 @@ class ArmMotion:
         self.world = PlanningWorld(
             robot.urdf(),
             self.base_pos,
-            quat_from_rot(self.base_rot),
+            matrix_to_quat(self.base_rot),
             self.joints,
             obstacles,
             margin=settings.margin,
@@ -270,8 +270,8 @@ class ArmMotion:
 def perceived_obstacles(perception: Any, ignore_near: np.ndarray | None = None) -> list[Any]:
     """Obstacles from a perception plugin's last fitted boxes (``rgbd``/``object-pose``) and
     its table plane, skipping the box whose centre is within 3 cm of ``ignore_near``."""
+    from sparsectl.geometry import matrix_to_quat
     from sparsectl.plugins.grasp.prm_core import Obstacle
-    from sparsectl.plugins.robots.kinematics import quat_from_rot
 
     out = []
     for box in getattr(perception, "boxes", lambda: [])():
@@ -282,7 +282,7 @@ def perceived_obstacles(perception: Any, ignore_near: np.ndarray | None = None) 
                 "box",
                 tuple(box.extents.tolist()),
                 tuple(box.center.tolist()),
-                tuple(quat_from_rot(box.rotation).tolist()),
+                tuple(matrix_to_quat(box.rotation).tolist()),
                 "perceived",
             )
         )

@@ -174,11 +174,11 @@ class PlanningWorld:
         """
         self.detach()
         self._set(np.asarray(q, float))
-        from sparsectl.plugins.robots.kinematics import quat_from_rot, rot_from_quat
+        from sparsectl.geometry import matrix_to_quat, quat_to_matrix
 
         lid = next(j for j, n in self.link_names.items() if n == link)
         st = self.sim.getLinkState(self.robot, lid, computeForwardKinematics=True)
-        lr, lp = rot_from_quat(np.array(st[5])), np.array(st[4])
+        lr, lp = quat_to_matrix(np.array(st[5])), np.array(st[4])
         if ob.shape == "box":
             size: tuple[float, ...] = tuple(max(1e-3, s - 2 * shrink) for s in ob.size)
         else:
@@ -186,10 +186,10 @@ class PlanningWorld:
         body = self.add_obstacle(Obstacle(ob.shape, size, ob.position, ob.orientation, ob.label))
         self.obstacles.pop()  # not an obstacle of its own: it moves with the link
         self.obstacle_labels.pop()
-        rel_r = lr.T @ rot_from_quat(np.array(ob.orientation))
+        rel_r = lr.T @ quat_to_matrix(np.array(ob.orientation))
         rel_p = lr.T @ (np.array(ob.position) - lp)
         self.attached = (body, lid, rel_p, rel_r)
-        self._quat = quat_from_rot
+        self._quat = matrix_to_quat
 
     def detach(self) -> None:
         if self.attached is not None:
@@ -231,11 +231,11 @@ class PlanningWorld:
                 if c[3] != -1:  # the fixed base stands on the table
                     return True
         if self.attached is not None:
-            from sparsectl.plugins.robots.kinematics import rot_from_quat
+            from sparsectl.geometry import quat_to_matrix
 
             body, lid, rel_p, rel_r = self.attached
             st = sim.getLinkState(self.robot, lid, computeForwardKinematics=True)
-            lr, lp = rot_from_quat(np.array(st[5])), np.array(st[4])
+            lr, lp = quat_to_matrix(np.array(st[5])), np.array(st[4])
             sim.resetBasePositionAndOrientation(
                 body, (lr @ rel_p + lp).tolist(), self._quat(lr @ rel_r).tolist()
             )

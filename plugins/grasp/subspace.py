@@ -31,6 +31,7 @@ from typing import Any, Literal, cast
 import numpy as np
 from pydantic import Field, model_validator
 
+from sparsectl.geometry import quat_from_rpy, quat_to_matrix
 from sparsectl.plugin import GraspPlanner, PluginConfig, Tick
 from sparsectl.plugins.grasp.subspace_retarget import make_retargeter
 from sparsectl.plugins.grasp.tasks import (
@@ -70,18 +71,6 @@ def slerp(q0: FloatArray, q1: FloatArray, s: float) -> FloatArray:
     th = math.acos(min(d, 1.0))
     out = (math.sin((1 - s) * th) * a + math.sin(s * th) * b) / math.sin(th)
     return np.asarray(out, float)
-
-
-def _quat_rpy(rpy: tuple[float, float, float]) -> FloatArray:
-    from sparsectl.plugins.robots.urdf import quat_from_rpy
-
-    return np.asarray(quat_from_rpy(rpy), float)
-
-
-def _rot(q: FloatArray) -> FloatArray:
-    from sparsectl.plugins.robots.kinematics import rot_from_quat
-
-    return np.asarray(rot_from_quat(np.asarray(q, float)), float)
 
 
 class SubspacePlanner(GraspPlanner[Any]):
@@ -388,8 +377,8 @@ class SubspacePlanner(GraspPlanner[Any]):
         if start is None or scene is None:
             return None  # a robot without a commanded wrist: fingers only
         obj_pos, _ = scene.pose(task.object)
-        quat = _quat_rpy(task.wrist.rpy)
-        rot = _rot(quat)
+        quat = quat_from_rpy(task.wrist.rpy)
+        rot = quat_to_matrix(quat)
         point = self._grasp_point(task) + np.asarray(task.wrist.offset, float)
         grasp = obj_pos - rot @ point
         approach = grasp + np.asarray(task.wrist.approach, float)

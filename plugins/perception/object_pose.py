@@ -394,10 +394,10 @@ class ObjectPose(RGBD):
             )
         self._last_pose = (rot, center, seg)
         self._last_rms = rms
-        from sparsectl.plugins.robots.kinematics import quat_from_rot
+        from sparsectl.geometry import matrix_to_quat
 
         conf = float(math.exp(-rms / 0.003)) if np.isfinite(rms) else 0.5
-        return [ObjectEstimate(cfg.name or cfg.model, Pose(center, quat_from_rot(rot)), conf)]
+        return [ObjectEstimate(cfg.name or cfg.model, Pose(center, matrix_to_quat(rot)), conf)]
 
     def keypoints_now(self) -> np.ndarray | None:
         """The 9 keypoints (9, 3) of the last estimate, None when nothing was found."""
@@ -405,7 +405,7 @@ class ObjectPose(RGBD):
         return None if last is None else keypoints(self.spec, last[0], last[1])
 
     def score(self, est: ObjectEstimate, label: str, frame: Frame) -> dict[str, float]:
-        from sparsectl.plugins.robots.kinematics import rot_from_quat
+        from sparsectl.geometry import quat_to_matrix
 
         pos, quat = self.truth(label)
         cam = self.cameras[0]
@@ -413,8 +413,8 @@ class ObjectPose(RGBD):
         def project(p: np.ndarray) -> np.ndarray:
             return cam.project(p, frame.rotation, frame.position)[0]
 
-        r_e = rot_from_quat(est.pose.orientation)
-        out = pose_scores(self.spec, (r_e, est.pose.position), (rot_from_quat(quat), pos), project)
+        r_e = quat_to_matrix(est.pose.orientation)
+        out = pose_scores(self.spec, (r_e, est.pose.position), (quat_to_matrix(quat), pos), project)
         out["position_error_m"] = out["translation_m"]
         return out
 
@@ -442,7 +442,7 @@ class ObjectPose(RGBD):
         super().log_frames(frames, estimates)
         import rerun as rr
 
-        from sparsectl.plugins.robots.kinematics import quat_from_rot
+        from sparsectl.geometry import matrix_to_quat
 
         last = self.__dict__.get("_last_pose")
         half = (self._extents / 2).tolist()
@@ -453,7 +453,7 @@ class ObjectPose(RGBD):
                 rr.Boxes3D(
                     centers=[center],
                     half_sizes=[half],
-                    quaternions=[rr.Quaternion(xyzw=quat_from_rot(rot))],
+                    quaternions=[rr.Quaternion(xyzw=matrix_to_quat(rot))],
                     colors=[0, 200, 255],
                 ),
             )

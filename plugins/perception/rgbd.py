@@ -161,11 +161,11 @@ class RGBD(CameraPerception[Any]):
         out = []
         self._boxes = [footprint_box(seg.points, *seg.plane) for seg in segs]
         for k, (seg, box) in enumerate(zip(segs, self._boxes, strict=True)):
-            from sparsectl.plugins.robots.kinematics import quat_from_rot
+            from sparsectl.geometry import matrix_to_quat
 
             conf = float(min(1.0, len(seg.points) / (10.0 * self.config.min_points)))
             out.append(
-                ObjectEstimate(f"object{k}", Pose(box.center, quat_from_rot(box.rotation)), conf)
+                ObjectEstimate(f"object{k}", Pose(box.center, matrix_to_quat(box.rotation)), conf)
             )
         return out
 

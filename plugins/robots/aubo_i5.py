@@ -22,8 +22,8 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field
 
+from sparsectl.geometry import matrix_to_quat, quat_to_matrix
 from sparsectl.plugins.robots.base import BulletRobot, BulletRobotConfig, finite_pose
-from sparsectl.plugins.robots.kinematics import quat_from_rot, rot_from_quat
 from sparsectl.plugins.robots.urdf import Coupling, Joint, Link, Model, Shape
 from sparsectl.types import Pose, RobotCommand
 
@@ -328,12 +328,12 @@ class AuboI5(BulletRobot[Any]):
             pose.position - base,
             start,
             joints=mask,
-            target_rot=rot_from_quat(pose.orientation),
+            target_rot=quat_to_matrix(pose.orientation),
             iterations=self.config.ik_iterations,
         )
         self.__dict__.setdefault("_ik_errors", []).append(err)
         got = self.kinematics.forward("tcp", q)[:3, :3]
-        want = rot_from_quat(pose.orientation)
+        want = quat_to_matrix(pose.orientation)
         cos = float(np.clip((np.trace(want.T @ got) - 1) / 2, -1.0, 1.0))
         self.__dict__.setdefault("_ik_rot_errors", []).append(math.degrees(math.acos(cos)))
         return q
@@ -341,7 +341,7 @@ class AuboI5(BulletRobot[Any]):
     def tcp_pose(self) -> Pose:
         """The TCP's world pose now (from PyBullet)."""
         pos, rot = self.link_pose("tcp")
-        return Pose(pos, quat_from_rot(rot))
+        return Pose(pos, matrix_to_quat(rot))
 
     # ------------------------------------------------------------------ sensing and limits
 

@@ -24,8 +24,9 @@ from typing import Any, TypeVar
 import numpy as np
 from pydantic import Field
 
+from sparsectl.geometry import canonical_quat, quat_from_rpy, quat_to_matrix, rotate
 from sparsectl.plugin import PluginConfig, Robot
-from sparsectl.plugins.robots.kinematics import Kinematics, rot_from_quat
+from sparsectl.plugins.robots.kinematics import Kinematics
 from sparsectl.plugins.robots.scene import GraspMonitor, Scene, SceneConfig
 from sparsectl.plugins.robots.urdf import Model
 from sparsectl.types import Pose, RobotCommand, RobotState
@@ -498,7 +499,7 @@ class BulletRobot(Robot[BulletConfigT]):
             local = self.__dict__["_base_local"] = np.array(
                 pb.getDynamicsInfo(body, -1, physicsClientId=cid)[3]
             )
-        rot = rot_from_quat(np.array(orn))
+        rot = quat_to_matrix(np.array(orn))
         return np.array(pos) - rot @ local, rot
 
     def link_pose(self, link: str) -> tuple[np.ndarray, np.ndarray]:
@@ -509,7 +510,7 @@ class BulletRobot(Robot[BulletConfigT]):
         if lid < 0:
             return self.base_pose()
         st = self.sim.getLinkState(self.body, lid, computeForwardKinematics=True)
-        return np.array(st[4]), rot_from_quat(np.array(st[5]))
+        return np.array(st[4]), quat_to_matrix(np.array(st[5]))
 
     def to_world(self, t_base: np.ndarray) -> np.ndarray:
         """A 4 x 4 transform in the base frame expressed in the world frame."""
@@ -594,7 +595,7 @@ class BulletRobot(Robot[BulletConfigT]):
             hand_pos, hand_rot = self.base_pose()
         else:
             st = pb.getLinkState(body, hand_id, computeForwardKinematics=True, physicsClientId=cid)
-            hand_pos, hand_rot = np.array(st[4]), rot_from_quat(np.array(st[5]))
+            hand_pos, hand_rot = np.array(st[4]), quat_to_matrix(np.array(st[5]))
         mon.update(dt, obj, hand_pos, hand_rot)
 
     @property
@@ -705,7 +706,7 @@ class BulletRobot(Robot[BulletConfigT]):
         out = {self.model.root: self.base_pose()}
         states = self.sim.getLinkStates(self.body, ids, computeForwardKinematics=True)
         for lid, st in zip(ids, states, strict=True):
-            out[self._link_names[lid]] = (np.array(st[4]), rot_from_quat(np.array(st[5])))
+            out[self._link_names[lid]] = (np.array(st[4]), quat_to_matrix(np.array(st[5])))
         return out
 
     def _geometry_plan(self) -> tuple[Any, ...]:
@@ -727,7 +728,7 @@ class BulletRobot(Robot[BulletConfigT]):
                 for name, sh in items:
                     rows.append(row[name])
                     xyz.append(sh.xyz)
-                    local.append(_quat_rpy(sh.rpy))
+                    local.append(quat_from_rpy(sh.rpy))
                     # Rerun's capsule starts at its origin and runs along +z
                     shift.append((0.0, 0.0, sh.size[1] / 2 if kind == "capsule" else 0.0))
             shapes = (
@@ -761,13 +762,13 @@ class BulletRobot(Robot[BulletConfigT]):
             f"links/{self.model.root}",
             rr.Transform3D,
             translation=pos[:1],
-            quaternion=_canonical(quat[:1]),
+            quaternion=canonical_quat(quat[:1]),
         )
         # every shape of every kind at once: its world rotation and (capsule: start) point
         link_q = quat[rows]
         q = _qmul(link_q, local)
-        q = _canonical(q / np.linalg.norm(q, axis=1, keepdims=True))
-        centers = _qrot(link_q, xyz) + pos[rows] - _qrot(q, shift)
+        q = canonical_quat(q / np.linalg.norm(q, axis=1, keepdims=True))
+        centers = rotate(link_q, xyz) + pos[rows] - rotate(q, shift)
         for kind, part in kinds:
             # a capsule is placed by its start point (translations), the others by their centre
             arch, where = {
@@ -817,32 +818,13 @@ def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     )
 
 
-def _qrot(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Vectors ``v`` (N, 3) rotated by unit quaternions ``q`` (N, 4)."""
-    u, w = q[:, :3], q[:, 3:4]
-    t = 2.0 * _cross(u, v)
-    return v + w * t + _cross(u, t)
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross products of (N, 3) arrays (np.cross costs ten times more at this size)."""
-    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
-    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
-    return np.column_stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0))
-
-
-def _canonical(q: np.ndarray) -> np.ndarray:
-    """Quaternion rows with w >= 0 (the sign :func:`quat_from_rot` gives)."""
-    return np.where(q[:, 3:4] < 0, -q, q)
-
-
 _PLURAL = {"box": "boxes", "capsule": "capsules", "cylinder": "cylinders", "sphere": "spheres"}
 
 
 def _rr_shape(rr: Any, shape: Any) -> Any:
     """A Rerun archetype drawing a primitive :class:`Shape` in its link frame."""
     rgba = [int(255 * c) for c in shape.rgba]
-    quat = rr.Quaternion(xyzw=_quat_rpy(shape.rpy))
+    quat = rr.Quaternion(xyzw=quat_from_rpy(shape.rpy))
     if shape.kind == "box":
         return rr.Boxes3D(
             half_sizes=[[s / 2 for s in shape.size]],
@@ -865,7 +847,7 @@ def _rr_shape(rr: Any, shape: Any) -> Any:
             fill_mode="solid",
         )
     # Rerun's capsule starts at its origin and runs along +z; URDF's is centred on it
-    r = rot_from_quat(_quat_rpy(shape.rpy))
+    r = quat_to_matrix(quat_from_rpy(shape.rpy))
     start = np.asarray(shape.xyz) - r[:, 2] * shape.size[1] / 2
     return rr.Capsules3D(
         lengths=[shape.size[1]],
@@ -875,12 +857,6 @@ def _rr_shape(rr: Any, shape: Any) -> Any:
         colors=[rgba],
         fill_mode="solid",
     )
-
-
-def _quat_rpy(rpy: tuple[float, float, float]) -> np.ndarray:
-    from sparsectl.plugins.robots.urdf import quat_from_rpy
-
-    return quat_from_rpy(rpy)
 
 
 def finite_pose(pose: Pose, what: str) -> None:

@@ -26,9 +26,9 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field
 
+from sparsectl.geometry import axis_angle_matrix, quat_from_rpy, quat_to_matrix
 from sparsectl.plugins.robots.base import BulletRobot, BulletRobotConfig, finite_pose
-from sparsectl.plugins.robots.kinematics import axis_angle, rot_from_quat
-from sparsectl.plugins.robots.urdf import Coupling, Joint, Link, Model, Shape, quat_from_rpy
+from sparsectl.plugins.robots.urdf import Coupling, Joint, Link, Model, Shape
 from sparsectl.types import Pose, RobotCommand
 
 __all__ = ["DlrHitHand", "FingertipIK", "hand_model", "FINGERS"]
@@ -226,7 +226,7 @@ class FingertipIK:
         g = _geometry(scale)
         self.l1, self.l2, self.l3 = g["l"]
         self.knuckles = np.array([g["thumb_mount"]] + [g["knuckles"][f] for f in FINGERS[1:]])
-        self._thumb_fixed = rot_from_quat(quat_from_rpy((-math.pi / 2, 0.0, THUMB_YAW)))
+        self._thumb_fixed = quat_to_matrix(quat_from_rpy((-math.pi / 2, 0.0, THUMB_YAW)))
         self.limits = hand_limits()
         self._c_min = math.cos(MID_RANGE[1])
         self._grid = np.linspace(OPP_RANGE[0], OPP_RANGE[1], 19)
@@ -234,7 +234,7 @@ class FingertipIK:
     def knuckle_rotations(self, opp: float) -> np.ndarray:
         """(4, 3, 3) knuckle frames in the hand frame at thumb opposition ``opp``."""
         rots = np.repeat(np.eye(3)[None], 4, axis=0)
-        rots[0] = axis_angle(np.array([-1.0, 0.0, 0.0]), opp) @ self._thumb_fixed
+        rots[0] = axis_angle_matrix(np.array([-1.0, 0.0, 0.0]), opp) @ self._thumb_fixed
         return rots
 
     def forward(self, q: np.ndarray) -> np.ndarray:

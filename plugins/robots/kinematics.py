@@ -14,63 +14,13 @@ import math
 
 import numpy as np
 
-from sparsectl.plugins.robots.urdf import Model, quat_from_rpy
+from sparsectl.geometry import quat_from_rpy, quat_to_matrix
+from sparsectl.plugins.robots.urdf import Model
 
 __all__ = [
     "Kinematics",
-    "rot_from_quat",
-    "quat_from_rot",
-    "axis_angle",
     "transform",
 ]
-
-
-def rot_from_quat(q: np.ndarray) -> np.ndarray:
-    """3 x 3 rotation matrix of a quaternion (x, y, z, w); normalises the input."""
-    x, y, z, w = np.asarray(q, dtype=float) / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-def quat_from_rot(r: np.ndarray) -> np.ndarray:
-    """Quaternion (x, y, z, w), w >= 0, of a 3 x 3 rotation matrix (Shepperd's method)."""
-    m = np.asarray(r, dtype=float)
-    tr = m[0, 0] + m[1, 1] + m[2, 2]
-    if tr > 0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        q = np.array(
-            [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4]
-        )
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        q = np.array(
-            [s / 4, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
-        )
-    elif m[1, 1] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        q = np.array(
-            [(m[0, 1] + m[1, 0]) / s, s / 4, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
-        )
-    else:
-        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        q = np.array(
-            [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, s / 4, (m[1, 0] - m[0, 1]) / s]
-        )
-    q /= np.linalg.norm(q)
-    return -q if q[3] < 0 else q
-
-
-def axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
-    """3 x 3 rotation by ``angle`` rad about the unit vector ``axis`` (Rodrigues)."""
-    a = np.asarray(axis, dtype=float)
-    a = a / np.linalg.norm(a)
-    k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
-    return np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * (k @ k)
 
 
 def transform(xyz: np.ndarray | tuple[float, ...], rot: np.ndarray | None = None) -> np.ndarray:
@@ -122,7 +72,7 @@ class Kinematics:
         self._link_index = {name: i for i, name in enumerate(self._links)}
         mov_index = {name: i for i, name in enumerate(self.movable_names)}
         self._parent_idx = [self._link_index[j.parent] for j in self._order]
-        self._origin = [transform(j.xyz, rot_from_quat(quat_from_rpy(j.rpy))) for j in self._order]
+        self._origin = [transform(j.xyz, quat_to_matrix(quat_from_rpy(j.rpy))) for j in self._order]
         self._axis = [np.asarray(j.axis, float) / np.linalg.norm(j.axis) for j in self._order]
         self._kind = [j.kind for j in self._order]
         self._qidx = [mov_index.get(j.name, -1) for j in self._order]

@@ -42,8 +42,8 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field
 
+from sparsectl.geometry import matrix_to_quat, quat_to_matrix
 from sparsectl.plugins.robots.base import BulletRobot, BulletRobotConfig
-from sparsectl.plugins.robots.kinematics import quat_from_rot, rot_from_quat
 from sparsectl.plugins.robots.scene import SceneConfig
 from sparsectl.plugins.robots.urdf import Joint, Link, Model, Shape
 from sparsectl.types import RobotCommand
@@ -306,7 +306,7 @@ class MarkerHand(BulletRobot[Any]):
         return marker_hand_model(self.geometry)
 
     def _base_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        return np.array(self.config.position), quat_from_rot(self.geometry.palm_rot)
+        return np.array(self.config.position), matrix_to_quat(self.geometry.palm_rot)
 
     @property
     def marker_names(self) -> tuple[str, ...]:
@@ -470,7 +470,7 @@ class MarkerHand(BulletRobot[Any]):
                 mass = self._link_mass[link]
             else:
                 st = states[lid]
-                x = rot_from_quat(np.array(st[5])) @ point + np.array(st[4])
+                x = quat_to_matrix(np.array(st[5])) @ point + np.array(st[4])
                 v = np.array(st[6]) + np.cross(np.array(st[7]), x - np.array(st[0]))
                 mass = self._link_mass[link]
             # critically damped: c = 2 zeta sqrt(k m) for the mass the spring acts on

@@ -24,7 +24,6 @@ __all__ = [
     "Coupling",
     "Model",
     "shape_inertia",
-    "quat_from_rpy",
 ]
 
 ShapeKind = Literal["box", "cylinder", "capsule", "sphere"]
@@ -100,27 +99,6 @@ def shape_inertia(shape: Shape, mass: float) -> np.ndarray:
     return np.array([ixx, ixx, 0.5 * mass * r * r])
 
 
-def quat_from_rpy(rpy: tuple[float, float, float] | np.ndarray) -> np.ndarray:
-    """Quaternion (x, y, z, w) of URDF roll-pitch-yaw (R = Rz(yaw) Ry(pitch) Rx(roll))."""
-    r, p, y = (0.5 * float(a) for a in rpy)
-    cr, sr, cp, sp, cy, sy = (
-        math.cos(r),
-        math.sin(r),
-        math.cos(p),
-        math.sin(p),
-        math.cos(y),
-        math.sin(y),
-    )
-    return np.array(
-        [
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy,
-            cr * cp * cy + sr * sp * sy,
-        ]
-    )
-
-
 @dataclass
 class Link:
     """A rigid body: mass (kg), shapes (collision = visual), centre of mass in the link frame.
@@ -149,10 +127,10 @@ class Link:
             if inertia is None:
                 # The main shape's inertia in its own axes, rotated into the link frame's axes
                 # (diagonal kept: shapes here are aligned with the link axes up to 90-degree turns).
-                from sparsectl.plugins.robots.kinematics import rot_from_quat
+                from sparsectl.geometry import quat_from_rpy, quat_to_matrix
 
                 principal = shape_inertia(main, self.mass)
-                rot = rot_from_quat(quat_from_rpy(main.rpy))
+                rot = quat_to_matrix(quat_from_rpy(main.rpy))
                 full = rot @ np.diag(principal) @ rot.T
                 inertia = (float(full[0, 0]), float(full[1, 1]), float(full[2, 2]))
         else:

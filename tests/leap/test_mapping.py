@@ -8,16 +8,13 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from sparsectl.geometry import matrix_to_quat, quat_multiply, quat_to_axis_angle, quat_to_matrix
 from sparsectl.plugins.grasp.mapping import (
     LeapCalibration,
     MappingLimits,
     MotionMapper,
     hand_quaternion,
     point_on_plane,
-    quat_axis_angle,
-    quat_from_matrix,
-    quat_mul,
-    quat_to_matrix,
 )
 
 
@@ -26,11 +23,11 @@ def test_quaternions_match_scipy(rng: np.random.Generator) -> None:
         a, b = Rotation.random(2, random_state=int(rng.integers(1 << 30)))
         qa, qb = a.as_quat(), b.as_quat()  # scipy is (x, y, z, w) too
         np.testing.assert_allclose(quat_to_matrix(qa), a.as_matrix(), atol=1e-12)
-        q = quat_from_matrix(a.as_matrix())
+        q = matrix_to_quat(a.as_matrix())
         assert min(np.abs(q - qa).max(), np.abs(q + qa).max()) < 1e-9
-        ab = quat_mul(qa, qb)
+        ab = quat_multiply(qa, qb)
         np.testing.assert_allclose(quat_to_matrix(ab), (a * b).as_matrix(), atol=1e-12)
-        axis, angle = quat_axis_angle(qa)
+        axis, angle = quat_to_axis_angle(qa)
         rv = a.as_rotvec()
         assert angle == pytest.approx(np.linalg.norm(rv), abs=1e-9)
         np.testing.assert_allclose(axis * angle, rv, atol=1e-9)

@@ -232,9 +232,9 @@ class ContactRobot(KinematicArm):
         class Scene:
             def pose(self, label: str) -> tuple[np.ndarray, np.ndarray]:
                 assert label == "cup"
-                from sparsectl.plugins.robots.kinematics import quat_from_rot
+                from sparsectl.geometry import matrix_to_quat
 
-                return robot.obj_pos, quat_from_rot(robot.obj_rot)
+                return robot.obj_pos, matrix_to_quat(robot.obj_rot)
 
         self.scene = Scene()
 

@@ -73,9 +73,9 @@ def test_find_blob_on_a_synthetic_rotated_square() -> None:
 
 
 def _distance_to_box(p: np.ndarray, pos: np.ndarray, quat: np.ndarray, half: float) -> float:
-    from sparsectl.plugins.robots.kinematics import rot_from_quat
+    from sparsectl.geometry import quat_to_matrix
 
-    local = rot_from_quat(quat).T @ (p - pos)
+    local = quat_to_matrix(quat).T @ (p - pos)
     outside = np.maximum(np.abs(local) - half, 0)
     inside = min(half - np.abs(local))
     return float(np.linalg.norm(outside)) if outside.any() else -float(inside)

@@ -8,8 +8,8 @@ import numpy as np
 import pybullet
 import pytest
 
+from sparsectl.geometry import axis_angle_matrix, matrix_to_quat
 from sparsectl.plugins.robots.aubo_i5 import ARM_JOINTS, AuboI5
-from sparsectl.plugins.robots.kinematics import axis_angle, quat_from_rot
 from sparsectl.types import Pose, RobotCommand
 
 
@@ -21,7 +21,7 @@ def _move(
 
     here = arm.tcp_pose()
     start = here.position
-    goal = quat_from_rot(AuboI5.DOWN if rot is None else rot)
+    goal = matrix_to_quat(AuboI5.DOWN if rot is None else rot)
     slerp = Slerp([0.0, 1.0], Rotation.from_quat([here.orientation, goal]))
     n = int(seconds * 50)
     for k in range(n):
@@ -67,8 +67,8 @@ def test_arm_reaches_targets_with_orientation() -> None:
     with AuboI5() as arm:
         base = np.array(arm.config.base_position)
         # tool tilted 30 deg about world x and turned 40 deg about its own axis
-        tilted = axis_angle(np.array([1.0, 0, 0]), math.radians(30)) @ AuboI5.DOWN
-        tilted = tilted @ axis_angle(np.array([0, 0, 1.0]), math.radians(40))
+        tilted = axis_angle_matrix(np.array([1.0, 0, 0]), math.radians(30)) @ AuboI5.DOWN
+        tilted = tilted @ axis_angle_matrix(np.array([0, 0, 1.0]), math.radians(40))
         for target, rot in [
             ((0.3, 0.2, 0.15), None),
             ((0.5, -0.15, 0.1), None),

@@ -14,9 +14,8 @@ import math
 import numpy as np
 import pytest
 
+from sparsectl.geometry import matrix_to_quat, quat_from_rpy, quat_to_matrix
 from sparsectl.plugins.robots.dlr_hit_hand import DlrHitHand
-from sparsectl.plugins.robots.kinematics import quat_from_rot, rot_from_quat
-from sparsectl.plugins.robots.urdf import quat_from_rpy
 
 DEG = math.pi / 180
 
@@ -99,12 +98,12 @@ def test_recorded_shapes_sit_where_pybullet_has_the_links(squeezing):
         assert len(centers) == len(items)
         for k, (link, shape) in enumerate(items):
             pos, rot = hand.link_pose(link)
-            r = rot @ rot_from_quat(quat_from_rpy(shape.rpy))
+            r = rot @ quat_to_matrix(quat_from_rpy(shape.rpy))
             c = rot @ np.asarray(shape.xyz) + pos
             if kind == "capsule":
                 c = c - r[:, 2] * shape.size[1] / 2
             np.testing.assert_allclose(centers[k], c, atol=2e-6)  # float32 in the file
-            q = quat_from_rot(r)
+            q = matrix_to_quat(r)
             assert min(np.abs(quats[k] - q).max(), np.abs(quats[k] + q).max()) < 2e-6
     arrows = rows["/robot/contacts"]
     contacts = hand.contacts()

@@ -12,8 +12,8 @@ import math
 import numpy as np
 import pytest
 
+from sparsectl.geometry import quat_from_rpy
 from sparsectl.plugins.robots.dlr_hit_hand import DlrHitHand
-from sparsectl.plugins.robots.urdf import quat_from_rpy
 from sparsectl.types import Pose, RobotCommand
 
 DEG = math.pi / 180
@@ -145,6 +145,6 @@ def test_wrist_follows_commanded_pose() -> None:
         hand.step(1.0)
         pos, rot = hand.base_pose()
         np.testing.assert_allclose(pos, target.position, atol=2e-3)
-        from sparsectl.plugins.robots.kinematics import rot_from_quat
+        from sparsectl.geometry import quat_to_matrix
 
-        assert np.abs(rot - rot_from_quat(target.orientation)).max() < 1e-2
+        assert np.abs(rot - quat_to_matrix(target.orientation)).max() < 1e-2

@@ -33,6 +33,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from sparsectl.geometry import skew
 from sparsectl.types import FloatArray
 
 __all__ = [
@@ -154,10 +155,6 @@ def contact_jacobian(frames: Any, point_jacobian: Any) -> FloatArray:
     return np.vstack([R[i].T @ Jp[3 * i : 3 * i + 3] for i in range(l)])
 
 
-def _skew(p: FloatArray) -> FloatArray:
-    return np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
-
-
 def grasp_matrix(points: Any, normals: Any, tangents: Any = None) -> FloatArray:
     """The grasp matrix G (6 x 3l) of point contacts with friction.
 
@@ -180,7 +177,7 @@ def grasp_matrix(points: Any, normals: Any, tangents: Any = None) -> FloatArray:
     """
     p, n = _points_normals(points, normals)
     R = contact_frames(n, tangents)
-    blocks = [np.vstack([R[i], _skew(p[i]) @ R[i]]) for i in range(p.shape[0])]
+    blocks = [np.vstack([R[i], skew(p[i]) @ R[i]]) for i in range(p.shape[0])]
     return np.hstack(blocks)
 
 

@@ -661,12 +661,12 @@ class HybridMotionForcePlanner(_ArmMixin, GraspPlanner[Any]):
         in the object's frame; the hand Jacobian at each contact is the robot's point
         Jacobian, rotated into the contact frame: ``J_i = R_i^T R_obj^T R_base J_base``.
         """
+        from sparsectl.geometry import quat_to_matrix
         from sparsectl.plugins.grasp.optim.grasp_force import (
             GraspForceProblem,
             contact_frames,
             contact_jacobian,
         )
-        from sparsectl.plugins.robots.kinematics import rot_from_quat
 
         robot, label = self._robot, self.config.object_name
         needed = ("contacts", "jacobian", "link_pose", "base_pose")
@@ -680,7 +680,7 @@ class HybridMotionForcePlanner(_ArmMixin, GraspPlanner[Any]):
             return None
         opos, oquat = scene.pose(label)
         self._object_pose = (np.asarray(opos, dtype=np.float64), np.asarray(oquat, dtype=float))
-        R_obj = rot_from_quat(np.asarray(oquat, dtype=np.float64))
+        R_obj = quat_to_matrix(np.asarray(oquat, dtype=np.float64))
         _, R_base = robot.base_pose()
         pts, nrm, jac = [], [], []
         for c in contacts:
