@@ -11,7 +11,6 @@ import pytest
 
 from sparsectl.errors import UserError
 from sparsectl.plugins.datasets import command, readers
-from sparsectl.plugins.datasets.plot import decode_png, encode_png
 from sparsectl.plugins.datasets.synthetic import SyntheticHand
 
 
@@ -46,7 +45,9 @@ def test_text_summary_and_plot(tmp_path: Path, capsys) -> None:
     text = capsys.readouterr().out
     assert f"frames    {data.n_frames}" in text and "rate      100 Hz" in text
     assert "thumb_tip" in text and "labels    idle" in text
-    img = decode_png(out.read_bytes())
+    import matplotlib.image
+
+    img = (matplotlib.image.imread(str(out))[:, :, :3] * 255).round().astype(np.uint8)
     assert img.shape == (900, 1200, 3)
     # trajectories drawn (coloured pixels) and dropout shown in red where markers were missing
     red = (img[:, :, 0] == 230) & (img[:, :, 1] == 0) & (img[:, :, 2] == 0)
@@ -58,15 +59,9 @@ def test_text_summary_and_plot(tmp_path: Path, capsys) -> None:
         assert (img == colour).all(axis=2).sum() > 100
     clean = SyntheticHand({"motions": ["idle"], "dropout_rate_hz": 0.0}).markers()
     img2 = render(clean)
+    assert img2.shape == (900, 1200, 3)
     assert not ((img2[:, :, 0] == 230) & (img2[:, :, 1] == 0) & (img2[:, :, 2] == 0)).any()
     assert (img != 255).any(axis=2).mean() > 0.1
-
-
-def test_png_encoder_round_trip(rng: np.random.Generator) -> None:
-    img = rng.integers(0, 256, size=(7, 5, 3), dtype=np.uint8)
-    png = encode_png(img)
-    assert png.startswith(b"\x89PNG\r\n\x1a\n")
-    np.testing.assert_array_equal(decode_png(png), img)
 
 
 def test_dataset_yaml_and_run_config(tmp_path: Path, capsys) -> None:
