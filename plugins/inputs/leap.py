@@ -17,6 +17,7 @@ timestamps) and ``synthetic`` (the seeded generator, no sockets).
 from __future__ import annotations
 
 import time
+import warnings
 from collections import Counter
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -34,13 +35,14 @@ from sparsectl.plugins.inputs.gesture_features import (
 )
 from sparsectl.plugins.inputs.gesture_mlp import Debouncer, GestureMLP, ProbabilitySmoother
 from sparsectl.plugins.inputs.leap_frame import (
+    JITTER_MM,
     LeapFrame,
     LeapHand,
     MalformedFrame,
     parse_datagram,
     read_recording,
 )
-from sparsectl.plugins.inputs.leap_synth import JITTER_MM, SynthConfig, SyntheticLeap
+from sparsectl.plugins.inputs.leap_synth import SynthConfig, SyntheticLeap
 from sparsectl.types import Event
 
 __all__ = ["LeapInput", "train_default_classifier"]
@@ -125,10 +127,10 @@ class LeapInput(InputDevice["LeapInput.Config"]):
             0.25, gt=0, le=10, description="No valid frame for this long -> no hand (hold)."
         )
         filter: bool = Field(True, description="Kalman-filter palm and fingertips.")
-        kalman: Literal["vectorized", "filterpy"] = Field(
-            "vectorized",
-            description="Kalman implementation: closed-form arrays (fast) or six filterpy "
-            "KalmanFilter objects; the same numbers.",
+        kalman: Literal["vectorized", "filterpy"] | None = Field(
+            None,
+            description="Deprecated, ignored: there is one Kalman filter since 0.2 (the "
+            "closed-form arrays, which gave filterpy's numbers to 1e-12); goes in 0.3.",
         )
         accel_std: float = Field(
             1.0, gt=0, le=100, description="Kalman process noise: hand acceleration std (m/s^2)."
@@ -223,12 +225,16 @@ class LeapInput(InputDevice["LeapInput.Config"]):
                 "features 'bending+geometry' needs a trained model (the synthetic hand has "
                 "joints; train on recordings with gesture_eval and GestureMLP.save)"
             )
-        from sparsectl.plugins.inputs.leap_filter import FilterpyHandFilter, HandFilter
+        from sparsectl.plugins.inputs.leap_filter import HandFilter
 
-        kalman = HandFilter if cfg.kalman == "vectorized" else FilterpyHandFilter
-        self._filter: HandFilter | FilterpyHandFilter = kalman(
-            cfg.jitter_mm, cfg.accel_std, cfg.coast_s
-        )
+        if cfg.kalman is not None:
+            warnings.warn(
+                "leap: `kalman` is deprecated and ignored (one filter since sparsectl 0.2); "
+                "remove it from the config",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+        self._filter = HandFilter(cfg.jitter_mm, cfg.accel_std, cfg.coast_s)
         self._deb = Debouncer(cfg.debounce_frames, cfg.min_confidence)
         self._smooth = ProbabilitySmoother(cfg.smooth_s)
         self._featurize = hand_features if cfg.features == "bending" else sparse_hand_features

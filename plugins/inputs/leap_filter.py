@@ -1,4 +1,4 @@
-"""Kalman filtering of the palm and the fingertips (filterpy), tuned to seed 004's jitter.
+"""Kalman filtering of the palm and the fingertips, tuned to seed 004's jitter.
 
 Each tracked point (the palm centre and the five fingertips) has its own constant-velocity
 Kalman filter with state (x, vx, y, vy, z, vz) in metres and m/s in the device frame. The
@@ -10,6 +10,10 @@ transition matrices are rebuilt from the actual dt of every frame.
 
 A point that is not measured in a frame is predicted ("coasted") for at most ``coast_s``; after
 that its track is dropped and restarted from the next measurement.
+
+The 18 (point, axis) two-state filters are independent, so :class:`HandFilter` runs them as
+arrays in closed form (filterpy's predict and Joseph-form update); the tests check it against
+filterpy's ``KalmanFilter``, one per point, to 1e-12.
 """
 
 from __future__ import annotations
@@ -19,104 +23,24 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from sparsectl.plugins.inputs.leap_synth import JITTER_MM
+from sparsectl.plugins.inputs.leap_frame import JITTER_MM
 
-__all__ = ["PointKalman", "HandFilter", "FilterpyHandFilter"]
+__all__ = ["HandFilter"]
 
 # state order (x, vx, y, vy, z, vz): filterpy's order_by_dim convention
 _POS = np.array([0, 2, 4])
 _VEL = np.array([1, 3, 5])
 
 
-class PointKalman:
-    """A constant-velocity Kalman filter of one 3-D point (filterpy ``KalmanFilter``).
-
-    Parameters
-    ----------
-    jitter_m : (3,) measurement std per axis (m).
-    accel_std : process acceleration std (m/s^2).
-    coast_s : how long a missed point is predicted before its track is dropped (s).
-    """
-
-    def __init__(self, jitter_m: NDArray[np.float64], accel_std: float, coast_s: float) -> None:
-        from filterpy.kalman import KalmanFilter
-
-        self.kf = KalmanFilter(dim_x=6, dim_z=3)
-        self.kf.H = np.zeros((3, 6))
-        self.kf.H[np.arange(3), _POS] = 1.0
-        self.kf.R = np.diag(np.asarray(jitter_m, float) ** 2)
-        self.q = float(accel_std) ** 2
-        self.coast_s = float(coast_s)
-        self.t_last: float | None = None  # time of the last measurement
-        self.t_state: float | None = None  # time the state refers to
-        self._F = np.eye(6)
-        self._Q = np.zeros((6, 6))
-
-    @property
-    def active(self) -> bool:
-        return self.t_state is not None
-
-    def _matrices(self, dt: float) -> None:
-        # closed-form discrete white-noise acceleration model, per axis block [[dt^4/4, dt^3/2],
-        # [dt^3/2, dt^2]] * q; written directly, as filterpy's helper is slow per frame
-        F, Q = self._F, self._Q
-        q = self.q
-        for i in range(3):
-            F[2 * i, 2 * i + 1] = dt
-            Q[2 * i, 2 * i] = 0.25 * dt**4 * q
-            Q[2 * i, 2 * i + 1] = Q[2 * i + 1, 2 * i] = 0.5 * dt**3 * q
-            Q[2 * i + 1, 2 * i + 1] = dt**2 * q
-
-    def reset(self, z: NDArray[np.float64], t: float) -> None:
-        x = np.zeros(6)
-        x[_POS] = z
-        self.kf.x = x.reshape(6, 1)
-        P = np.zeros((6, 6))
-        P[_POS, _POS] = np.diag(self.kf.R)
-        P[_VEL, _VEL] = 0.5**2  # a hand entering view moves at up to ~1 m/s
-        self.kf.P = P
-        self.t_last = self.t_state = t
-
-    def step(self, z: NDArray[np.float64] | None, t: float) -> NDArray[np.float64] | None:
-        """Advance to time t with measurement z (3,) m or None; the filtered position or None."""
-        if self.t_state is None:
-            if z is None:
-                return None
-            self.reset(z, t)
-            return np.asarray(z, float).copy()
-        if z is None and self.t_last is not None and t - self.t_last > self.coast_s:
-            self.t_last = self.t_state = None
-            return None
-        dt = t - self.t_state
-        if dt < 0 or dt > 1.0:  # time went back (a replay restart) or a long gap: start over
-            if z is None:
-                self.t_last = self.t_state = None
-                return None
-            self.reset(z, t)
-            return np.asarray(z, float).copy()
-        if dt > 0:
-            self._matrices(dt)
-            self.kf.predict(F=self._F, Q=self._Q)
-            self.t_state = t
-        if z is not None:
-            self.kf.update(np.asarray(z, float).reshape(3, 1))
-            self.t_last = t
-        return np.asarray(self.kf.x[_POS, 0], dtype=np.float64)
-
-    @property
-    def velocity(self) -> NDArray[np.float64]:
-        return np.asarray(self.kf.x[_VEL, 0], dtype=np.float64)
-
-
 class HandFilter:
     """Filters one hand: palm centre and five fingertips, 18 independent axis filters at once.
 
-    Each of the six points has the constant-velocity model of :class:`PointKalman` (filterpy),
-    and the three axes of a point do not interact (diagonal R, per-axis process noise), so the
+    Each of the six points has a constant-velocity model (the state above), and the three
+    axes of a point do not interact (diagonal R, per-axis process noise), so the
     6-state filter of a point splits exactly into three 2-state (position, velocity) filters.
     This class runs those 18 two-state filters as arrays in closed form: the same numbers as
-    filterpy's (tests compare them to :class:`PointKalman`), in a few microseconds per frame
-    instead of six filterpy predict/update calls.
+    filterpy's (the tests compare them to six filterpy ``KalmanFilter`` objects), in a few
+    microseconds per frame instead of six filterpy predict/update calls.
 
     Parameters
     ----------
@@ -207,44 +131,3 @@ class HandFilter:
 
     def state(self) -> dict[str, Any]:
         return {"palm_velocity": self.vel[0].tolist() if self.live[0] else None}
-
-
-class FilterpyHandFilter:
-    """The same filter as :class:`HandFilter`, as six filterpy ``KalmanFilter`` objects.
-
-    Slower (six predict/update calls per frame) but literally filterpy; selected with the leap
-    input's ``kalman: filterpy``. Same interface and numbers as :class:`HandFilter`.
-    """
-
-    def __init__(
-        self,
-        jitter_mm: tuple[float, float, float] = JITTER_MM,
-        accel_std: float = 1.0,
-        coast_s: float = 0.1,
-    ) -> None:
-        jit = np.asarray(jitter_mm, float) * 1e-3
-        self.points = [PointKalman(jit, accel_std, coast_s) for _ in range(6)]
-
-    def reset(self) -> None:
-        for kf in self.points:
-            kf.t_last = kf.t_state = None
-
-    def step(
-        self,
-        t: float,
-        palm: NDArray[np.float64] | None,
-        tips: NDArray[np.float64] | None,
-    ) -> tuple[NDArray[np.float64] | None, NDArray[np.float64], NDArray[np.bool_]]:
-        """See :meth:`HandFilter.step`."""
-        p = self.points[0].step(palm, t)
-        out = np.full((5, 3), np.nan)
-        live = np.zeros(5, bool)
-        for f, kf in enumerate(self.points[1:]):
-            z = None
-            if tips is not None and np.all(np.isfinite(tips[f])):
-                z = tips[f]
-            est = kf.step(z, t)
-            if est is not None:
-                out[f] = est
-                live[f] = True
-        return p, out, live

@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 
 __all__ = [
     "FINGERS",
+    "JITTER_MM",
     "JOINTS",
     "LeapFrame",
     "LeapHand",
@@ -54,6 +55,10 @@ FINGERS = ("thumb", "index", "middle", "ring", "pinky")
 
 JOINTS = ("carpPosition", "mcpPosition", "pipPosition", "dipPosition", "btipPosition")
 """The LeapJS joint keys of a pointable, wrist side first."""
+
+JITTER_MM = (1.23, 0.38, 8.18)
+"""Seed 004's measured per-axis standard deviation of the Leap's estimate, x, y, z (mm): a
+property of the device, which the filter's measurement noise and the simulator's jitter share."""
 
 MM = 1e-3
 MAX_ABS_MM = 5000.0

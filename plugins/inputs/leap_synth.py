@@ -23,10 +23,9 @@ from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
 from sparsectl.plugins.inputs.gesture_features import GESTURE_NAMES, GESTURES, NO_HAND
-from sparsectl.plugins.inputs.leap_frame import LeapFrame, LeapHand
+from sparsectl.plugins.inputs.leap_frame import JITTER_MM, LeapFrame, LeapHand
 
 __all__ = [
-    "JITTER_MM",
     "Segment",
     "SynthConfig",
     "SyntheticLeap",
@@ -34,9 +33,6 @@ __all__ = [
     "hand_pose",
     "random_script",
 ]
-
-JITTER_MM = (1.23, 0.38, 8.18)
-"""Seed 004's measured per-axis standard deviation of the Leap estimate, x, y, z (mm)."""
 
 MM = 1e-3
 

@@ -30,9 +30,14 @@ def run_input(plugin: LeapInput, dt: float = 1 / 60, t_max: float = 120.0) -> li
     return out
 
 
-@pytest.mark.parametrize("kalman", ["vectorized", "filterpy"])
-def test_synthetic_gestures_accuracy_and_jitter(kalman: str) -> None:
-    cfg = {"synthetic": SYNTH, "kalman": kalman}
+def test_the_old_kalman_choice_is_accepted_with_a_deprecation_warning() -> None:
+    leap = LeapInput({"synthetic": SYNTH, "kalman": "filterpy"}, rng=np.random.default_rng(0))
+    with pytest.warns(DeprecationWarning, match="`kalman` is deprecated"), leap:
+        assert leap.poll(0.0) is not None
+
+
+def test_synthetic_gestures_accuracy_and_jitter() -> None:
+    cfg = {"synthetic": SYNTH}
     with LeapInput(cfg, rng=np.random.default_rng(0)) as leap:
         ticks = run_input(leap)
         m = leap.metrics()
