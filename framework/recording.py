@@ -53,6 +53,15 @@ SLOT_ENTITY = {
 METRICS_ENTITY = "/metrics"
 
 
+def label_colour(k: int, n: int) -> list[int]:
+    """The RGB colour (0-255) of label ``k`` of ``n``, evenly spaced on the hue wheel: every
+    view of one run (the recording, the mouse window) colours a label alike."""
+    import colorsys
+
+    r, g, b = colorsys.hsv_to_rgb(k / max(n, 1), 0.75, 0.95)
+    return [int(255 * r), int(255 * g), int(255 * b)]
+
+
 def _join(prefix: str, path: str) -> str:
     if path.startswith("/"):
         return path

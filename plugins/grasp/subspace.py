@@ -42,6 +42,7 @@ from sparsectl.plugins.grasp.tasks import (
     named_frames,
     named_pose,
 )
+from sparsectl.recording import label_colour
 from sparsectl.types import CursorEvent, FloatArray, Pose, RobotCommand
 
 __all__ = ["SubspacePlanner", "min_jerk", "slerp", "PHASES"]
@@ -680,7 +681,7 @@ class SubspacePlanner(GraspPlanner[Any]):
             return
         names = sorted(set(labels.tolist()))
         for k, name in enumerate(names):
-            colour = _colour(k, len(names))
+            colour = label_colour(k, len(names))
             pts = emb[labels == name]
             rec.log(
                 f"/embedding/by_label/{name or 'unlabelled'}",
@@ -768,11 +769,3 @@ def _along(points: FloatArray, cum: FloatArray, s: float) -> FloatArray:
     i = min(int(np.searchsorted(cum, d, side="right")) - 1, len(points) - 2)
     seg = max(float(cum[i + 1] - cum[i]), 1e-12)
     return np.asarray(points[i] + (d - cum[i]) / seg * (points[i + 1] - points[i]), float)
-
-
-def _colour(k: int, n: int) -> list[int]:
-    """A distinct colour per label (hue wheel)."""
-    import colorsys
-
-    r, g, b = colorsys.hsv_to_rgb(k / max(n, 1), 0.75, 0.95)
-    return [int(255 * r), int(255 * g), int(255 * b)]

@@ -142,8 +142,8 @@ class MouseWindow(CursorDevice):
     # ------------------------------------------------------------------ drawing
 
     def _draw_embedding(self) -> None:
-        from sparsectl.plugins.grasp.subspace import _colour
         from sparsectl.plugins.grasp.tasks import medoid
+        from sparsectl.recording import label_colour
 
         c = self.canvas
         px = self.map.to_canvas(self.E)
@@ -161,7 +161,7 @@ class MouseWindow(CursorDevice):
             return
         names = sorted(set(labels.tolist()))
         for k, name in enumerate(names):
-            colour = _hex(_colour(k, len(names)))
+            colour = _hex(label_colour(k, len(names)))
             sel = labels == name
             for x, y in px[sel]:
                 c.create_oval(x - r, y - r, x + r, y + r, fill=colour, outline="")
