@@ -22,12 +22,12 @@ import time
 import numpy as np
 
 from sparsectl.plugins.grasp.optim.grasp_force import (
-    SEED003_GRASP,
+    BIONIC_ARM_REFERENCE_GRASP,
     GraspForceProblem,
     gravity_wrench,
 )
 from sparsectl.plugins.grasp.optim.kinematics import (
-    SEED003_Q0,
+    BIONIC_ARM_Q0,
     bionic_arm_fk,
     bionic_arm_jacobian,
 )
@@ -73,7 +73,7 @@ def time_gfo(make, wrenches: np.ndarray) -> tuple[dict[str, object], list[float]
 
 
 def bench_gfo(repeats: int, rng: np.random.Generator) -> dict[str, object]:
-    g = SEED003_GRASP
+    g = BIONIC_ARM_REFERENCE_GRASP
     pts5, nrm5, tan5 = five_finger_cylinder()
     cases = {
         "3_contacts_seed": (g["points"], g["normals"], g["tangents"], g["mu"], g["mass"]),
@@ -108,7 +108,7 @@ def bench_gfo(repeats: int, rng: np.random.Generator) -> dict[str, object]:
 def bench_motion(repeats: int, rng: np.random.Generator) -> dict[str, object]:
     out: dict[str, object] = {}
     lim5 = np.deg2rad([[-150, 150], [-90, 90], [-90, 90], [-120, 120], [-150, 150]])
-    q5 = np.r_[SEED003_Q0, 0.0]
+    q5 = np.r_[BIONIC_ARM_Q0, 0.0]
     path = circle_task(bionic_arm_fk(q5), 0.1, 6.0)
     for solver in ("clarabel", "qpsolvers", "neurodynamic"):
         qp = MotionQP(lim5, np.tile([-1.5, 1.5], (5, 1)), dt=0.05, drift_gain=3.0, solver=solver)

@@ -25,12 +25,12 @@ from pathlib import Path
 import numpy as np
 
 from sparsectl.plugins.grasp.optim.grasp_force import (
-    SEED003_GRASP,
+    BIONIC_ARM_REFERENCE_GRASP,
+    bionic_arm_reference_problem,
     gravity_wrench,
-    seed003_grasp_problem,
 )
 from sparsectl.plugins.grasp.optim.kinematics import (
-    SEED003_Q0,
+    BIONIC_ARM_Q0,
     bionic_arm_fk,
     bionic_arm_jacobian,
 )
@@ -49,7 +49,7 @@ def ik_reference(path, t: np.ndarray) -> np.ndarray:
     """
     qp = MotionQP(LIMITS, np.tile([-1.5, 1.5], (4, 1)), dt=0.001, drift_gain=3.0)
     r = track_trajectory(
-        qp, bionic_arm_fk, bionic_arm_jacobian, SEED003_Q0, path, float(t[-1]), 20.0
+        qp, bionic_arm_fk, bionic_arm_jacobian, BIONIC_ARM_Q0, path, float(t[-1]), 20.0
     )
     return np.array([np.interp(t, r["t"], r["q"][:, j]) for j in range(4)]).T
 
@@ -159,7 +159,7 @@ def bionic_hand_capacity() -> dict[str, object]:
         prob = GraspForceProblem(
             pts,
             nrm,
-            SEED003_GRASP["mu"],
+            BIONIC_ARM_REFERENCE_GRASP["mu"],
             solver=solver,
             jacobian=J,
             torque_limits=limits,
@@ -173,14 +173,16 @@ def bionic_hand_capacity() -> dict[str, object]:
             lo = mid
         else:
             hi = mid
-    seed = solve(SEED003_GRASP["mass"])
+    seed = solve(BIONIC_ARM_REFERENCE_GRASP["mass"])
     return {
         "object_radius_m": np.round(np.linalg.norm(pts, axis=1), 4).tolist(),
         "rated_finger_torque_Nm": rated.tolist(),
         "max_mass_kg": round(lo, 4),
         "status_at_0.51kg_socp": seed.status,
-        "status_at_0.51kg_qp": solve(SEED003_GRASP["mass"], "qp").status,
-        "status_at_0.51kg_neurodynamic": solve(SEED003_GRASP["mass"], "neurodynamic").status,
+        "status_at_0.51kg_qp": solve(BIONIC_ARM_REFERENCE_GRASP["mass"], "qp").status,
+        "status_at_0.51kg_neurodynamic": solve(
+            BIONIC_ARM_REFERENCE_GRASP["mass"], "neurodynamic"
+        ).status,
     }
 
 
@@ -192,7 +194,7 @@ def main() -> None:
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    path = circle_task(bionic_arm_fk(SEED003_Q0), args.radius, 6.0)
+    path = circle_task(bionic_arm_fk(BIONIC_ARM_Q0), args.radius, 6.0)
     vl = np.tile([-1.5, 1.5], (4, 1))
     motion: dict[str, object] = {}
     runs = {}
@@ -201,14 +203,14 @@ def main() -> None:
             if solver != "clarabel" and lam == 0.0:
                 continue
             qp = MotionQP(LIMITS, vl, dt=0.05, drift_gain=lam, solver=solver)
-            r = track_trajectory(qp, bionic_arm_fk, bionic_arm_jacobian, SEED003_Q0, path, 6.0)
+            r = track_trajectory(qp, bionic_arm_fk, bionic_arm_jacobian, BIONIC_ARM_Q0, path, 6.0)
             runs[(solver, lam)] = r
             st = r["status"]
             motion[f"{solver}_lambda{lam:g}"] = {
                 "max_error_mm": round(float(np.max(r["error"])) * 1e3, 4),
                 "rms_error_mm": round(float(np.sqrt(np.mean(r["error"] ** 2))) * 1e3, 4),
                 "final_error_mm": round(float(r["error"][-1]) * 1e3, 4),
-                "joint_drift_rad": round(float(np.linalg.norm(r["q"][-1] - SEED003_Q0)), 5),
+                "joint_drift_rad": round(float(np.linalg.norm(r["q"][-1] - BIONIC_ARM_Q0)), 5),
                 "median_solve_us": round(float(np.median(r["solve_time"])) * 1e6, 1),
                 "statuses": {s: st.count(s) for s in sorted(set(st))},
             }
@@ -220,12 +222,12 @@ def main() -> None:
     files = plots(out, ref, q_ref)
     rrd = record(out, ref, q_ref)
 
-    g = SEED003_GRASP
+    g = BIONIC_ARM_REFERENCE_GRASP
     w = gravity_wrench(g["mass"])
     grasp: dict[str, object] = {"wrench": w.round(6).tolist()}
     grasp_forces: dict[str, list[float]] = {}
     for solver in ("socp", "qp", "neurodynamic"):
-        res = seed003_grasp_problem(solver).solve(w)
+        res = bionic_arm_reference_problem(solver).solve(w)
         grasp_forces[solver] = res.forces_local[:, 2].tolist()
         grasp[solver] = {
             "status": res.status,

@@ -26,7 +26,7 @@ import numpy as np
 
 from sparsectl.plugins.robots.bullet import c_stdout_to_stderr
 
-OBJECTS = ["seed004_box", "seed004_can", "seed004_block", "red_target"]
+OBJECTS = ["carton", "drink_can", "wooden_block", "red_target"]
 
 
 def scene(seed: int) -> dict:
@@ -99,11 +99,11 @@ def main(argv: list[str] | None = None) -> int:
         "stereo-sgbm": (Stereo, {"camera": cam, "method": "sgbm", "target": "red_target"}),
         "object-pose-box": (
             ObjectPose,
-            {"camera": noisy, "model": "seed004_box", "target": "seed004_box"},
+            {"camera": noisy, "model": "carton", "target": "carton"},
         ),
         "object-pose-can": (
             ObjectPose,
-            {"camera": noisy, "model": "seed004_can", "target": "seed004_can"},
+            {"camera": noisy, "model": "drink_can", "target": "drink_can"},
         ),
     }
     with c_stdout_to_stderr():

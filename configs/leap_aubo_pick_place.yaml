@@ -67,12 +67,12 @@ input:
       - {gesture: G8, duration_s: 8.0, offset_mm: [0, -210, 0]}
 robot:
   type: aubo-i5
-  monitor: seed004_box
+  monitor: carton
   scene:
     objects:
-      - {name: seed004_box, position: [0.30, -0.15], yaw: 0.3}
+      - {name: carton, position: [0.30, -0.15], yaw: 0.3}
       - {name: obstacle, position: [0.30, 0.02]}
-      - {name: seed004_can, position: [0.05, 0.30]}
+      - {name: drink_can, position: [0.05, 0.30]}
 perception:
   type: rgbd
   rate_hz: 2

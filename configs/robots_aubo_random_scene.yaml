@@ -12,7 +12,7 @@ robot:
   type: aubo-i5
   force_limit: 10.0
   scene:
-    random_objects: [seed004_box, seed004_can, seed004_block, seed004_ball, red_target]
+    random_objects: [carton, drink_can, wooden_block, soft_ball, red_target]
     random_obstacles: 2
 record:
   rrd: true

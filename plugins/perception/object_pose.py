@@ -314,7 +314,7 @@ class ObjectPose(RGBD):
     class Config(RGBD.Config):
         type: Literal["object-pose"] = "object-pose"  # type: ignore[assignment]
         model: str = Field(
-            "seed004_box", description="Catalogue entry of the object looked for (its model)."
+            "carton", description="Catalogue entry of the object looked for (its model)."
         )
         catalogue: str | None = Field(
             None, description="Object catalogue YAML (default: built-in)."
@@ -333,13 +333,16 @@ class ObjectPose(RGBD):
         name: str | None = Field(None, description="Name of the estimate (default: the model).")
 
     def _after_open(self) -> None:
+        from sparsectl.plugins.robots.scene import _current_name
+
         catalogue = load_catalogue(self.config.catalogue)
-        if self.config.model not in catalogue:
+        model = _current_name(self.config.model, catalogue)
+        if model not in catalogue:
             raise ValueError(
                 f"object-pose: model {self.config.model!r} is not in the catalogue "
                 f"(known: {', '.join(sorted(catalogue))})"
             )
-        self._spec = catalogue[self.config.model]
+        self._spec = catalogue[model]
         self._model, self._normals = model_surface(self._spec)
         from scipy.spatial import cKDTree
 

@@ -14,26 +14,26 @@ eraser:         # seed 000, precision grasp: about 40 x 20 x 10 mm, 20 g
   mass: 0.02
   friction: 1.0
   rgba: [0.95, 0.95, 0.9, 1.0]
-seed004_box:    # seed 004 object 1 (estimate from the photos): a small carton
+carton:         # object 1 of the gesture pick-and-place paper (estimated from its photos)
   shape: box
   size: [0.055, 0.055, 0.090]
   mass: 0.12
   friction: 0.8
   rgba: [0.9, 0.7, 0.2, 1.0]
-seed004_can:    # seed 004 object 2 (estimate): a drink can
+drink_can:      # its object 2 (estimate)
   shape: cylinder
   radius: 0.033
   height: 0.115
   mass: 0.25
   friction: 0.8
   rgba: [0.2, 0.5, 0.9, 1.0]
-seed004_block:  # seed 004 object 3 (estimate): a wooden block
+wooden_block:   # its object 3 (estimate)
   shape: box
   size: [0.045, 0.045, 0.045]
   mass: 0.06
   friction: 0.8
   rgba: [0.6, 0.4, 0.2, 1.0]
-seed004_ball:   # seed 004 object 4 (estimate): a soft ball
+soft_ball:      # its object 4 (estimate)
   shape: sphere
   radius: 0.035
   mass: 0.05

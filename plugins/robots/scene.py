@@ -25,6 +25,7 @@ __all__ = [
     "SceneConfig",
     "Scene",
     "GraspMonitor",
+    "RENAMED_OBJECTS",
     "load_catalogue",
 ]
 
@@ -66,6 +67,30 @@ class ObjectSpec(BaseModel):
             return 0.5 * math.hypot(self.size[0], self.size[1])
         assert self.radius is not None
         return self.radius
+
+
+RENAMED_OBJECTS = {
+    "seed004_box": "carton",
+    "seed004_can": "drink_can",
+    "seed004_block": "wooden_block",
+    "seed004_ball": "soft_ball",
+}
+"""Catalogue names of sparsectl 0.1 and what they are called now (accepted for one release)."""
+
+
+def _current_name(name: str, catalogue: dict[str, ObjectSpec]) -> str:
+    """The catalogue name for ``name``, with a DeprecationWarning for a 0.1 name."""
+    new = RENAMED_OBJECTS.get(name)
+    if new is not None and name not in catalogue and new in catalogue:
+        import warnings
+
+        warnings.warn(
+            f"object {name!r} is now called {new!r} in the catalogue (the old name goes in 0.3)",
+            DeprecationWarning,
+            stacklevel=3,
+        )
+        return new
+    return name
 
 
 def load_catalogue(path: str | Path | None = None) -> dict[str, ObjectSpec]:
@@ -186,17 +211,19 @@ class Scene:
             )
         placed: list[tuple[float, float, float]] = []
         for obj in cfg.objects:
-            if obj.name not in catalogue:
+            name = _current_name(obj.name, catalogue)
+            if name not in catalogue:
                 raise ValueError(
                     f"scene object {obj.name!r} is not in the catalogue "
                     f"(known: {', '.join(sorted(catalogue))})"
                 )
-            spec = obj.resting(catalogue[obj.name])
+            spec = obj.resting(catalogue[name])
             self._add(obj.label or obj.name, spec, obj.position, obj.yaw)
             placed.append((*obj.position, spec.footprint_radius()))
         x0, x1, y0, y1 = cfg.random_region
         randoms = list(cfg.random_objects) + ["obstacle"] * cfg.random_obstacles
-        for k, name in enumerate(randoms):
+        for k, given in enumerate(randoms):
+            name = _current_name(given, catalogue)
             if name not in catalogue:
                 raise ValueError(f"random object {name!r} is not in the catalogue")
             spec = catalogue[name]

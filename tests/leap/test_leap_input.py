@@ -12,6 +12,7 @@ import pytest
 
 from sparsectl import GestureEvent, HandFrameEvent, Tick
 from sparsectl.plugins.grasp.gesture_mapping import GestureMapping
+from sparsectl.plugins.inputs import gesture_eval
 from sparsectl.plugins.inputs.gesture_eval import load_gesture_recordings, time_block_accuracy
 from sparsectl.plugins.inputs.leap import LeapInput
 from sparsectl.plugins.inputs.leap_frame import frame_to_json, read_jsonl, read_lmr
@@ -19,6 +20,18 @@ from sparsectl.plugins.inputs.leap_synth import Segment, SynthConfig, SyntheticL
 from sparsectl.plugins.inputs.leap_udp import LeapSender, encode_frame, record_stream
 
 SYNTH = {"n_segments": 30}
+
+
+_RECORDINGS: dict[Path, list[gesture_eval.Recording]] = {}
+
+
+def real_recordings(folder: Path) -> list[gesture_eval.Recording]:
+    """``load_gesture_recordings(folder)``, parsed once per process: two tests (the time split
+    and ``leap-train``) read the same nine real recordings, and parsing them takes seconds."""
+    key = Path(folder).resolve()
+    if key not in _RECORDINGS:
+        _RECORDINGS[key] = load_gesture_recordings(folder)
+    return _RECORDINGS[key]
 
 
 def run_input(plugin: LeapInput, dt: float = 1 / 60, t_max: float = 120.0) -> list:
@@ -101,8 +114,11 @@ def _malformed(rng: np.random.Generator, good: bytes, n: int) -> list[bytes]:
 
 def test_ten_thousand_malformed_datagrams_are_counted_and_dropped() -> None:
     rng = np.random.default_rng(1)
-    gen = SyntheticLeap(SynthConfig(script=[Segment(gesture="G2", duration_s=60)]), rng)
+    # the loop below sends frames[0] to frames[90]: 3 s of the fist (180 frames less the
+    # dropped ones) are plenty (60 s took 2 s to generate for 3,500 frames never sent)
+    gen = SyntheticLeap(SynthConfig(script=[Segment(gesture="G2", duration_s=3)]), rng)
     frames = [s.frame for s in gen.samples() if s.frame is not None]
+    assert len(frames) > 100
     good = encode_frame(frames[0])
     bad = _malformed(rng, good, 10_000)
     arm_cmds = []
@@ -226,7 +242,7 @@ def test_lmr_replay_of_a_real_recording(shared_data: Path) -> None:
 
 
 def test_real_recordings_time_split_accuracy(shared_data: Path) -> None:
-    recs = load_gesture_recordings(shared_data / "leap_fingers_extended")
+    recs = real_recordings(shared_data / "leap_fingers_extended")
     assert sorted(r.label for r in recs) == [f"G{i}" for i in range(1, 10)]
     # one fold (the last fifth of every recording, in time) to keep the suite fast; the
     # benchmark runs all five
@@ -355,11 +371,21 @@ def test_duplicated_and_reordered_datagrams_are_dropped_as_stale() -> None:
     assert m["stale_frames"] == 3 and m["frames"] == 7
 
 
-def test_trained_model_replays_a_real_recording(shared_data: Path, tmp_path: Path) -> None:
+def test_trained_model_replays_a_real_recording(
+    shared_data: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """leap-train on the recordings, then the leap input replays one with that model."""
     from sparsectl.cli import main
 
     folder = shared_data / "leap_fingers_extended"
+    # leap-train loads the recordings with load_gesture_recordings (looked up at call time);
+    # hand it the ones this process already parsed (the same function, the same files)
+    load = gesture_eval.load_gesture_recordings
+    monkeypatch.setattr(
+        gesture_eval,
+        "load_gesture_recordings",
+        lambda f: real_recordings(f) if Path(f).resolve() == folder.resolve() else load(f),
+    )
     model = tmp_path / "lmr.npz"
     assert main(["leap-train", str(folder), "--out", str(model), "--stride", "12"]) == 0
     cfg = {

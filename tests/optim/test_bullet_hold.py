@@ -12,17 +12,17 @@ import pytest
 
 from sparsectl.plugins.grasp.optim.bullet_hold import hold_test
 from sparsectl.plugins.grasp.optim.grasp_force import (
-    SEED003_GRASP,
+    BIONIC_ARM_REFERENCE_GRASP,
+    bionic_arm_reference_problem,
     gravity_wrench,
-    seed003_grasp_problem,
 )
 
-G3 = SEED003_GRASP
+G3 = BIONIC_ARM_REFERENCE_GRASP
 
 
 @pytest.fixture(scope="module")
 def optimum():
-    res = seed003_grasp_problem("socp").solve(gravity_wrench(G3["mass"]))
+    res = bionic_arm_reference_problem("socp").solve(gravity_wrench(G3["mass"]))
     assert res.ok
     return res
 

@@ -6,16 +6,16 @@ import numpy as np
 import pytest
 
 from sparsectl.plugins.grasp.optim.grasp_force import (
-    SEED003_GRASP,
+    BIONIC_ARM_REFERENCE_GRASP,
     GraspForceProblem,
+    bionic_arm_reference_problem,
     contact_frames,
     grasp_matrix,
     gravity_wrench,
     optimize_grasp_forces,
-    seed003_grasp_problem,
 )
 
-G3 = SEED003_GRASP
+G3 = BIONIC_ARM_REFERENCE_GRASP
 
 
 def test_seed_frames_reproduce_the_printed_grasp_matrix():
@@ -93,8 +93,8 @@ def test_two_finger_pinch_matches_closed_form(solver):
 
 def test_seed_grasp_all_solvers_agree():
     w = gravity_wrench(G3["mass"])
-    socp = seed003_grasp_problem("socp").solve(w)
-    neuro = seed003_grasp_problem("neurodynamic").solve(w)
+    socp = bionic_arm_reference_problem("socp").solve(w)
+    neuro = bionic_arm_reference_problem("neurodynamic").solve(w)
     assert socp.status == neuro.status == "optimal"
     assert neuro.objective == pytest.approx(socp.objective, rel=1e-4)
     scale = np.max(np.abs(socp.forces_local))
@@ -108,8 +108,8 @@ def test_seed_grasp_all_solvers_agree():
 def test_pyramid_is_bracketed_by_the_two_cones(k):
     """Inscribed pyramid P_k with C(mu cos(pi/k)) in P_k in C(mu): optimum between the two."""
     w = gravity_wrench(G3["mass"])
-    pyr = seed003_grasp_problem("qp", pyramid_facets=k).solve(w)
-    outer = seed003_grasp_problem("socp").solve(w)
+    pyr = bionic_arm_reference_problem("qp", pyramid_facets=k).solve(w)
+    outer = bionic_arm_reference_problem("socp").solve(w)
     inner = GraspForceProblem(
         G3["points"], G3["normals"], G3["mu"] * np.cos(np.pi / k), tangents=G3["tangents"]
     ).solve(w)
@@ -121,9 +121,10 @@ def test_pyramid_is_bracketed_by_the_two_cones(k):
 
 def test_pyramid_converges_to_cone_as_facets_grow():
     w = gravity_wrench(G3["mass"])
-    exact = seed003_grasp_problem("socp").solve(w).objective
+    exact = bionic_arm_reference_problem("socp").solve(w).objective
     gaps = [
-        seed003_grasp_problem("qp", pyramid_facets=k).solve(w).objective - exact for k in (4, 8, 32)
+        bionic_arm_reference_problem("qp", pyramid_facets=k).solve(w).objective - exact
+        for k in (4, 8, 32)
     ]
     assert gaps[0] > gaps[1] > gaps[2] >= -1e-7
     assert gaps[2] < 1e-2 * exact
@@ -133,7 +134,7 @@ def test_pyramid_converges_to_cone_as_facets_grow():
 def test_too_heavy_for_the_torque_limits_is_infeasible(solver):
     # J = I: each "joint" drives one force component directly, limited to +-3 N.
     lim = np.tile([-3.0, 3.0], (9, 1))
-    prob = seed003_grasp_problem(solver, jacobian=np.eye(9), torque_limits=lim)
+    prob = bionic_arm_reference_problem(solver, jacobian=np.eye(9), torque_limits=lim)
     light = prob.solve(gravity_wrench(0.2))
     assert light.status == "optimal"
     assert np.all(np.abs(light.torques) <= 3.0 + 1e-6)
@@ -173,21 +174,21 @@ def test_an_uncertified_infeasible_grasp_is_reported_infeasible(solver):
 
 
 def test_the_feasibility_check_finds_the_balancing_forces_of_a_feasible_grasp():
-    gap, status = seed003_grasp_problem("socp").feasibility_gap(gravity_wrench(G3["mass"]))
+    gap, status = bionic_arm_reference_problem("socp").feasibility_gap(gravity_wrench(G3["mass"]))
     assert status == "Solved" and gap < 1e-6
 
 
 def test_torque_limits_bind_and_are_respected():
     J = np.eye(9)
     w = gravity_wrench(G3["mass"])
-    free = seed003_grasp_problem("socp").solve(w)
+    free = bionic_arm_reference_problem("socp").solve(w)
     # With three contacts the moment balance fixes every finger's share of the weight, so the
     # freedom is in the squeeze: ask the thumb's joint for at least 1.5 x its free normal force
     cap = 1.5 * float(free.forces[2])
     lim = np.tile([-np.inf, np.inf], (9, 1))
     lim[2, 0] = cap
     rs = [
-        seed003_grasp_problem(s, jacobian=J, torque_limits=lim).solve(w)
+        bionic_arm_reference_problem(s, jacobian=J, torque_limits=lim).solve(w)
         for s in ("socp", "neurodynamic")
     ]
     assert all(r.status == "optimal" for r in rs)
@@ -198,7 +199,7 @@ def test_torque_limits_bind_and_are_respected():
 
 
 def test_problem_is_reused_for_new_wrenches():
-    prob = seed003_grasp_problem("socp")
+    prob = bionic_arm_reference_problem("socp")
     a = prob.solve(gravity_wrench(0.51))
     b = prob.solve(gravity_wrench(1.02))
     # the problem is positively homogeneous: twice the weight, twice the forces
@@ -242,7 +243,7 @@ def test_compiled_network_steps_equal_the_numpy_steps():
     w = gravity_wrench(G3["mass"])
     out = []
     for compiled in (True, False):
-        prob = seed003_grasp_problem(
+        prob = bionic_arm_reference_problem(
             "neurodynamic", jacobian=np.eye(9), torque_limits=np.tile([-5.0, 5.0], (9, 1))
         )
         prob._built = prob._build_neuro()
@@ -250,3 +251,14 @@ def test_compiled_network_steps_equal_the_numpy_steps():
         out.append(prob.solve(w))
     assert out[0].iterations == out[1].iterations
     np.testing.assert_allclose(out[0].forces_local, out[1].forces_local, rtol=1e-9, atol=1e-12)
+
+
+def test_the_old_names_work_for_one_release_with_a_warning():
+    import sparsectl.plugins.grasp.optim as optim
+
+    with pytest.warns(DeprecationWarning, match="use BIONIC_ARM_REFERENCE_GRASP"):
+        assert optim.SEED003_GRASP is BIONIC_ARM_REFERENCE_GRASP
+    with pytest.warns(DeprecationWarning, match="use BIONIC_ARM_Q0"):
+        assert optim.SEED003_Q0 is optim.BIONIC_ARM_Q0
+    with pytest.raises(AttributeError):
+        optim.NO_SUCH_NAME  # noqa: B018

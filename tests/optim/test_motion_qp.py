@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from sparsectl.plugins.grasp.optim.kinematics import (
-    SEED003_LINKS,
-    SEED003_Q0,
+    BIONIC_ARM_LINKS,
+    BIONIC_ARM_Q0,
     bionic_arm_fk,
     bionic_arm_jacobian,
 )
@@ -38,15 +38,15 @@ def test_jacobian_matches_finite_differences(rng):
 
 
 def test_planar_reach_is_the_sum_of_links():
-    np.testing.assert_allclose(bionic_arm_fk(np.zeros(4)), [sum(SEED003_LINKS), 0, 0])
+    np.testing.assert_allclose(bionic_arm_fk(np.zeros(4)), [sum(BIONIC_ARM_LINKS), 0, 0])
     # all pitch joints at +90 deg in sum: the arm points up after the first link
     p = bionic_arm_fk([0.0, np.pi / 2, 0.0, 0.0])
-    np.testing.assert_allclose(p, [0, 0, sum(SEED003_LINKS)], atol=1e-12)
+    np.testing.assert_allclose(p, [0, 0, sum(BIONIC_ARM_LINKS)], atol=1e-12)
 
 
 @pytest.mark.parametrize("solver", SOLVERS)
 def test_unconstrained_step_is_the_kkt_solution(solver, rng):
-    q = SEED003_Q0.copy()
+    q = BIONIC_ARM_Q0.copy()
     J = bionic_arm_jacobian(q)
     v = np.array([0.02, -0.01, 0.03])
     Q = np.diag([1.0, 2.0, 1.5, 0.5])
@@ -59,7 +59,7 @@ def test_unconstrained_step_is_the_kkt_solution(solver, rng):
 
 
 def test_no_drift_term_gives_the_pseudo_inverse():
-    q = SEED003_Q0.copy()
+    q = BIONIC_ARM_Q0.copy()
     J = bionic_arm_jacobian(q)
     v = np.array([0.05, 0.02, -0.04])
     s = MotionQP(WIDE, WIDE, dt=0.05).step(q, J, v)
@@ -67,7 +67,7 @@ def test_no_drift_term_gives_the_pseudo_inverse():
 
 
 def test_solvers_agree_with_active_bounds():
-    q = SEED003_Q0.copy()
+    q = BIONIC_ARM_Q0.copy()
     J = bionic_arm_jacobian(q)
     # J @ [0.064, 0.511, -0.598, -0.405]: feasible, but the minimum-norm answer needs
     # 0.66 rad/s at the elbow, so the 0.6 rad/s bound is active at the optimum
@@ -96,7 +96,7 @@ def test_position_limit_becomes_a_velocity_bound():
 
 @pytest.mark.parametrize("solver", SOLVERS)
 def test_infeasible_task_degrades_to_least_squares_within_limits(solver):
-    q = SEED003_Q0.copy()
+    q = BIONIC_ARM_Q0.copy()
     J = bionic_arm_jacobian(q)
     vl = np.tile([-0.05, 0.05], (4, 1))
     v = np.array([1.0, 1.0, 1.0])  # far beyond what 0.05 rad/s can give
@@ -125,8 +125,8 @@ def test_singular_jacobian_degrades_and_stays_in_limits():
 
 def test_non_finite_input_holds():
     qp = MotionQP(LIMITS, np.tile([-1.0, 1.0], (4, 1)), dt=0.05)
-    J = bionic_arm_jacobian(SEED003_Q0)
-    s = qp.step(SEED003_Q0, J, np.array([np.nan, 0.0, 0.0]))
+    J = bionic_arm_jacobian(BIONIC_ARM_Q0)
+    s = qp.step(BIONIC_ARM_Q0, J, np.array([np.nan, 0.0, 0.0]))
     assert s.status == "hold" and np.all(s.qdot == 0)
     s = qp.step(np.array([np.nan, 0, 0, 0]), J, np.zeros(3))
     assert s.status == "hold"
@@ -155,25 +155,27 @@ def test_bad_construction_is_rejected(kwargs, message):
 def test_wrong_shapes_in_step_are_rejected():
     qp = MotionQP(LIMITS, np.tile([-1.0, 1.0], (4, 1)), dt=0.05)
     with pytest.raises(ValueError, match="J must have shape"):
-        qp.step(SEED003_Q0, np.zeros((3, 5)), np.zeros(3))
+        qp.step(BIONIC_ARM_Q0, np.zeros((3, 5)), np.zeros(3))
     with pytest.raises(ValueError, match="chi_dot must have shape"):
-        qp.step(SEED003_Q0, np.zeros((3, 4)), np.zeros(2))
+        qp.step(BIONIC_ARM_Q0, np.zeros((3, 4)), np.zeros(2))
 
 
 def test_seed_experiment_tracks_and_the_drift_term_removes_joint_drift():
     """Seed 003 section VI: 4 joints, 3-D task, q(0) = [0.1 pi]*3 + [0], 6 s at 50 ms."""
-    path = circle_task(bionic_arm_fk(SEED003_Q0), 0.2, 6.0)
+    path = circle_task(bionic_arm_fk(BIONIC_ARM_Q0), 0.2, 6.0)
     vl = np.tile([-1.5, 1.5], (4, 1))
     runs = {}
     for lam in (0.0, 3.0):
         qp = MotionQP(LIMITS, vl, dt=0.05, drift_gain=lam)
-        runs[lam] = track_trajectory(qp, bionic_arm_fk, bionic_arm_jacobian, SEED003_Q0, path, 6.0)
+        runs[lam] = track_trajectory(
+            qp, bionic_arm_fk, bionic_arm_jacobian, BIONIC_ARM_Q0, path, 6.0
+        )
     r = runs[3.0]
     assert r["t"][-1] == pytest.approx(6.0) and len(r["t"]) == 121
     assert set(r["status"]) == {"optimal"}
     assert np.max(r["error"]) < 0.005  # within 5 mm all along
     assert np.all(r["q"] >= LIMITS[:, 0]) and np.all(r["q"] <= LIMITS[:, 1])
-    drift = {lam: np.linalg.norm(runs[lam]["q"][-1] - SEED003_Q0) for lam in runs}
+    drift = {lam: np.linalg.norm(runs[lam]["q"][-1] - BIONIC_ARM_Q0) for lam in runs}
     # the closed path returns the hand; lambda = 3 also returns the joints (repetitive motion)
     assert drift[3.0] < 0.2 * drift[0.0]
 

@@ -26,8 +26,8 @@ from sparsectl.plugins.perception.stereo import (
 
 SCENE = {
     "objects": [
-        {"name": "seed004_box", "position": [0.1, 0.12], "yaw": 0.4},
-        {"name": "seed004_can", "position": [0.15, -0.12]},
+        {"name": "carton", "position": [0.1, 0.12], "yaw": 0.4},
+        {"name": "drink_can", "position": [0.15, -0.12]},
         {"name": "red_target", "position": [0.0, 0.0], "yaw": -0.3},
     ]
 }
@@ -107,13 +107,13 @@ def test_rgbd_finds_every_object_with_noise() -> None:
         est = p.estimate(0.0)
         assert [e.name for e in est] == ["object0", "object1", "object2"]
         found = {p.match_label(e.pose.position): e.pose.position for e in est}
-        assert set(found) == {"seed004_box", "seed004_can", "red_target"}
+        assert set(found) == {"carton", "drink_can", "red_target"}
         for label, position in found.items():
             assert np.linalg.norm(position - p.truth(label)[0]) < 0.01, label
         # highest first: the can (11.5 cm) before the box (9 cm) before the cube (4 cm)
         assert [p.match_label(e.pose.position) for e in est] == [
-            "seed004_can",
-            "seed004_box",
+            "drink_can",
+            "carton",
             "red_target",
         ]
 
@@ -177,7 +177,7 @@ def test_stereo_rejects_an_even_block() -> None:
 # --------------------------------------------------------------------------- object pose
 
 
-@pytest.mark.parametrize("model", ["seed004_box", "seed004_can"])
+@pytest.mark.parametrize("model", ["carton", "drink_can"])
 def test_object_pose_meets_table1_thresholds(model: str) -> None:
     with ObjectPose({"scene": SCENE, "camera": NOISY, "model": model, "target": model}) as p:
         est = p.estimate(0.0)
@@ -193,7 +193,7 @@ def test_object_pose_meets_table1_thresholds(model: str) -> None:
 def test_object_pose_absent_model_reports_it() -> None:
     with ObjectPose(
         {
-            "scene": {"objects": [{"name": "seed004_can", "position": [0.1, 0]}]},
+            "scene": {"objects": [{"name": "drink_can", "position": [0.1, 0]}]},
             "model": "water_bottle",
         }
     ) as p:
@@ -216,7 +216,7 @@ def test_pose_math() -> None:
     from sparsectl.plugins.robots.scene import load_catalogue
 
     cat = load_catalogue()
-    assert len(symmetries(cat["seed004_box"])) == 8  # square base: 4 about z x 2 flips
+    assert len(symmetries(cat["carton"])) == 8  # square base: 4 about z x 2 flips
     assert len(symmetries(cat["red_target"])) == 24  # a cube
     assert len(symmetries(cat["eraser"])) == 4
     rng = np.random.default_rng(2)
@@ -234,7 +234,7 @@ def test_pose_math() -> None:
     )
     assert angle_error(spec, small, np.eye(3))[0] == pytest.approx(0.1)
     # ICP from a 6 deg, 1 cm perturbation back to the truth on a visible half of the model
-    box = cat["seed004_box"]
+    box = cat["carton"]
     pts = model_points(box)
     seen = pts[pts[:, 0] + pts[:, 2] > 0]
     c, s = math.cos(0.1), math.sin(0.1)
@@ -282,7 +282,7 @@ def test_perception_on_a_robot_removes_its_pixels() -> None:
             assert own.sum() > 100  # the arm is in view
             assert np.isinf(frame.depth[own]).all() and (frame.rgb[own] == 128).all()
             found = {p.match_label(e.pose.position) for e in p.estimate(0.0)}
-            assert {"seed004_box", "seed004_can", "red_target"} <= found
+            assert {"carton", "drink_can", "red_target"} <= found
         with RGBD({"camera": cam, "self_filter": False}, robot=robot) as p:
             frame = p.render()
             assert np.isfinite(frame.depth[frame.seg == robot.body]).all()

@@ -17,7 +17,7 @@ from sparsectl.types import GestureEvent, HandFrameEvent
 
 SCENE = {
     "objects": [
-        {"name": "seed004_box", "position": [0.30, -0.15], "yaw": 0.3},
+        {"name": "carton", "position": [0.30, -0.15], "yaw": 0.3},
         {"name": "obstacle", "position": [0.30, 0.02]},
     ]
 }
@@ -63,7 +63,7 @@ def episode():
     from sparsectl.plugins.perception.rgbd import RGBD
     from sparsectl.plugins.robots.aubo_i5 import AuboI5
 
-    robot = AuboI5({"scene": SCENE, "monitor": "seed004_box"}, rng=np.random.default_rng(0)).open()
+    robot = AuboI5({"scene": SCENE, "monitor": "carton"}, rng=np.random.default_rng(0)).open()
     seer = RGBD({}, robot=robot, rng=np.random.default_rng(1)).open()
     planner = GesturePickPlace(
         {

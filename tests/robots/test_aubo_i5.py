@@ -106,17 +106,17 @@ def test_gripper_opening_clipped_and_wrench_reads_the_gripper_weight() -> None:
 
 def test_gripper_picks_the_can_within_the_force_limit() -> None:
     cfg = {
-        "scene": {"objects": [{"name": "seed004_can", "position": (0.15, 0.0)}]},
-        "monitor": "seed004_can",
+        "scene": {"objects": [{"name": "drink_can", "position": (0.15, 0.0)}]},
+        "monitor": "drink_can",
     }
     with AuboI5(cfg) as arm:
-        can = arm.scene.pose("seed004_can")[0]
+        can = arm.scene.pose("drink_can")[0]
         above = can + [0, 0, 0.15]
         _move(arm, above)
         _move(arm, can + [0, 0, 0.03], seconds=1.5)  # jaws around the can's upper 42 mm
         arm.set_gripper(0.0)
         arm.step(1.0)
-        forces = arm.contact_forces("seed004_can")
+        forces = arm.contact_forces("drink_can")
         assert {"jaw_left", "jaw_right"} <= set(forces)
         _move(arm, can + [0, 0, 0.12], seconds=1.0)
         arm.step(2.0)

@@ -81,7 +81,7 @@ def test_simulation_is_deterministic_for_a_seed() -> None:
         "initial_joints": {"thumb_opp": 90 * DEG},
         "scene": {
             "objects": [{"name": "water_bottle", "position": (0.3, 0.0)}],
-            "random_objects": ["eraser", "seed004_block"],
+            "random_objects": ["eraser", "wooden_block"],
         },
     }
 

@@ -37,7 +37,7 @@ def test_catalogue_has_the_seed_objects_with_their_sizes() -> None:
     bottle, eraser = cat["water_bottle"], cat["eraser"]
     assert (bottle.radius * 2, bottle.height, bottle.mass) == (0.065, 0.2, 0.5)
     assert (eraser.size, eraser.mass) == ((0.04, 0.02, 0.01), 0.02)
-    assert {"seed004_box", "seed004_can", "seed004_block", "seed004_ball"} <= set(cat)
+    assert {"carton", "drink_can", "wooden_block", "soft_ball"} <= set(cat)
     assert cat["red_target"].rgba[:3] == (1.0, 0.0, 0.0)
     assert cat["obstacle"].mass == 0.0
 
@@ -56,7 +56,7 @@ def test_bad_catalogue_and_unknown_objects_are_clear_errors(tmp_path) -> None:
 def test_random_scene_is_deterministic_for_a_seed_and_objects_do_not_overlap() -> None:
     cfg = {
         "scene": {
-            "random_objects": ["seed004_box", "seed004_can", "red_target"],
+            "random_objects": ["carton", "drink_can", "red_target"],
             "random_obstacles": 3,
         }
     }
@@ -144,3 +144,10 @@ def test_gui_without_a_display_is_a_clear_user_error(monkeypatch) -> None:
     with pytest.raises(UserError, match="needs an X display"):
         hand.open()
     hand.close()
+
+
+def test_the_old_object_names_load_with_a_deprecation_warning() -> None:
+    hand = DlrHitHand({"scene": {"objects": [{"name": "seed004_box", "position": [0.3, 0.0]}]}})
+    with pytest.warns(DeprecationWarning, match="'seed004_box' is now called 'carton'"), hand:
+        # the label stays the name the config gave; the object is the carton
+        assert hand.scene.specs["seed004_box"].size == load_catalogue()["carton"].size

@@ -13,18 +13,18 @@ or a planner first runs.
 """
 
 from sparsectl.plugins.grasp.optim.grasp_force import (
-    SEED003_GRASP,
+    BIONIC_ARM_REFERENCE_GRASP,
     GraspForceProblem,
     GraspForceResult,
+    bionic_arm_reference_problem,
     contact_frames,
     grasp_matrix,
     gravity_wrench,
     optimize_grasp_forces,
-    seed003_grasp_problem,
 )
 from sparsectl.plugins.grasp.optim.kinematics import (
-    SEED003_LINKS,
-    SEED003_Q0,
+    BIONIC_ARM_LINKS,
+    BIONIC_ARM_Q0,
     bionic_arm_fk,
     bionic_arm_jacobian,
 )
@@ -32,9 +32,9 @@ from sparsectl.plugins.grasp.optim.motion_qp import MotionQP, MotionStep, circle
 from sparsectl.plugins.grasp.optim.neurodynamic import ConeSet, ProjectionNetwork
 
 __all__ = [
-    "SEED003_GRASP",
-    "SEED003_LINKS",
-    "SEED003_Q0",
+    "BIONIC_ARM_REFERENCE_GRASP",
+    "BIONIC_ARM_LINKS",
+    "BIONIC_ARM_Q0",
     "ConeSet",
     "GraspForceProblem",
     "GraspForceResult",
@@ -48,5 +48,15 @@ __all__ = [
     "grasp_matrix",
     "gravity_wrench",
     "optimize_grasp_forces",
-    "seed003_grasp_problem",
+    "bionic_arm_reference_problem",
 ]
+
+
+def __getattr__(name: str) -> object:
+    # the names of sparsectl 0.1 (SEED003_GRASP, ...), kept for one release with a warning
+    from sparsectl.plugins.grasp.optim import grasp_force, kinematics
+
+    for module in (grasp_force, kinematics):
+        if name in module._DEPRECATED:
+            return getattr(module, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

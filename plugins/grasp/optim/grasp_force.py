@@ -40,13 +40,13 @@ __all__ = [
     "GRAVITY",
     "GraspForceProblem",
     "GraspForceResult",
-    "SEED003_GRASP",
+    "BIONIC_ARM_REFERENCE_GRASP",
     "contact_frames",
     "contact_jacobian",
     "gravity_wrench",
     "grasp_matrix",
     "optimize_grasp_forces",
-    "seed003_grasp_problem",
+    "bionic_arm_reference_problem",
     "tripod_grasp",
 ]
 
@@ -172,8 +172,8 @@ def grasp_matrix(points: Any, normals: Any, tangents: Any = None) -> FloatArray:
     Examples
     --------
     The seed's three-finger grasp (its printed G^T) is reproduced by
-    ``grasp_matrix(SEED003_GRASP["points"], SEED003_GRASP["normals"],
-    SEED003_GRASP["tangents"])``.
+    ``grasp_matrix(BIONIC_ARM_REFERENCE_GRASP["points"], BIONIC_ARM_REFERENCE_GRASP["normals"],
+    BIONIC_ARM_REFERENCE_GRASP["tangents"])``.
     """
     p, n = _points_normals(points, normals)
     R = contact_frames(n, tangents)
@@ -183,7 +183,7 @@ def grasp_matrix(points: Any, normals: Any, tangents: Any = None) -> FloatArray:
 
 # --------------------------------------------------------------------------- the seed's grasp
 
-SEED003_GRASP: dict[str, Any] = {
+BIONIC_ARM_REFERENCE_GRASP: dict[str, Any] = {
     # Seed 003, section VI: thumb, index, middle contact points (mm in the paper -> metres).
     "points": np.array([[2.0, -11.0, 2.0], [-11.0, 11.0, 2.0], [15.0, 11.0, 2.0]]) * 1e-3,
     # The frames that reproduce the printed G^T (columns t1, t2, n of each contact): the thumb
@@ -212,9 +212,9 @@ SEED003_GRASP: dict[str, Any] = {
 """The seed-003 experiment's grasp: contact points, frames, object mass (kg), friction."""
 
 
-def seed003_grasp_problem(solver: Solver = "socp", **kwargs: Any) -> GraspForceProblem:
+def bionic_arm_reference_problem(solver: Solver = "socp", **kwargs: Any) -> GraspForceProblem:
     """The seed's grasp as a :class:`GraspForceProblem` (kwargs go to its constructor)."""
-    g = SEED003_GRASP
+    g = BIONIC_ARM_REFERENCE_GRASP
     return GraspForceProblem(
         g["points"], g["normals"], g["mu"], tangents=g["tangents"], solver=solver, **kwargs
     )
@@ -791,3 +791,24 @@ def optimize_grasp_forces(
         **kwargs,
     )
     return problem.solve(wrench, tau_e)
+
+
+_DEPRECATED = {
+    "SEED003_GRASP": "BIONIC_ARM_REFERENCE_GRASP",
+    "seed003_grasp_problem": "bionic_arm_reference_problem",
+}
+
+
+def __getattr__(name: str) -> Any:
+    # the names of sparsectl 0.1, kept for one release
+    if name in _DEPRECATED:
+        import warnings
+
+        new = _DEPRECATED[name]
+        warnings.warn(
+            f"{__name__}.{name} is deprecated: use {new} (removed in 0.3)",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return globals()[new]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

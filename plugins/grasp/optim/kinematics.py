@@ -17,12 +17,12 @@ import numpy as np
 
 from sparsectl.types import FloatArray
 
-__all__ = ["SEED003_LINKS", "SEED003_Q0", "bionic_arm_fk", "bionic_arm_jacobian"]
+__all__ = ["BIONIC_ARM_LINKS", "BIONIC_ARM_Q0", "bionic_arm_fk", "bionic_arm_jacobian"]
 
-SEED003_LINKS = (0.265, 0.335, 0.150)
+BIONIC_ARM_LINKS = (0.265, 0.335, 0.150)
 """Link lengths of the seed's arm (m): upper arm, forearm, hand to palm centre."""
 
-SEED003_Q0 = np.array([0.1 * np.pi, 0.1 * np.pi, 0.1 * np.pi, 0.0])
+BIONIC_ARM_Q0 = np.array([0.1 * np.pi, 0.1 * np.pi, 0.1 * np.pi, 0.0])
 """The seed's initial joint angles q(0) (rad)."""
 
 
@@ -36,7 +36,7 @@ def _check(q: Any, lengths: Any) -> tuple[FloatArray, FloatArray]:
     return q, L
 
 
-def bionic_arm_fk(q: Any, lengths: Any = SEED003_LINKS) -> FloatArray:
+def bionic_arm_fk(q: Any, lengths: Any = BIONIC_ARM_LINKS) -> FloatArray:
     """Palm-centre position (3,) in metres for joint angles q (4,) or (5,) in radians."""
     q, L = _check(q, lengths)
     phi = np.cumsum(q[1:4])
@@ -45,7 +45,7 @@ def bionic_arm_fk(q: Any, lengths: Any = SEED003_LINKS) -> FloatArray:
     return np.array([r * np.cos(q[0]), r * np.sin(q[0]), z])
 
 
-def bionic_arm_jacobian(q: Any, lengths: Any = SEED003_LINKS) -> FloatArray:
+def bionic_arm_jacobian(q: Any, lengths: Any = BIONIC_ARM_LINKS) -> FloatArray:
     """Position Jacobian (3, n) of :func:`bionic_arm_fk` (n = len(q)); column 5 is zero."""
     q, L = _check(q, lengths)
     phi = np.cumsum(q[1:4])
@@ -59,3 +59,21 @@ def bionic_arm_jacobian(q: Any, lengths: Any = SEED003_LINKS) -> FloatArray:
         dz = float(np.sum(L[k:] * np.cos(phi[k:])))
         J[:, k + 1] = [dr * c0, dr * s0, dz]
     return J
+
+
+_DEPRECATED = {"SEED003_LINKS": "BIONIC_ARM_LINKS", "SEED003_Q0": "BIONIC_ARM_Q0"}
+
+
+def __getattr__(name: str) -> Any:
+    # the names of sparsectl 0.1, kept for one release
+    if name in _DEPRECATED:
+        import warnings
+
+        new = _DEPRECATED[name]
+        warnings.warn(
+            f"{__name__}.{name} is deprecated: use {new} (removed in 0.3)",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return globals()[new]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

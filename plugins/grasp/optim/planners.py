@@ -720,9 +720,12 @@ class HybridMotionForcePlanner(_ArmMixin, GraspPlanner[Any]):
 
     def _seed_grasp(self) -> tuple[Any, FloatArray]:
         """The seed's three-finger grasp with a lever-arm hand Jacobian (normal force only)."""
-        from sparsectl.plugins.grasp.optim.grasp_force import SEED003_GRASP, GraspForceProblem
+        from sparsectl.plugins.grasp.optim.grasp_force import (
+            BIONIC_ARM_REFERENCE_GRASP,
+            GraspForceProblem,
+        )
 
-        g = SEED003_GRASP
+        g = BIONIC_ARM_REFERENCE_GRASP
         p = len(self._hand_idx)
         J = np.zeros((9, p))
         for j in range(p):  # finger joints round-robin onto thumb, index, middle
