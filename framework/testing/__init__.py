@@ -572,7 +572,7 @@ def _input_context() -> dict[str, Any]:
     from sparsectl.testing.doubles import PCA2D, CurveDataset
 
     data = CurveDataset({"frames": 120}).load()
-    embedder = PCA2D({}).fit(data.poses, times=data.times)
+    embedder = PCA2D().fit(data.poses, times=data.times)
     return {"data": data, "embedder": embedder}
 
 

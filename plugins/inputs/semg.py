@@ -208,13 +208,13 @@ class SemgInput(InputDevice["SemgInput.Config"]):
         cache = Cache("decoders", enabled=use_cache)
         cached = cache.path("emg", self._cache_key(rec))
         run_model = Path(self.context["run_dir"]) / "semg_model.npz"
-        decoder, _ = cache.load(cached, lambda p: EmgDecoder.load(p, expect=cfg.decoder))
-        if decoder is not None:
+        hit, _ = cache.load(cached, lambda p: EmgDecoder.load(p, expect=cfg.decoder))
+        if hit is not None:
             self._model_source = f"cached {cached}"
             # the run folder always holds the model the run used (`sparsectl fit` output)
             with contextlib.suppress(OSError):
-                decoder.save(run_model)
-            return decoder
+                hit.save(run_model)
+            return hit
         self.decoder = EmgDecoder(cfg.decoder).fit(rec, rng=self.rng)
         self._model_source = f"trained ({self.decoder.train_info_.get('windows')} windows)"
         with contextlib.suppress(OSError):
