@@ -51,7 +51,8 @@ def _kernel() -> Any:
     global _KERNEL
     if _KERNEL is None:
         try:
-            from sparsectl.plugins.grasp.optim import _neuro_kernel  # type: ignore[attr-defined]
+            # the compiled kernel exists only after a build: mypy sees it or not
+            from sparsectl.plugins.grasp.optim import _neuro_kernel  # type: ignore[attr-defined,unused-ignore]
 
             _KERNEL = _neuro_kernel
         except ImportError:
