@@ -5,8 +5,14 @@
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 BIN := $(VENV)/bin
-# mypy cannot follow setuptools' editable import hook: it checks a regular install instead.
-TYPECHECK_SITE := build/typecheck-site
+# mypy cannot follow setuptools' editable import hook (the import package sparsectl is the folder
+# framework/, sparsectl.plugins is plugins/): it reads the sources through this folder of symlinks,
+# laid out as the installed package and rebuilt on every run (so new modules are checked too).
+# [tool.mypy] mypy_path points at it.
+TYPECHECK_SRC := build/typecheck-src
+# the whole suite on every core (pytest-xdist); a file's tests stay on one worker, so module-scoped
+# fixtures are built once. `make pytest PYTEST_ARGS=` runs it serially.
+PYTEST_ARGS ?= -n auto --dist loadfile
 
 .PHONY: demo test install install-test lint typecheck pytest benchmarks clean
 
@@ -28,15 +34,13 @@ lint: install-test
 	$(BIN)/ruff format --check framework plugins tests benchmarks setup.py
 
 typecheck: install-test
-	rm -rf $(TYPECHECK_SITE)
-	$(BIN)/python -m pip install -q --no-deps --no-build-isolation --target $(TYPECHECK_SITE) .
-	@# that build leaves sparsectl.egg-info in the tree, which would shadow the installed
-	@# metadata (stale entry points) for any `python -c` started in the repo root
-	rm -rf sparsectl.egg-info build/lib build/bdist.*
-	MYPYPATH=$(TYPECHECK_SITE) $(BIN)/mypy -p sparsectl
+	rm -rf $(TYPECHECK_SRC) && mkdir -p $(TYPECHECK_SRC)/sparsectl
+	for f in framework/*; do ln -s "$(CURDIR)/$$f" $(TYPECHECK_SRC)/sparsectl/; done
+	ln -s "$(CURDIR)/plugins" $(TYPECHECK_SRC)/sparsectl/plugins
+	$(BIN)/mypy -p sparsectl
 
 pytest: install-test
-	$(BIN)/pytest
+	$(BIN)/pytest $(PYTEST_ARGS)
 
 test: lint typecheck pytest
 
@@ -44,4 +48,4 @@ benchmarks: install
 	@for b in benchmarks/*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 clean:
-	rm -rf build $(TYPECHECK_SITE) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf build .pytest_cache .mypy_cache .ruff_cache

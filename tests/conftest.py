@@ -1,8 +1,18 @@
-"""Shared fixtures: where the real recordings are, and seeded generators."""
+"""Shared fixtures: where the real recordings are, and seeded generators.
+
+The session's model cache: unless ``SPARSECTL_CACHE_DIR`` is set, the whole session (every
+xdist worker, and the CLI subprocesses the tests start) uses one fresh temporary cache folder
+instead of the user's ``~/.cache/sparsectl``. So a test run starts cold like CI, never reads
+models a developer's runs left behind, and the workers share what one of them fitted (the
+cache writes atomically, so two workers storing one entry do not tear it). Set
+``SPARSECTL_CACHE_DIR`` yourself to keep a cache across runs.
+"""
 
 from __future__ import annotations
 
 import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +20,24 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = Path(os.environ.get("SPARSECTL_SHARED_DATA", REPO.parent / "shared" / "data"))
+
+_SESSION_CACHE: Path | None = None
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    # runs in the xdist controller before the workers start: they inherit the variable
+    global _SESSION_CACHE
+    if not os.environ.get("SPARSECTL_CACHE_DIR"):
+        _SESSION_CACHE = Path(tempfile.mkdtemp(prefix="sparsectl-test-cache-"))
+        os.environ["SPARSECTL_CACHE_DIR"] = str(_SESSION_CACHE)
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    global _SESSION_CACHE
+    if _SESSION_CACHE is not None:
+        shutil.rmtree(_SESSION_CACHE, ignore_errors=True)
+        os.environ.pop("SPARSECTL_CACHE_DIR", None)
+        _SESSION_CACHE = None
 
 
 @pytest.fixture

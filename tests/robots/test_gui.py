@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import os
+import select
 import shutil
 import subprocess
-import time
-from pathlib import Path
 
 import pybullet
 import pytest
@@ -18,20 +17,24 @@ pytestmark = pytest.mark.gui
 def xvfb_display(monkeypatch):
     if shutil.which("Xvfb") is None:
         pytest.skip("Xvfb is not installed")
-    number = next(n for n in range(140, 200) if not Path(f"/tmp/.X{n}-lock").exists())
+    # Xvfb takes the first free display itself and writes its number to the pipe once it
+    # listens: no race with another test worker (or test run) starting its own server
+    read, write = os.pipe()
     proc = subprocess.Popen(
-        ["Xvfb", f":{number}", "-screen", "0", "640x480x24", "-nolisten", "tcp"],
+        ["Xvfb", "-displayfd", str(write), "-screen", "0", "640x480x24", "-nolisten", "tcp"],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
+        pass_fds=(write,),
     )
+    os.close(write)
     try:
-        for _ in range(50):  # wait for the server socket
-            if Path(f"/tmp/.X11-unix/X{number}").exists():
-                break
-            time.sleep(0.1)
+        ready, _, _ = select.select([read], [], [], 10.0)
+        number = os.read(read, 64).decode().strip() if ready else ""
+        assert number, "Xvfb did not start within 10 s"
         monkeypatch.setenv("DISPLAY", f":{number}")
         yield f":{number}"
     finally:
+        os.close(read)
         proc.terminate()
         proc.wait(timeout=10)
 

@@ -101,13 +101,30 @@ def test_default_postures_are_within_the_dlr_hand_limits():
             assert lo <= value <= hi, (joint, value)
 
 
+@pytest.fixture(scope="module")
+def semg_hand_fit(tmp_path_factory):
+    """``sparsectl fit configs/semg_hand.yaml`` into an empty model cache, once per module:
+    (exit code, the fit's run folder, the cache). The fit test checks it; the end-to-end run
+    starts from its cached decoder, as a run after ``sparsectl fit`` does (training ~5 s)."""
+    from sparsectl.cli import main
+
+    root = tmp_path_factory.mktemp("semg-hand-fit")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("SPARSECTL_CACHE_DIR", str(root / "cache"))
+        code = main(["fit", str(CONFIGS / "semg_hand.yaml"), "--out", str(root / "fit")])
+    return code, root / "fit", root / "cache"
+
+
 @pytest.mark.slow
-def test_semg_drives_the_dlr_hand_through_close_open_pinch(tmp_path):
+def test_semg_drives_the_dlr_hand_through_close_open_pinch(tmp_path, semg_hand_fit, monkeypatch):
     """configs/semg_hand.yaml end to end: every commanded posture of the protocol is reached."""
     from sparsectl import config
     from sparsectl.pipeline import execute
 
-    run_cfg = config.load(CONFIGS / "semg_hand.yaml")
+    monkeypatch.setenv("SPARSECTL_CACHE_DIR", str(semg_hand_fit[2]))
+    # without the .rrd (a third of the run's time; the postures do not depend on it, and the
+    # sEMG plugin's recording is checked in test_plugin.py)
+    run_cfg = config.load(CONFIGS / "semg_hand.yaml", ["record.rrd=false"])
     result = execute(run_cfg, tmp_path / "run")
     assert result.status == "ok", result.metrics.get("error")
     grasp = json.loads((tmp_path / "run" / "metrics.json").read_text())["grasp"]
@@ -117,12 +134,12 @@ def test_semg_drives_the_dlr_hand_through_close_open_pinch(tmp_path):
     assert grasp["postures_reached"] >= grasp["postures_commanded"] - 1
 
 
-def test_sparsectl_fit_trains_and_saves_the_decoder(tmp_path, monkeypatch):
+def test_sparsectl_fit_trains_and_saves_the_decoder(tmp_path, semg_hand_fit, monkeypatch):
     from sparsectl.cli import main
 
-    monkeypatch.setenv("SPARSECTL_CACHE_DIR", str(tmp_path / "cache"))
-    out = tmp_path / "fit"
-    assert main(["fit", str(CONFIGS / "semg_hand.yaml"), "--out", str(out)]) == 0
+    code, out, cache = semg_hand_fit  # the first fit, into an empty cache
+    monkeypatch.setenv("SPARSECTL_CACHE_DIR", str(cache))
+    assert code == 0
     assert (out / "semg_model.npz").stat().st_size > 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "ok" and metrics["ticks"] == 0

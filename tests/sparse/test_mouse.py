@@ -6,10 +6,10 @@ Skipped (with the reason) when Xvfb or xdotool is missing or no display can be s
 from __future__ import annotations
 
 import os
+import select
 import shutil
 import subprocess
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,16 +24,21 @@ from sparsectl.testing.doubles import PCA2D, CurveDataset, PointRobot
 def display():
     if shutil.which("Xvfb") is None or shutil.which("xdotool") is None:
         pytest.skip("Xvfb and xdotool are needed (apt-get install xvfb xdotool)")
-    for n in range(90, 140):
-        if Path(f"/tmp/.X{n}-lock").exists() or Path(f"/tmp/.X11-unix/X{n}").exists():
-            continue
-        proc = subprocess.Popen(
-            ["Xvfb", f":{n}", "-screen", "0", "1024x768x24", "-nolisten", "tcp"],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
+    # Xvfb takes the first free display itself and writes its number to the pipe once it
+    # listens: no race with another test worker (or test run) starting its own server
+    read, write = os.pipe()
+    proc = subprocess.Popen(
+        ["Xvfb", "-displayfd", str(write), "-screen", "0", "1024x768x24", "-nolisten", "tcp"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        pass_fds=(write,),
+    )
+    os.close(write)
+    try:
+        ready, _, _ = select.select([read], [], [], 10.0)
+        n = os.read(read, 64).decode().strip() if ready else ""
         env = {**os.environ, "DISPLAY": f":{n}"}
-        for _ in range(100):
+        for _ in range(100 if n else 0):
             if proc.poll() is not None:
                 break
             ok = subprocess.run(["xdotool", "getmouselocation"], env=env, capture_output=True)
@@ -47,11 +52,11 @@ def display():
                         os.environ.pop("DISPLAY", None)
                     else:
                         os.environ["DISPLAY"] = old
-                    proc.terminate()
-                    proc.wait(5)
                 return
             time.sleep(0.05)
-        proc.kill()
+    finally:
+        os.close(read)
+        proc.terminate()
         proc.wait(5)
     pytest.skip("no X server could be started with Xvfb")
 
