@@ -31,9 +31,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def synthetic_accuracy(segments: int, seed: int) -> dict[str, Any]:
-    from sparsectl.plugins.inputs.gesture_features import NO_HAND, hand_features
-    from sparsectl.plugins.inputs.leap import LeapInput, train_default_classifier
-    from sparsectl.plugins.inputs.leap_synth import SynthConfig, SyntheticLeap
+    from sparsectl.plugins.inputs.leap.gesture_features import NO_HAND, hand_features
+    from sparsectl.plugins.inputs.leap.plugin import LeapInput, train_default_classifier
+    from sparsectl.plugins.inputs.leap.synth import SynthConfig, SyntheticLeap
 
     model = train_default_classifier(seed + 1000)
     gen = SyntheticLeap(SynthConfig(n_segments=segments), np.random.default_rng(seed))
@@ -61,8 +61,8 @@ def synthetic_accuracy(segments: int, seed: int) -> dict[str, Any]:
 
 
 def filter_jitter(seed: int) -> dict[str, Any]:
-    from sparsectl.plugins.inputs.leap_filter import HandFilter
-    from sparsectl.plugins.inputs.leap_synth import Segment, SynthConfig, SyntheticLeap
+    from sparsectl.plugins.inputs.leap.filter import HandFilter
+    from sparsectl.plugins.inputs.leap.synth import Segment, SynthConfig, SyntheticLeap
 
     out: dict[str, Any] = {}
     for motion in ("still", "circle"):
@@ -99,7 +99,10 @@ def filter_jitter(seed: int) -> dict[str, Any]:
 
 
 def real_accuracy(data: Path, quick: bool) -> dict[str, Any]:
-    from sparsectl.plugins.inputs.gesture_eval import load_gesture_recordings, time_block_accuracy
+    from sparsectl.plugins.inputs.leap.gesture_eval import (
+        load_gesture_recordings,
+        time_block_accuracy,
+    )
 
     folder = data / "leap_fingers_extended"
     if not folder.is_dir():
@@ -112,11 +115,11 @@ def real_accuracy(data: Path, quick: bool) -> dict[str, Any]:
 
 def latency(seed: int, n: int) -> dict[str, Any]:
     from sparsectl import GestureEvent, Tick
-    from sparsectl.plugins.grasp.gesture_mapping import GestureMapping
-    from sparsectl.plugins.inputs.leap import LeapInput
-    from sparsectl.plugins.inputs.leap_frame import parse_datagram
-    from sparsectl.plugins.inputs.leap_synth import SynthConfig, SyntheticLeap
-    from sparsectl.plugins.inputs.leap_udp import encode_frame
+    from sparsectl.plugins.grasp.gestures.mapping import GestureMapping
+    from sparsectl.plugins.inputs.leap.frame import parse_datagram
+    from sparsectl.plugins.inputs.leap.plugin import LeapInput
+    from sparsectl.plugins.inputs.leap.synth import SynthConfig, SyntheticLeap
+    from sparsectl.plugins.inputs.leap.udp import encode_frame
 
     gen = SyntheticLeap(
         SynthConfig(rate_hz=120, n_segments=max(8, n // 150), drop_prob=0.0),
@@ -157,7 +160,7 @@ def latency(seed: int, n: int) -> dict[str, Any]:
 
 
 def malformed(seed: int, n: int = 10_000) -> dict[str, Any]:
-    from sparsectl.plugins.inputs.leap import LeapInput
+    from sparsectl.plugins.inputs.leap.plugin import LeapInput
 
     rng = np.random.default_rng(seed)
     payloads = []

@@ -25,7 +25,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # BLAS threads spin on a sha
 
 import numpy as np
 
-from sparsectl.plugins.robots.bullet import c_stdout_to_stderr
+from sparsectl.plugins.robots.bullet.connect import c_stdout_to_stderr
 
 
 def scene(seed: int) -> tuple[dict, np.ndarray, np.ndarray]:
@@ -52,8 +52,8 @@ def scene(seed: int) -> tuple[dict, np.ndarray, np.ndarray]:
 
 def run(seed: int, variant: str, execute: bool) -> dict:
     from sparsectl.geometry import matrix_to_quat
-    from sparsectl.plugins.grasp.prm import ArmMotion, PRMSettings, down_rotation
-    from sparsectl.plugins.grasp.prm_core import PlanningWorld, obstacles_from_scene
+    from sparsectl.plugins.grasp.roadmap.core import PlanningWorld, obstacles_from_scene
+    from sparsectl.plugins.grasp.roadmap.planner import ArmMotion, PRMSettings, down_rotation
     from sparsectl.plugins.robots.aubo_i5 import AuboI5
 
     sc, start, goal = scene(seed)

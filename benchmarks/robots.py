@@ -100,7 +100,7 @@ def bench_fingertip_ik(quick: bool) -> dict[str, Any]:
 def bench_arm_ik(quick: bool) -> dict[str, Any]:
     from sparsectl.plugins.robots.aubo_i5 import AuboI5
     from sparsectl.plugins.robots.bionic_arm import BionicArm
-    from sparsectl.plugins.robots.kinematics import _log_so3
+    from sparsectl.plugins.robots.bullet.kinematics import _log_so3
 
     rng = np.random.default_rng(1)
     n = 50 if quick else 300

@@ -23,14 +23,14 @@ import time
 
 import numpy as np
 
-from sparsectl.plugins.inputs.emg_decoder import (
+from sparsectl.plugins.inputs.semg.decoder import (
     DecoderConfig,
     EmgDecoder,
     OnlineDecoder,
     decision_delays,
 )
-from sparsectl.plugins.inputs.emg_eval import offline_throughput, stream
-from sparsectl.plugins.inputs.emg_sources import SyntheticSourceConfig, synthesize
+from sparsectl.plugins.inputs.semg.evaluation import offline_throughput, stream
+from sparsectl.plugins.inputs.semg.sources import SyntheticSourceConfig, synthesize
 
 
 def run(classifier: str, n_channels: int, seed: int) -> dict[str, object]:

@@ -9,7 +9,7 @@
 # enters mapping: the hand goes down 21 cm, mapped at k = 0.5 onto the tool (the seed's small
 # final motion), the open hand (G4) releases, the arm retreats and the run ends.
 # The G1 palm offsets aim the noise-free hand at (0.30, -0.15) and (0.30, 0.17):
-#   python -c "from sparsectl.plugins.grasp.pick_place import pointing_offset as p; print(p((0.3, -0.15)), p((0.3, 0.17)))"
+#   python -c "from sparsectl.plugins.grasp.gestures.pick_place import pointing_offset as p; print(p((0.3, -0.15)), p((0.3, 0.17)))"
 # (the stream's per-segment finger-angle noise moves the indicated spots by a few cm; success is
 # judged against the indicated target).
 # metrics.json -> grasp.outcome: success (object within 2 cm of the target, upright, released),

@@ -8,6 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from sparsectl import build
+
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = Path(os.environ.get("SPARSECTL_SHARED_DATA", REPO.parent / "shared" / "data"))
 
@@ -23,3 +25,17 @@ def shared_data() -> Path:
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
+
+
+@pytest.fixture(scope="session")
+def hand_space():
+    """(data, embedder): the synthetic rss2007 hand data and a PCA control space (barycentric),
+    shared by the cursor-input and subspace-planner tests."""
+    import numpy as np
+
+    ds = build("datasets", {"type": "synthetic-hand"}, rng=np.random.default_rng(7))
+    with ds:
+        data = ds.load()
+    emb = build("embedders", {"type": "pca", "to_pose_method": "barycentric"})
+    emb.fit_sequence(data)
+    return data, emb

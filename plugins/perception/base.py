@@ -1,8 +1,9 @@
 """What the camera-based perception plugins share: the world they look at, rendering, scoring.
 
 A plugin renders through the PyBullet client of the robot in its context (``robot.sim``, see
-:class:`sparsectl.plugins.robots.base.BulletRobot`), so it sees the robot's scene. Standalone
-(no robot: tests, benchmarks, a notebook) it builds its own headless world from ``scene``.
+:class:`~sparsectl.plugins.robots.bullet.robot.BulletRobot`), so it sees the robot's scene.
+Standalone (no robot: tests, benchmarks, a notebook) it builds its own headless world from
+``scene``.
 
 Object poses come from the images only. The simulator's ground truth (``scene.pose``) is read
 only by :meth:`CameraPerception.truth` to *score* estimates, never to make them. The robot's own
@@ -21,7 +22,7 @@ from pydantic import Field
 
 from sparsectl.plugin import Perception, PluginConfig
 from sparsectl.plugins.perception.camera import Camera, CameraConfig, Frame
-from sparsectl.plugins.robots.scene import SceneConfig, SceneObject
+from sparsectl.plugins.robots.bullet.scene import SceneConfig, SceneObject
 from sparsectl.types import ObjectEstimate
 
 __all__ = ["CameraPerceptionConfig", "CameraPerception", "default_scene"]
@@ -90,8 +91,8 @@ class CameraPerception(Perception[CameraConfigT]):
             self._scene = robot.scene
             self._owns = False
         else:
-            from sparsectl.plugins.robots.bullet import connect
-            from sparsectl.plugins.robots.scene import Scene
+            from sparsectl.plugins.robots.bullet.connect import connect
+            from sparsectl.plugins.robots.bullet.scene import Scene
 
             self._sim = connect()
             self._owns = True

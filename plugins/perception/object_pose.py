@@ -27,7 +27,7 @@ from pydantic import Field
 
 from sparsectl.plugins.perception.camera import Frame
 from sparsectl.plugins.perception.rgbd import RGBD, BoxFit, footprint_box
-from sparsectl.plugins.robots.scene import ObjectSpec, load_catalogue
+from sparsectl.plugins.robots.bullet.scene import ObjectSpec, load_catalogue
 from sparsectl.types import ObjectEstimate, Pose
 
 __all__ = [
@@ -333,7 +333,7 @@ class ObjectPose(RGBD):
         name: str | None = Field(None, description="Name of the estimate (default: the model).")
 
     def _after_open(self) -> None:
-        from sparsectl.plugins.robots.scene import _current_name
+        from sparsectl.plugins.robots.bullet.scene import _current_name
 
         catalogue = load_catalogue(self.config.catalogue)
         model = _current_name(self.config.model, catalogue)

@@ -23,8 +23,8 @@ import numpy as np
 from pydantic import Field
 
 from sparsectl.geometry import matrix_to_quat, quat_to_matrix
-from sparsectl.plugins.robots.base import BulletRobot, BulletRobotConfig, finite_pose
-from sparsectl.plugins.robots.urdf import Coupling, Joint, Link, Model, Shape
+from sparsectl.plugins.robots.bullet.robot import BulletRobot, BulletRobotConfig, finite_pose
+from sparsectl.plugins.robots.bullet.urdf import Coupling, Joint, Link, Model, Shape
 from sparsectl.types import Pose, RobotCommand
 
 __all__ = ["AuboI5", "arm_model", "ARM_JOINTS"]

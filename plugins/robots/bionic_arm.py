@@ -28,8 +28,8 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field
 
-from sparsectl.plugins.robots.base import BulletRobot, BulletRobotConfig
-from sparsectl.plugins.robots.urdf import Coupling, Joint, Link, Model, Shape
+from sparsectl.plugins.robots.bullet.robot import BulletRobot, BulletRobotConfig
+from sparsectl.plugins.robots.bullet.urdf import Coupling, Joint, Link, Model, Shape
 
 __all__ = ["BionicArm", "bionic_model", "ARM_JOINTS", "HAND_JOINTS", "FINGERS"]
 

@@ -43,9 +43,9 @@ import numpy as np
 from pydantic import Field
 
 from sparsectl.geometry import matrix_to_quat, quat_to_matrix
-from sparsectl.plugins.robots.base import BulletRobot, BulletRobotConfig
-from sparsectl.plugins.robots.scene import SceneConfig
-from sparsectl.plugins.robots.urdf import Joint, Link, Model, Shape
+from sparsectl.plugins.robots.bullet.robot import BulletRobot, BulletRobotConfig
+from sparsectl.plugins.robots.bullet.scene import SceneConfig
+from sparsectl.plugins.robots.bullet.urdf import Joint, Link, Model, Shape
 from sparsectl.types import RobotCommand
 
 __all__ = ["MarkerHand", "marker_hand_model", "HandGeometry", "DEFAULT_FRAME", "FINGERS"]

@@ -74,7 +74,7 @@ def topdown() -> dict:
     import pybullet
     from pybullet_utils.bullet_client import BulletClient
 
-    from sparsectl.plugins.robots.scene import Scene, SceneConfig, SceneObject
+    from sparsectl.plugins.robots.bullet.scene import Scene, SceneConfig, SceneObject
 
     sim = BulletClient(connection_mode=pybullet.DIRECT)
     scene = Scene(

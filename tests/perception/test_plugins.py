@@ -213,7 +213,7 @@ def test_pose_math() -> None:
         pose_scores,
         symmetries,
     )
-    from sparsectl.plugins.robots.scene import load_catalogue
+    from sparsectl.plugins.robots.bullet.scene import load_catalogue
 
     cat = load_catalogue()
     assert len(symmetries(cat["carton"])) == 8  # square base: 4 about z x 2 flips

@@ -8,8 +8,8 @@ import numpy as np
 import pybullet
 import pytest
 
+from sparsectl.plugins.robots.bullet.kinematics import Kinematics
 from sparsectl.plugins.robots.dlr_hit_hand import FINGERS, DlrHitHand, FingertipIK, hand_limits
-from sparsectl.plugins.robots.kinematics import Kinematics
 from sparsectl.types import RobotCommand
 
 DEG = math.pi / 180

@@ -6,8 +6,8 @@ import numpy as np
 import pybullet
 import pytest
 
+from sparsectl.plugins.robots.bullet.scene import load_catalogue
 from sparsectl.plugins.robots.dlr_hit_hand import DlrHitHand
-from sparsectl.plugins.robots.scene import load_catalogue
 
 
 def test_robot_is_recorded_with_links_joints_objects_and_contacts(tmp_path) -> None:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
+from sparsectl.plugins.robots.bullet.scene import SceneObject, load_catalogue
 from sparsectl.plugins.robots.dlr_hit_hand import DlrHitHand
-from sparsectl.plugins.robots.scene import SceneObject, load_catalogue
 
 
 @pytest.mark.parametrize(

@@ -1,0 +1,1 @@
+"""Probabilistic-roadmap planning for an arm (seed 004's PRM) and the ``prm`` planner."""

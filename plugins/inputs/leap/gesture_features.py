@@ -1,0 +1,171 @@
+"""The nine gestures of seed 004 and the features the classifier reads from a hand.
+
+Seed 004 (Fig. 4) classifies nine static gestures G1..G9 from the bending angles of the fingers;
+``G21`` is its label for "no hand seen". The paper's text fixes G1 (index pointing, indicates),
+G2 (fist, enters mapping), G3 (ends mapping) and G4 (open hand, opens the gripper); the figure
+is not legible in the text we have, so G3 and G5..G9 are chosen here as distinct extension
+patterns of the counting/sign gestures its references use (see docs/leap.md).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sparsectl.plugins.inputs.leap.frame import LeapHand
+
+__all__ = [
+    "GESTURES",
+    "GESTURE_NAMES",
+    "NO_HAND",
+    "Gesture",
+    "N_FEATURES",
+    "bending_angles",
+    "hand_features",
+    "sparse_hand_features",
+    "N_SPARSE_FEATURES",
+    "gesture_of_pattern",
+]
+
+NO_HAND = "G21"
+"""Seed 004's label for frames without a hand (the robot holds its pose)."""
+
+
+@dataclass(frozen=True)
+class Gesture:
+    """A static hand shape: name, what it means, and which fingers are extended (thumb first)."""
+
+    name: str
+    description: str
+    extended: tuple[bool, bool, bool, bool, bool]
+
+    @property
+    def pattern(self) -> str:
+        """The extension pattern as '01000' (thumb first), as the LeapGesture file names."""
+        return "".join("1" if e else "0" for e in self.extended)
+
+
+def _g(name: str, description: str, pattern: str) -> Gesture:
+    return Gesture(name, description, tuple(c == "1" for c in pattern))  # type: ignore[arg-type]
+
+
+GESTURES: dict[str, Gesture] = {
+    g.name: g
+    for g in (
+        _g("G1", "index pointing: indicates the object, then the target", "01000"),
+        _g("G2", "fist: enters the mapping state", "00000"),
+        _g("G3", "victory (index + middle): leaves the mapping state", "01100"),
+        _g("G4", "open hand: opens the gripper", "11111"),
+        _g("G5", "thumb up", "10000"),
+        _g("G6", "three fingers (index, middle, ring)", "01110"),
+        _g("G7", "four fingers, thumb folded", "01111"),
+        _g("G8", "L shape (thumb + index)", "11000"),
+        _g("G9", "call sign (thumb + pinky)", "10001"),
+    )
+}
+"""The nine gestures in label order."""
+
+GESTURE_NAMES: tuple[str, ...] = tuple(GESTURES)
+
+N_FEATURES = 10
+"""Five bending angles (rad) then five extension flags (0/1), thumb first."""
+
+# An unseen finger of the old SDKs is one it could not see, which in practice is a curled one.
+_UNSEEN_BEND = math.pi
+
+
+def gesture_of_pattern(pattern: str) -> str | None:
+    """The gesture whose extension pattern is ``pattern`` ('01000' -> 'G1'), or None."""
+    for g in GESTURES.values():
+        if g.pattern == pattern:
+            return g.name
+    return None
+
+
+def _angle(u: NDArray[np.float64], v: NDArray[np.float64]) -> float:
+    nu = float(np.linalg.norm(u))
+    nv = float(np.linalg.norm(v))
+    if nu < 1e-9 or nv < 1e-9:
+        return 0.0
+    c = float(np.dot(u, v)) / (nu * nv)
+    return math.acos(min(1.0, max(-1.0, c)))
+
+
+def bending_angles(hand: LeapHand) -> NDArray[np.float64]:
+    """Total bending angle of each finger (rad): the sum of its joint angles.
+
+    With joint positions (carp, mcp, pip, dip, btip), the bending of a finger is the sum of the
+    angles between consecutive bone directions at mcp, pip and dip (0 for a straight finger,
+    about 4 rad for a fist); bones of zero length (the Leap thumb's metacarpal) are skipped.
+    Without joints, the angle between the finger's pointing direction and the hand's direction
+    stands in (what the old SDKs allow). Unseen fingers get pi.
+    """
+    out = np.full(5, _UNSEEN_BEND)
+    joints = hand.joints
+    full = hand.present & np.isfinite(joints).all(axis=(1, 2))
+    if full.any():
+        bones = np.diff(joints[full], axis=1)  # (k, 4, 3): metacarpal, proximal, ...
+        norm = np.linalg.norm(bones, axis=2)
+        ok = norm > 1e-6
+        unit = bones / np.where(ok, norm, 1.0)[..., None]
+        cos = np.clip(np.einsum("kij,kij->ki", unit[:, :-1], unit[:, 1:]), -1.0, 1.0)
+        # a zero-length bone (the Leap thumb's metacarpal) adds no angle
+        ang = np.where(ok[:, :-1] & ok[:, 1:], np.arccos(cos), 0.0)
+        out[full] = ang.sum(axis=1)
+    for f in np.flatnonzero(hand.present & ~full):
+        pts = joints[f]
+        good = np.all(np.isfinite(pts), axis=1)
+        if good.sum() >= 3:
+            bones = np.diff(pts[good], axis=0)
+            bones = bones[np.linalg.norm(bones, axis=1) > 1e-6]
+            out[f] = sum(_angle(bones[i], bones[i + 1]) for i in range(len(bones) - 1))
+        elif np.all(np.isfinite(hand.tip_directions[f])):
+            out[f] = _angle(hand.tip_directions[f], hand.direction)
+        else:
+            out[f] = 0.0 if hand.extended[f] else _UNSEEN_BEND
+    return out
+
+
+def hand_features(hand: LeapHand) -> NDArray[np.float64]:
+    """The classifier's input for one hand: (10,) bending angles (rad) then extension flags."""
+    flags = (hand.present & hand.extended).astype(np.float64)
+    return np.concatenate([bending_angles(hand), flags])
+
+
+N_SPARSE_FEATURES = 20
+
+
+def sparse_hand_features(hand: LeapHand) -> NDArray[np.float64]:
+    """Features for old-SDK frames that list only the visible fingers, without joints: (20,).
+
+    Those frames carry no joints and no finger identity, so the bending angles of
+    :func:`hand_features` are proxies and the naming of fingers is a guess. Ten features that do
+    not depend on which finger is which are appended: the number of visible fingers, the largest
+    and smallest angle between two visible fingers' directions (rad), the largest angle between
+    two fingertips seen from the palm centre in the palm plane (rad), the two largest deviations
+    of a finger from the fingers' mean direction (rad), and the four largest fingertip distances
+    from the palm centre, sorted, zero-padded (m).
+    """
+    vis = np.flatnonzero(hand.present)
+    k = len(vis)
+    extra = np.zeros(10)
+    extra[0] = k
+    if k:
+        dirs = hand.tip_directions[vis]
+        dirs = np.where(np.isfinite(dirs), dirs, hand.direction)
+        n = hand.palm_normal
+        rel = hand.tips[vis] - hand.palm_position
+        rel = rel - np.outer(rel @ n, n)
+        pair = [_angle(dirs[i], dirs[j]) for i in range(k) for j in range(i + 1, k)]
+        if pair:
+            extra[1], extra[2] = max(pair), min(pair)
+            extra[3] = max(_angle(rel[i], rel[j]) for i in range(k) for j in range(i + 1, k))
+        mean = dirs.mean(axis=0)
+        dev = sorted((_angle(d, mean) for d in dirs), reverse=True) + [0.0]
+        extra[4], extra[5] = dev[0], dev[1]
+        dist = np.sort(np.linalg.norm(rel, axis=1))[::-1][:4]
+        extra[6 : 6 + len(dist)] = dist
+    return np.concatenate([hand_features(hand), extra])

@@ -1,0 +1,512 @@
+"""The ``leap`` input: a Leap-Motion-style hand stream -> filtered hand frames and gestures.
+
+Seed 004, section 2.1: hand data from a Leap Motion reach the program as UDP datagrams, a neural
+network classifies nine gestures. Per frame: parse and validate the LeapJS JSON (malformed
+datagrams are counted by reason and dropped), Kalman-filter the palm and fingertips, compute the
+fingers' bending angles and extension flags, classify with the sigmoid/softmax MLP, debounce over
+n frames. Each poll emits the newest :class:`HandFrameEvent` and a :class:`GestureEvent` (the
+debounced label and its confidence; ``G21`` when no hand is seen or the stream went silent for
+``timeout_s``).
+
+Sources: ``udp`` (listen on a loopback port; optionally the plugin sends a synthetic stream or a
+recording to that port itself, either in lock-step with the loop - deterministic - or from a
+thread at the wall-clock rate), ``replay`` (a JSON-lines or ``.lmr`` file, timed by its
+timestamps) and ``synthetic`` (the seeded generator, no sockets).
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from collections import Counter
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any, ClassVar, Literal
+
+import numpy as np
+from pydantic import Field, model_validator
+
+from sparsectl import GestureEvent, HandFrameEvent, InputDevice, PluginConfig
+from sparsectl.plugins.inputs.leap.frame import (
+    JITTER_MM,
+    LeapFrame,
+    LeapHand,
+    MalformedFrame,
+    parse_datagram,
+    read_recording,
+)
+from sparsectl.plugins.inputs.leap.gesture_features import (
+    GESTURE_NAMES,
+    NO_HAND,
+    hand_features,
+    sparse_hand_features,
+)
+from sparsectl.plugins.inputs.leap.gesture_mlp import Debouncer, GestureMLP, ProbabilitySmoother
+from sparsectl.plugins.inputs.leap.synth import SynthConfig, SyntheticLeap
+from sparsectl.types import Event
+
+__all__ = ["LeapInput", "train_default_classifier"]
+
+_MODEL_CACHE: dict[tuple[Any, ...], GestureMLP] = {}
+
+
+def train_default_classifier(
+    seed: int, n_segments: int = 36, hidden: Sequence[int] = (20, 20), use_cache: bool = True
+) -> GestureMLP:
+    """The gesture MLP trained on labelled synthetic frames (steady segments only).
+
+    Kept per process and in the model cache (:mod:`sparsectl.cache`, kind ``gestures``) under
+    its arguments and the code that generates the frames and trains: training takes seconds.
+    """
+    from sparsectl.cache import Cache, code_fingerprint
+
+    key = (int(seed), int(n_segments), tuple(hidden))
+    model = _MODEL_CACHE.get(key) if use_cache else None
+    if model is not None:
+        return model
+    cache = Cache("gestures", enabled=use_cache)
+    path = cache.path(
+        "default-mlp",
+        Cache.key(data="synthetic", config=list(key), code=code_fingerprint(__name__)),
+    )
+    model, _ = cache.load(path, GestureMLP.load)
+    if model is None:
+        gen = SyntheticLeap(
+            SynthConfig(n_segments=n_segments, no_hand_prob=0.0), np.random.default_rng(seed)
+        )
+        X, y = [], []
+        # every third frame: neighbours are near duplicates and training time scales with N
+        for s in gen.samples()[::3]:
+            if s.frame is None or s.label in ("", NO_HAND):
+                continue
+            X.append(hand_features(s.frame.hands[0]))
+            y.append(s.label)
+        model = GestureMLP(hidden=hidden, seed=int(seed) % (2**31)).fit(np.asarray(X), y)
+        cache.store(path, model.save, plugin="leap", seed=int(seed), segments=int(n_segments))
+    _MODEL_CACHE[key] = model
+    return model
+
+
+class LeapInput(InputDevice["LeapInput.Config"]):
+    """Leap-style hand stream with gesture classification (seed 004, section 2.1)."""
+
+    produces: ClassVar[tuple[type[Event], ...]] = (HandFrameEvent, GestureEvent)
+
+    class Config(PluginConfig):
+        type: Literal["leap"] = "leap"
+        source: Literal["udp", "replay", "synthetic"] = Field(
+            "synthetic", description="Where frames come from: a UDP port, a file, or generated."
+        )
+        host: str = Field(
+            "127.0.0.1", description="Address to listen on (udp); loopback by default."
+        )
+        port: int = Field(
+            0, ge=0, le=65535, description="UDP port to listen on; 0 picks a free one."
+        )
+        send: Literal["none", "synthetic", "file"] = Field(
+            "none",
+            description="udp only: what the plugin itself sends to its port (none: an external "
+            "sender such as `sparsectl leap-send`).",
+        )
+        send_mode: Literal["lockstep", "thread"] = Field(
+            "lockstep",
+            description="lockstep: frames due by the loop's time are sent and read back each "
+            "poll (deterministic); thread: a sender thread paced by the wall clock.",
+        )
+        file: str | None = Field(
+            None, description="Recording to replay or send: JSON lines (LeapJS frames) or .lmr."
+        )
+        replay_speed: float = Field(1.0, gt=0, le=100, description="Replay time scale.")
+        synthetic: SynthConfig = Field(
+            default_factory=SynthConfig, description="The synthetic stream's parameters."
+        )
+        max_datagram_bytes: int = Field(
+            32768, ge=512, le=65507, description="Larger datagrams are dropped as oversized."
+        )
+        timeout_s: float = Field(
+            0.25, gt=0, le=10, description="No valid frame for this long -> no hand (hold)."
+        )
+        filter: bool = Field(True, description="Kalman-filter palm and fingertips.")
+        kalman: Literal["vectorized", "filterpy"] | None = Field(
+            None,
+            description="Deprecated, ignored: there is one Kalman filter since 0.2 (the "
+            "closed-form arrays, which gave filterpy's numbers to 1e-12); goes in 0.3.",
+        )
+        accel_std: float = Field(
+            1.0, gt=0, le=100, description="Kalman process noise: hand acceleration std (m/s^2)."
+        )
+        jitter_mm: tuple[float, float, float] = Field(
+            JITTER_MM, description="Kalman measurement noise per axis x y z (mm; seed 004)."
+        )
+        coast_s: float = Field(
+            0.1, ge=0, le=2, description="A missed fingertip is predicted for this long (s)."
+        )
+        model: str | None = Field(
+            None,
+            description="Trained gesture MLP (.npz from GestureMLP.save); None: train "
+            "on synthetic frames when opened.",
+        )
+        train_segments: int = Field(
+            36, ge=5, le=2000, description="Synthetic segments to train the default MLP on."
+        )
+        hidden: tuple[int, int] = Field(
+            (20, 20), description="Hidden layer sizes of the MLP (seed 004: two sigmoid layers)."
+        )
+        features: Literal["bending", "bending+geometry"] = Field(
+            "bending",
+            description="Classifier input: bending angles + extension flags, or those plus the "
+            "finger geometry features for old-SDK streams that list only visible fingers.",
+        )
+        smooth_s: float = Field(
+            0.0, ge=0, le=2, description="Average class probabilities over this window (s)."
+        )
+        debounce_frames: int = Field(
+            4, ge=1, le=120, description="A new gesture needs this many consecutive frames."
+        )
+        min_confidence: float = Field(
+            0.6, ge=0, le=1, description="Frames with a lower top probability are 'unsure'."
+        )
+        loop: bool = Field(False, description="replay/synthetic: start again at the end.")
+
+        @model_validator(mode="after")
+        def _check(self) -> LeapInput.Config:
+            needs_file = self.source == "replay" or (self.source == "udp" and self.send == "file")
+            if needs_file and not self.file:
+                raise ValueError("file is required for source 'replay' and for send 'file'")
+            if self.send != "none" and self.source != "udp":
+                raise ValueError("send applies to source 'udp' only")
+            return self
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def __init__(self, config: Any = None, **context: Any) -> None:
+        super().__init__(config, **context)
+        self._rec = self.recorder
+        self._rx: Any = None
+        self._sender: Any = None
+        self._reset_counters()
+
+    def _reset_counters(self) -> None:
+        self.port = 0
+        self.counts: Counter[str] = Counter()
+        self.malformed: Counter[str] = Counter()
+        self.gesture_counts: Counter[str] = Counter()
+        self.transitions: list[dict[str, Any]] = []
+        self.latency_s: list[float] = []
+        self._frames: Iterator[Any] | None = None
+        self._pending: Any = None
+        self._exhausted = False
+        self._t_last_valid: float | None = None
+        self._last_frame_id: int | None = None
+        self._last_ts: float | None = None
+        self._sent = 0
+        self._truth: dict[int, Any] = {}
+        self._acc = Counter[str]()
+        self._jit: dict[str, list[float]] = {"raw": [], "filtered": []}
+        self.model: GestureMLP | None = None
+        self.current = NO_HAND
+        self.confidence = 1.0
+
+    def open(self) -> LeapInput:
+        super().open()
+        self._reset_counters()
+        cfg = self.config
+        # the base's recorder property builds a NullRecorder on every access when standalone
+        self._rec = self.recorder
+        seed = int(self.rng.integers(2**32))
+        if cfg.model:
+            self.model = GestureMLP.load(cfg.model)
+        elif cfg.features == "bending":
+            self.model = train_default_classifier(
+                seed, cfg.train_segments, cfg.hidden, self.context.get("use_cache", True)
+            )
+        else:
+            raise ValueError(
+                "features 'bending+geometry' needs a trained model (the synthetic hand has "
+                "joints; train on recordings with gesture_eval and GestureMLP.save)"
+            )
+        from sparsectl.plugins.inputs.leap.filter import HandFilter
+
+        if cfg.kalman is not None:
+            warnings.warn(
+                "leap: `kalman` is deprecated and ignored (one filter since sparsectl 0.2); "
+                "remove it from the config",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+        self._filter = HandFilter(cfg.jitter_mm, cfg.accel_std, cfg.coast_s)
+        self._deb = Debouncer(cfg.debounce_frames, cfg.min_confidence)
+        self._smooth = ProbabilitySmoother(cfg.smooth_s)
+        self._featurize = hand_features if cfg.features == "bending" else sparse_hand_features
+        self._deb.current = NO_HAND
+        if cfg.source == "synthetic" or (cfg.source == "udp" and cfg.send == "synthetic"):
+            self._synth = SyntheticLeap(cfg.synthetic, self.rng)
+            self._frames = self._synth_iter()
+        elif cfg.source == "replay" or cfg.send == "file":
+            assert cfg.file is not None
+            self._file_frames = read_recording(Path(cfg.file))
+            self._frames = self._file_iter()
+        if cfg.source == "udp":
+            from sparsectl.plugins.inputs.leap.udp import LeapSender, UdpReceiver
+
+            self._rx = UdpReceiver(cfg.host, cfg.port).open()
+            self.port = self._rx.port
+            if cfg.send != "none" and cfg.send_mode == "thread":
+                frames = self._frames
+                assert frames is not None
+                self._frames = None
+                self._sender = LeapSender(
+                    lambda: (f for _, f in frames), self.port, cfg.host, loop=False
+                ).start()
+        return self
+
+    def close(self) -> None:
+        if self._sender is not None:
+            self._sender.stop()
+            self._sender = None
+        if self._rx is not None:
+            self._rx.close()
+            self._rx = None
+
+    # ------------------------------------------------------------------ sources
+
+    def _synth_iter(self) -> Iterator[tuple[float, LeapFrame]]:
+        while True:
+            gen = self._synth
+            for i in range(len(gen)):
+                s = gen.sample(i)
+                if s.frame is None:
+                    continue
+                self._truth[s.frame.id] = s
+                if len(self._truth) > 512:  # keep the truth of recent frames only
+                    self._truth.pop(next(iter(self._truth)))
+                yield s.t, s.frame
+            if not self.config.loop:
+                return
+            self._synth = SyntheticLeap(self.config.synthetic, self.rng)
+
+    def _file_iter(self) -> Iterator[tuple[float, LeapFrame]]:
+        frames = self._file_frames
+        if not frames:
+            return
+        offset = 0.0
+        while True:
+            t0 = frames[0].timestamp
+            for f in frames:
+                yield offset + (f.timestamp - t0) / self.config.replay_speed, f
+            if not self.config.loop:
+                return
+            offset += (frames[-1].timestamp - t0) / self.config.replay_speed + 1 / 60
+
+    def _due(self, t: float) -> list[LeapFrame]:
+        """Frames of the generator/file whose time has come by loop time t."""
+        out: list[LeapFrame] = []
+        if self._frames is None:
+            return out
+        while True:
+            if self._pending is None:
+                try:
+                    self._pending = next(self._frames)
+                except StopIteration:
+                    self._frames = None
+                    self._exhausted = True
+                    return out
+            ft, frame = self._pending
+            if ft > t + 1e-9:
+                return out
+            out.append(frame)
+            self._pending = None
+
+    # ------------------------------------------------------------------ per poll
+
+    def poll(self, t: float) -> Sequence[Event]:
+        cfg = self.config
+        frames: list[LeapFrame] = []
+        if cfg.source == "udp":
+            if self._frames is not None:  # lock-step sender: send what is due, read it back
+                from sparsectl.plugins.inputs.leap.udp import encode_frame
+
+                for f in self._due(t):
+                    self._rx.sock.sendto(encode_frame(f), (cfg.host, self.port))
+                    self._sent += 1
+            datagrams = self._rx.drain()
+            expect = self._sent - self.counts["datagrams"] - len(datagrams)
+            deadline = time.perf_counter() + 0.05
+            while expect > 0 and time.perf_counter() < deadline and self._rx.wait(0.01):
+                more = self._rx.drain()
+                datagrams += more
+                expect -= len(more)
+            parse_s: list[float] = []  # parse time of each valid frame, for the latency
+            for data in datagrams:
+                self.counts["datagrams"] += 1
+                t0 = time.perf_counter()
+                try:
+                    frames.append(parse_datagram(data, cfg.max_datagram_bytes))
+                    parse_s.append(time.perf_counter() - t0)
+                except MalformedFrame as exc:
+                    self.malformed[exc.reason] += 1
+                    self.counts["malformed"] += 1
+        else:
+            frames = self._due(t)
+            parse_s = [0.0] * len(frames)
+        events: list[Event] = []
+        hand_event: HandFrameEvent | None = None
+        processed = False
+        for frame, dt_parse in zip(frames, parse_s, strict=True):
+            if self._stale(frame):
+                continue
+            processed = True
+            t0 = time.perf_counter()
+            ev = self.process(frame, t)
+            if ev is not None:
+                hand_event = ev
+            self.latency_s.append(dt_parse + time.perf_counter() - t0)
+        if not processed and self._t_last_valid is not None:
+            if t - self._t_last_valid > cfg.timeout_s and self.current != NO_HAND:
+                self.counts["timeouts"] += 1
+                self._set_label(NO_HAND, 1.0, t, reason="timeout")
+                self._deb.reset()
+                self._deb.current = NO_HAND
+                self._filter.reset()
+        if hand_event is not None:
+            events.append(hand_event)
+            self._log(hand_event)
+        if processed or self.current == NO_HAND:
+            events.append(GestureEvent(t=t, gesture=self.current, confidence=self.confidence))
+        return events
+
+    def _stale(self, frame: LeapFrame) -> bool:
+        """A frame older than the last processed one: UDP reordered or duplicated it (dropped,
+        counted). A jump back of more than a second is a restarted stream, not a stale frame."""
+        last = self._last_ts
+        if last is not None and frame.timestamp <= last and last - frame.timestamp < 1.0:
+            self.counts["stale"] += 1
+            return True
+        self._last_ts = frame.timestamp
+        return False
+
+    def process(self, frame: LeapFrame, t: float) -> HandFrameEvent | None:
+        """Filter and classify one valid frame; returns its hand event (None: no hand)."""
+        assert self.model is not None
+        self.counts["frames"] += 1
+        if self._last_frame_id is not None and frame.id > self._last_frame_id + 1:
+            self.counts["frame_gaps"] += frame.id - self._last_frame_id - 1
+        self._last_frame_id = frame.id
+        self._t_last_valid = t
+        hand = _pick_hand(frame.hands)
+        if hand is None:
+            self.counts["no_hand_frames"] += 1
+            self._filter.reset()
+            self._smooth.reset()
+            label, changed = self._deb.update(NO_HAND, 1.0)
+            if changed:
+                self._set_label(NO_HAND, 1.0, t)
+            self._score(frame, NO_HAND)
+            return None
+        feats = self._featurize(hand)
+        probs = self._smooth.update(frame.timestamp, self.model.predict_proba(feats))
+        k = int(np.argmax(probs))
+        label, changed = self._deb.update(self.model.classes_[k], float(probs[k]))
+        if changed and label is not None:
+            self._set_label(label, self._deb.confidence, t)
+        elif label == self.current:
+            self.confidence = self._deb.confidence
+        palm, tips = hand.palm_position, hand.tips
+        if self.config.filter:
+            fp, ftips, live = self._filter.step(frame.timestamp, hand.palm_position, hand.tips)
+            if fp is not None:
+                palm = fp
+            tips = np.where(live[:, None], ftips, hand.tips)
+            self._jitter_score(frame, palm, hand.palm_position)
+        self._score(frame, self.current)
+        return HandFrameEvent(
+            t=t,
+            palm_position=palm,
+            palm_normal=hand.palm_normal,
+            direction=hand.direction,
+            fingertips=tips,
+            grab_strength=hand.grab_strength,
+            pinch_strength=hand.pinch_strength,
+            joints=hand.joints[:, :4] if np.isfinite(hand.joints[:, :4]).any() else None,
+        )
+
+    def _log(self, hand: HandFrameEvent) -> None:
+        """The hand (device frame, m) and the gesture's confidence in the recording."""
+        rec = self._rec
+        if not rec.enabled:
+            return
+        import rerun as rr
+
+        tips = hand.fingertips[np.isfinite(hand.fingertips).all(axis=1)]
+        rec.log("hand/palm", rr.Points3D([hand.palm_position], radii=0.008))
+        rec.log("hand/tips", rr.Points3D(tips, radii=0.005))
+        rec.scalar("confidence", self.confidence)
+
+    def _set_label(self, label: str, conf: float, t: float, reason: str = "") -> None:
+        if label != self.current:
+            self.transitions.append(
+                {
+                    "t": round(t, 4),
+                    "from": self.current,
+                    "to": label,
+                    **({"reason": reason} if reason else {}),
+                }
+            )
+            self._rec.text("gesture", f"{self.current} -> {label} ({conf:.2f}) {reason}")
+        self.current, self.confidence = label, conf
+        self.gesture_counts[label] += 1
+
+    def _score(self, frame: LeapFrame, label: str) -> None:
+        truth = self._truth.get(frame.id)
+        if truth is None or truth.label == "":
+            return
+        self._acc["frames"] += 1
+        self._acc["correct"] += int(truth.label == label)
+
+    def _jitter_score(self, frame: LeapFrame, filtered: Any, raw: Any) -> None:
+        truth = self._truth.get(frame.id)
+        if truth is None or truth.true_palm is None:
+            return
+        self._jit["raw"].append(float(np.sum((raw - truth.true_palm) ** 2)))
+        self._jit["filtered"].append(float(np.sum((filtered - truth.true_palm) ** 2)))
+
+    def done(self) -> bool:
+        if self._sender is not None:
+            # a thread sender: done when it has sent everything and nothing is left to read
+            return bool(self._sender.finished and self._rx is not None and not self._rx.wait(0))
+        return self._exhausted and self._pending is None
+
+    def metrics(self) -> dict[str, Any]:
+        lat = np.asarray(self.latency_s) * 1e3
+        out: dict[str, Any] = {
+            "port": self.port,
+            "datagrams": int(self.counts["datagrams"]),
+            "frames": int(self.counts["frames"]),
+            "malformed": int(self.counts["malformed"]),
+            "malformed_by_reason": dict(self.malformed),
+            "frame_gaps": int(self.counts["frame_gaps"]),
+            "stale_frames": int(self.counts["stale"]),
+            "no_hand_frames": int(self.counts["no_hand_frames"]),
+            "timeouts": int(self.counts["timeouts"]),
+            "gesture_changes": len(self.transitions),
+            "transitions": self.transitions[:200],
+            "gesture": self.current,
+            "classes": list(self.model.classes_) if self.model else list(GESTURE_NAMES),
+        }
+        if len(lat):
+            out["frame_ms_p50"] = float(np.percentile(lat, 50))
+            out["frame_ms_p99"] = float(np.percentile(lat, 99))
+        if self._acc["frames"]:
+            out["gesture_accuracy"] = self._acc["correct"] / self._acc["frames"]
+        if self._jit["raw"]:
+            out["palm_rms_error_raw_mm"] = float(np.sqrt(np.mean(self._jit["raw"])) * 1e3)
+            out["palm_rms_error_filtered_mm"] = float(np.sqrt(np.mean(self._jit["filtered"])) * 1e3)
+        return out
+
+
+def _pick_hand(hands: Sequence[LeapHand]) -> LeapHand | None:
+    """The hand to follow: the first right hand, else the first hand."""
+    for h in hands:
+        if h.type == "right":
+            return h
+    return hands[0] if hands else None

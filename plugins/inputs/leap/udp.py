@@ -1,0 +1,222 @@
+"""Loopback UDP transport of LeapJS frames: a non-blocking receiver, a sender, a recorder.
+
+One JSON frame per datagram (what Leap WebSocket-to-UDP bridges and seed 004's Unity program
+send). Everything binds to 127.0.0.1 only: nothing here broadcasts or leaves the machine.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import threading
+import time
+from collections.abc import Callable, Iterable, Iterator
+from pathlib import Path
+
+from sparsectl.plugins.inputs.leap.frame import LeapFrame, frame_to_json
+
+__all__ = ["UdpReceiver", "LeapSender", "encode_frame", "record_stream"]
+
+LOOPBACK = "127.0.0.1"
+MAX_UDP = 65535
+
+
+def encode_frame(frame: LeapFrame) -> bytes:
+    """The datagram of a frame: compact UTF-8 JSON in the LeapJS schema."""
+    return json.dumps(frame_to_json(frame), separators=(",", ":")).encode("utf-8")
+
+
+class UdpReceiver:
+    """A non-blocking UDP socket on the loopback interface.
+
+    Parameters
+    ----------
+    host : address to bind (loopback only by default).
+    port : port to bind; 0 picks a free one (read :attr:`port` after :meth:`open`).
+    rcvbuf : requested kernel receive buffer (bytes), so bursts are not lost.
+    """
+
+    def __init__(self, host: str = LOOPBACK, port: int = 0, rcvbuf: int = 4 << 20) -> None:
+        self.host, self.requested_port, self.rcvbuf = host, int(port), int(rcvbuf)
+        self.sock: socket.socket | None = None
+        self.port = 0
+
+    def open(self) -> UdpReceiver:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, self.rcvbuf)
+            sock.bind((self.host, self.requested_port))
+            sock.setblocking(False)
+        except OSError:
+            sock.close()
+            raise
+        self.sock = sock
+        self.port = int(sock.getsockname()[1])
+        return self
+
+    def close(self) -> None:
+        if self.sock is not None:
+            self.sock.close()
+            self.sock = None
+
+    def drain(self, limit: int = 100000) -> list[bytes]:
+        """All datagrams waiting now (at most ``limit``), without blocking."""
+        out: list[bytes] = []
+        if self.sock is None:
+            return out
+        while len(out) < limit:
+            try:
+                data = self.sock.recv(MAX_UDP)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:  # e.g. ICMP errors surfacing on Linux: not data, keep going
+                continue
+            out.append(data)
+        return out
+
+    def wait(self, timeout: float) -> bool:
+        """Block up to ``timeout`` s until a datagram is readable."""
+        import select
+
+        if self.sock is None:
+            return False
+        r, _, _ = select.select([self.sock], [], [], max(0.0, timeout))
+        return bool(r)
+
+
+class LeapSender:
+    """Sends frames to a loopback port, paced by their timestamps or a fixed rate.
+
+    Parameters
+    ----------
+    frames : a callable returning a fresh iterator of frames (called again for ``loop``).
+    port, host : destination.
+    rate_hz : fixed send rate; None paces by the frames' own timestamps.
+    loop : start again at the end.
+    """
+
+    def __init__(
+        self,
+        frames: Callable[[], Iterable[LeapFrame | bytes]],
+        port: int,
+        host: str = LOOPBACK,
+        rate_hz: float | None = None,
+        loop: bool = False,
+    ) -> None:
+        self.frames, self.port, self.host = frames, int(port), host
+        self.rate_hz, self.loop = rate_hz, loop
+        self.sent = 0
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.error: BaseException | None = None
+
+    def _payloads(self) -> Iterator[tuple[float, bytes]]:
+        while True:
+            t0: float | None = None
+            n = 0
+            for item in self.frames():
+                if isinstance(item, LeapFrame):
+                    ts = item.timestamp
+                    data = encode_frame(item)
+                else:
+                    ts, data = float("nan"), item
+                if self.rate_hz is not None or ts != ts:
+                    due = n / (self.rate_hz or 60.0)
+                else:
+                    t0 = ts if t0 is None else t0
+                    due = ts - t0
+                n += 1
+                yield due, data
+            if not self.loop or n == 0:
+                return
+
+    def run(self) -> int:
+        """Send everything in the calling thread (until done or :meth:`stop`); frames sent."""
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            start = time.perf_counter()
+            offset = 0.0
+            last_due = 0.0
+            for due, data in self._payloads():
+                if due < last_due:  # a new loop of the recording
+                    offset += last_due + 1.0 / (self.rate_hz or 60.0)
+                last_due = due
+                delay = start + offset + due - time.perf_counter()
+                if delay > 0 and self._stop.wait(delay):
+                    break
+                if self._stop.is_set():
+                    break
+                sock.sendto(data, (self.host, self.port))
+                self.sent += 1
+        except BaseException as exc:  # reported by stop(); a sender must not kill the run
+            self.error = exc
+        finally:
+            sock.close()
+        return self.sent
+
+    @property
+    def finished(self) -> bool:
+        """True once a started sender thread has sent everything (or was stopped)."""
+        return self._thread is not None and not self._thread.is_alive()
+
+    def request_stop(self) -> None:
+        """Ask :meth:`run` to return (thread-safe; used by timers and signal handlers)."""
+        self._stop.set()
+
+    def start(self) -> LeapSender:
+        self._thread = threading.Thread(target=self.run, name="leap-sender", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self, timeout: float = 2.0) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+            self._thread = None
+
+
+def record_stream(
+    port: int,
+    path: str | Path,
+    host: str = LOOPBACK,
+    duration_s: float | None = None,
+    max_frames: int | None = None,
+    stop: threading.Event | None = None,
+    idle_timeout_s: float | None = None,
+) -> dict[str, int]:
+    """Record valid frames arriving on a port to a JSON-lines file (malformed ones counted).
+
+    Stops after ``duration_s``, ``max_frames`` frames, ``idle_timeout_s`` without data, or when
+    ``stop`` is set. Returns counts ``{"frames": n, "malformed": m}``.
+    """
+    from sparsectl.plugins.inputs.leap.frame import MalformedFrame, parse_datagram
+
+    rx = UdpReceiver(host, port).open()
+    counts = {"frames": 0, "malformed": 0}
+    start = last = time.monotonic()
+    try:
+        with open(path, "w", encoding="utf-8") as fh:
+            while True:
+                now = time.monotonic()
+                if duration_s is not None and now - start >= duration_s:
+                    break
+                if idle_timeout_s is not None and now - last >= idle_timeout_s:
+                    break
+                if stop is not None and stop.is_set():
+                    break
+                if not rx.wait(0.05):
+                    continue
+                for data in rx.drain():
+                    last = time.monotonic()
+                    try:
+                        frame = parse_datagram(data)
+                    except MalformedFrame:
+                        counts["malformed"] += 1
+                        continue
+                    fh.write(json.dumps(frame_to_json(frame), separators=(",", ":")) + "\n")
+                    counts["frames"] += 1
+                    if max_frames is not None and counts["frames"] >= max_frames:
+                        return counts
+    finally:
+        rx.close()
+    return counts
