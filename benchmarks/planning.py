@@ -25,7 +25,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # BLAS threads spin on a sha
 
 import numpy as np
 
-from sparsectl.plugins.robots.bullet.connect import c_stdout_to_stderr
+from sparsectl.plugins.robots.bullet.client import c_stdout_to_stderr
 
 
 def scene(seed: int) -> tuple[dict, np.ndarray, np.ndarray]:

@@ -91,7 +91,7 @@ class CameraPerception(Perception[CameraConfigT]):
             self._scene = robot.scene
             self._owns = False
         else:
-            from sparsectl.plugins.robots.bullet.connect import connect
+            from sparsectl.plugins.robots.bullet.client import connect
             from sparsectl.plugins.robots.bullet.scene import Scene
 
             self._sim = connect()

@@ -107,7 +107,7 @@ class PlanningWorld:
         acm_samples: int = 150,
         rng: np.random.Generator | None = None,
     ) -> None:
-        from sparsectl.plugins.robots.bullet.connect import connect
+        from sparsectl.plugins.robots.bullet.client import connect
 
         self.sim = connect()
         self._tmp = Path(tempfile.mkdtemp(prefix="sparsectl-prm-"))

@@ -2,7 +2,7 @@
 scene, the robot.
 
 ``sparsectl.plugins.robots.bullet`` was one module in sparsectl 0.1; its names still import from
-here for one release (with a DeprecationWarning): use ``sparsectl.plugins.robots.bullet.connect``.
+here for one release (with a DeprecationWarning): use ``sparsectl.plugins.robots.bullet.client``.
 """
 
 from __future__ import annotations
@@ -16,11 +16,11 @@ def __getattr__(name: str) -> Any:
     import importlib
     import warnings
 
-    module = importlib.import_module(f"{__name__}.connect")
+    module = importlib.import_module(f"{__name__}.client")
     if not hasattr(module, name):
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
     warnings.warn(
-        f"{__name__}.{name} moved to {__name__}.connect.{name} (the old path goes in 0.3)",
+        f"{__name__}.{name} moved to {__name__}.client.{name} (the old path goes in 0.3)",
         DeprecationWarning,
         stacklevel=2,
     )

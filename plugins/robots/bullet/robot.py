@@ -149,7 +149,7 @@ class BulletRobot(Robot[BulletConfigT]):
 
     def open(self) -> Any:
         super().open()
-        from sparsectl.plugins.robots.bullet.connect import connect
+        from sparsectl.plugins.robots.bullet.client import connect
 
         cfg: BulletRobotConfig = self.config
         if cfg.gui and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
