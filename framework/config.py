@@ -387,7 +387,7 @@ def validate(
     except ValidationError as exc:
         problems += _problems_from(exc, (), doc, source, RunConfig)
         run = None
-    problems += _check_wiring(classes, doc, source)
+    problems += _check_wiring(classes, doc, source, sections)
     if problems or run is None:
         raise ConfigError(problems)
     for slot, section in sections.items():
@@ -395,19 +395,46 @@ def validate(
     return run
 
 
-def _check_wiring(classes: Mapping[str, Any], doc: _Doc, source: str) -> list[Problem]:
-    """Cross-slot rules: a planner's required slots exist and its input speaks its language."""
+def _check_wiring(
+    classes: Mapping[str, Any],
+    doc: _Doc,
+    source: str,
+    sections: Mapping[str, PluginConfig] | None = None,
+) -> list[Problem]:
+    """Cross-slot rules: a planner's required slots exist, its robot has the capabilities it
+    needs, and its input speaks its language."""
+    from sparsectl.capabilities import CAPABILITIES, capability_members, missing_members
+
     problems = []
     planner = classes.get("grasp")
     if planner is not None and issubclass(planner, GraspPlanner):
         file, line = _locate(doc, ("grasp", "type"), source)
         for need in planner.requires:
+            if need in CAPABILITIES:
+                continue
             if need not in classes and need not in doc.data:
                 problems.append(
                     Problem(
                         file, line, "grasp.type", f"{planner.name()!r} needs a `{need}` section"
                     )
                 )
+        robot = classes.get("robot")
+        section = (sections or {}).get("grasp")
+        if robot is not None and section is not None:
+            for need in planner.robot_capabilities(section):
+                lacks = missing_members(robot, need)
+                if lacks:
+                    members = ", ".join(capability_members(CAPABILITIES[need]))
+                    rfile, rline = _locate(doc, ("robot", "type"), source)
+                    problems.append(
+                        Problem(
+                            rfile,
+                            rline,
+                            "robot.type",
+                            f"grasp {planner.name()!r} needs a robot with {need} ({members}); "
+                            f"robot {robot.name()!r} lacks {', '.join(lacks)}",
+                        )
+                    )
         device = classes.get("input")
         if device is not None and issubclass(device, InputDevice) and planner.consumes:
             if not any(issubclass(p, c) for p in device.produces for c in planner.consumes):

@@ -466,13 +466,26 @@ class GraspPlanner(Plugin[ConfigT]):
     """The policy: turns input events + robot state + perception into robot commands.
 
     ``consumes``: event types it reads (an input must produce at least one of them).
-    ``requires``: the other slots it needs in the config (validated before anything starts).
+    ``requires``: the other slots it needs in the config, and the capabilities its robot must
+    have (names of :data:`sparsectl.capabilities.CAPABILITIES`: ``"kinematics"``,
+    ``"contacts"``, ``"scene"``, ``"arm-and-hand"``); both are validated before anything starts.
     """
 
     group = "sparsectl.grasp"
     slot = "grasp"
     consumes: ClassVar[tuple[type[Event], ...]] = ()
     requires: ClassVar[tuple[str, ...]] = ()
+
+    @classmethod
+    def robot_capabilities(cls, config: Any) -> tuple[str, ...]:
+        """The robot capabilities this planner needs with ``config`` (its validated Config).
+
+        Default: the capability names in ``requires``. Override when a config field decides,
+        e.g. a planner that can use a built-in model instead of the robot's kinematics.
+        """
+        from sparsectl.capabilities import CAPABILITIES
+
+        return tuple(r for r in cls.requires if r in CAPABILITIES)
 
     def step(self, tick: Tick) -> RobotCommand | None:
         """The command for this tick (None: keep the last one)."""

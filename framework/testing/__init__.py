@@ -350,14 +350,19 @@ def check_input_declares_events(case: PluginCase) -> None:
 
 
 def check_planner_declares_wiring(case: PluginCase) -> None:
-    """A planner lists the events it consumes and the slots it requires, with known names."""
+    """A planner lists the events it consumes and the slots and robot capabilities it
+    requires, with known names."""
     consumes = getattr(case.cls, "consumes", ())
     if not all(isinstance(e, type) and issubclass(e, Event) for e in consumes):
         raise AssertionError(f"{case.name}.consumes holds non-Event types: {consumes!r}")
-    unknown = [s for s in getattr(case.cls, "requires", ()) if s not in FAMILIES]
+    from sparsectl.capabilities import CAPABILITIES
+
+    known = {*FAMILIES, *CAPABILITIES}
+    unknown = [s for s in getattr(case.cls, "requires", ()) if s not in known]
     if unknown:
         raise AssertionError(
-            f"{case.name}.requires names unknown slots {unknown} (known: {', '.join(FAMILIES)})"
+            f"{case.name}.requires names unknown slots or capabilities {unknown} "
+            f"(known: {', '.join(sorted(known))})"
         )
 
 

@@ -103,7 +103,7 @@ def pointing_offset(
 class GesturePickPlace(GestureMapping):
     """Seed 004's pick and place: indicate, autonomous PRM motions, mapped placing."""
 
-    requires: ClassVar[tuple[str, ...]] = ("robot", "perception")
+    requires: ClassVar[tuple[str, ...]] = ("robot", "perception", "kinematics", "scene")
     _max_force: float
     _force_blocks: int
 

@@ -43,11 +43,18 @@ class _ArmConfig(PluginConfig):
         "(4 or 5: shoulder abd-add, shoulder flx-ext, elbow, wrist flx-ext, [wrist pron-sup]); "
         "default: the robot's first n_arm joints.",
     )
+    kinematics: Literal["robot", "built-in"] = Field(
+        "robot",
+        description="Whose kinematics the motion QP uses: the robot's (it must have "
+        "forward_kinematics, jacobian and base_pose, checked at validation) or the planner's "
+        "built-in model of seed 003's 4/5-DOF arm (link_lengths, base_position), for a robot "
+        "without kinematics of its own.",
+    )
     n_arm: int = Field(4, ge=4, le=5, description="Arm joints used when arm_joints is not set.")
     link_lengths: tuple[float, float, float] = Field(
         (0.265, 0.335, 0.150),
         description="Upper arm, forearm and hand link lengths (m) of the built-in kinematics "
-        "(seed 003: 26.5, 33.5, 15.0 cm); used when the robot has no kinematics of its own.",
+        "(seed 003: 26.5, 33.5, 15.0 cm); used with kinematics: built-in.",
     )
     base_position: tuple[float, float, float] = Field(
         (0.0, 0.0, 0.0),
@@ -124,6 +131,11 @@ class _ArmMixin:
     config: Any
     context: dict[str, Any]
 
+    @classmethod
+    def robot_capabilities(cls, config: Any) -> tuple[str, ...]:
+        """The robot's kinematics, unless the config asks for the built-in model."""
+        return () if config.kinematics == "built-in" else ("kinematics",)
+
     def _setup_arm(self) -> None:
 
         robot = self.context.get("robot")
@@ -137,11 +149,14 @@ class _ArmMixin:
                 limits = None
         link = cfg.ee_link or getattr(robot, "hand_link", "") or None
         self._ee_link = link
-        self._own_kin = not (
-            link
-            and callable(getattr(robot, "forward_kinematics", None))
-            and callable(getattr(robot, "jacobian", None))
-        )
+        # the built-in model only where the config asks for it (validation checked the robot's
+        # kinematics otherwise); a robot without a hand_link needs ee_link
+        self._own_kin = cfg.kinematics == "built-in"
+        if not self._own_kin and not link:
+            raise ValueError(
+                "the robot has no hand_link: set ee_link to the end-effector link (or "
+                "kinematics: built-in)"
+            )
         robot_arm = getattr(robot, "arm_joints", None)
         if cfg.arm_joints is not None:
             missing = [j for j in cfg.arm_joints if j not in names]

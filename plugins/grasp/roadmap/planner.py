@@ -293,7 +293,7 @@ class PRMPlanner(GraspPlanner[Any]):
     """Moves the tool to a goal along a collision-free roadmap path (see the module docstring)."""
 
     consumes: ClassVar[tuple[type[Event], ...]] = ()
-    requires: ClassVar[tuple[str, ...]] = ("robot",)
+    requires: ClassVar[tuple[str, ...]] = ("robot", "kinematics", "scene")
 
     class Config(PluginConfig):
         type: Literal["prm"] = "prm"

@@ -86,6 +86,8 @@ class BulletRobot(Robot[BulletConfigT]):
     """
 
     hand_link: str = ""
+    scene: Scene
+    """The table and objects (built in ``open()``)."""
     finger_groups: dict[str, tuple[str, ...]] = {}
     fixed_base: bool = True
 

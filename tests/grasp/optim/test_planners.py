@@ -65,7 +65,7 @@ def test_motion_qp_planner_reaches_a_target_from_a_singular_start(tmp_path):
             "loop": {"rate_hz": 50, "duration_s": 5.0},
             "input": {"type": "scripted-decisions"},
             "robot": {"type": "point-robot", "n_joints": 4, "limit": 1.6, "tau": 0.02},
-            "grasp": {"type": "motion-qp", "target": target},
+            "grasp": {"type": "motion-qp", "target": target, "kinematics": "built-in"},
             "record": {"rrd": False},
         },
     )
@@ -87,6 +87,7 @@ def test_hybrid_planner_reaches_waits_for_the_decision_grasps_lifts_and_holds(tm
             "robot": {"type": "point-robot", "n_joints": 7, "limit": 1.6, "tau": 0.02},
             "grasp": {
                 "type": "hybrid-motion-force",
+                "kinematics": "built-in",
                 "target": [0.40, 0.15, 0.30],
                 "hold_time": 2.0,
                 "close_timeout": 1.0,
@@ -166,6 +167,26 @@ def test_planner_uses_the_robots_kinematics_in_the_world_frame():
     np.testing.assert_allclose(world, [0.55, 0.25, 1.05], atol=1e-3)
     np.testing.assert_allclose(q[4:], [0.2, 0.4])  # the hand joints were left alone
     planner.close()
+
+
+def test_a_robot_without_kinematics_is_refused_at_validation_unless_asked():
+    from sparsectl.config import ConfigError
+
+    base = {
+        "input": {"type": "scripted-decisions"},
+        "robot": {"type": "point-robot", "n_joints": 4},
+        "grasp": {"type": "motion-qp", "target": [0.4, 0.1, 0.3]},
+    }
+    with pytest.raises(ConfigError) as info:
+        config.validate(base, source="c.yaml", registry=REG)
+    (problem,) = info.value.problems
+    assert problem.path == "robot.type" and problem.file == "c.yaml"
+    assert "grasp 'motion-qp' needs a robot with kinematics (base_pose, forward_kinematics, " in (
+        problem.message
+    )
+    assert "robot 'point-robot' lacks base_pose, forward_kinematics, jacobian" in problem.message
+    base["grasp"]["kinematics"] = "built-in"  # the fallback, asked for
+    config.validate(base, source="c.yaml", registry=REG)
 
 
 @pytest.mark.parametrize(
@@ -295,6 +316,7 @@ def test_motion_qp_planner_follows_perception(tmp_path):
             "perception": {"type": "fixed-object", "position": [0.35, -0.2, 0.30]},
             "grasp": {
                 "type": "motion-qp",
+                "kinematics": "built-in",
                 "object_name": "object",
                 "perceived_offset": [0.0, 0.0, 0.05],
             },
