@@ -18,6 +18,7 @@ from sparsectl.plugin import (
     PluginConfig,
     Robot,
     Tick,
+    config_init,
 )
 from sparsectl.registry import PluginError, build, registry
 from sparsectl.types import (
@@ -48,6 +49,7 @@ __all__ = [
     "PluginConfig",
     "Robot",
     "Tick",
+    "config_init",
     "PluginError",
     "build",
     "registry",

@@ -40,6 +40,7 @@ if typing.TYPE_CHECKING:
     from sparsectl.recording import Recorder
 
 __all__ = [
+    "config_init",
     "PluginConfig",
     "Plugin",
     "Dataset",
@@ -66,6 +67,55 @@ class PluginConfig(BaseModel):
 
 
 ConfigT = TypeVar("ConfigT", bound=PluginConfig)
+
+
+PluginT = TypeVar("PluginT")
+
+
+def config_init(cls: type[PluginT]) -> type[PluginT]:
+    """Class decorator: give ``cls`` an ``__init__`` whose keyword parameters are its Config
+    fields, so that each parameter is written once (in the Config, with its description).
+
+    For embedders, which follow scikit-learn's conventions (parameters are ``__init__``
+    keywords, ``get_params``/``clone`` read its signature). The parameters keep the Config's
+    defaults; ``__init__`` only stores them (scikit-learn's rule: validation happens through
+    the Config, in ``from_config`` or ``fit``)::
+
+        @config_init
+        class MyEmbedder(Embedder):
+            class Config(PluginConfig):
+                type: Literal["mine"] = "mine"
+                k: int = Field(8, ge=2, description="Neighbours.")
+    """
+    fields = {k: v for k, v in cls.Config.model_fields.items() if k != "type"}
+    defaults = {name: info.get_default(call_default_factory=True) for name, info in fields.items()}
+    params = [
+        inspect.Parameter("self", inspect.Parameter.POSITIONAL_OR_KEYWORD),
+        *(
+            inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=defaults[name])
+            for name, info in fields.items()
+        ),
+    ]
+
+    def __init__(self: Any, **kwargs: Any) -> None:
+        unknown = set(kwargs) - set(defaults)
+        if unknown:
+            raise TypeError(
+                f"{type(self).__name__}() got unexpected parameter(s) {sorted(unknown)}; "
+                f"valid: {sorted(defaults)}"
+            )
+        for name, default in defaults.items():
+            setattr(self, name, kwargs.get(name, default))
+
+    __init__.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
+    __init__.__qualname__ = f"{cls.__qualname__}.__init__"
+    lines = ["Parameters", "----------"]
+    for name, info in fields.items():
+        lines.append(f"{name} : default {defaults[name]!r}")
+        lines.append(f"    {info.description}")
+    __init__.__doc__ = "\n".join(lines)
+    cls.__init__ = __init__  # type: ignore[method-assign,assignment]
+    return cls
 
 
 def plugin_name(cls: type) -> str:

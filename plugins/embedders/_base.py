@@ -1,8 +1,8 @@
 """Shared machinery of the built-in embedders: parameters, input checks, maps between the spaces.
 
 Every built-in embedder is a :class:`BaseEmbedder`. Its nested pydantic ``Config`` is the single
-source of truth for its parameters: :func:`sklearn_params` turns the config's fields into an
-``__init__`` with an explicit keyword signature (what scikit-learn's ``get_params``/``clone``
+source of truth for its parameters: :func:`sparsectl.config_init` turns the config's fields into
+an ``__init__`` with an explicit keyword signature (what scikit-learn's ``get_params``/``clone``
 inspect), so the names, defaults and documentation are written once.
 
 Maps between the spaces
@@ -22,7 +22,6 @@ Isomap family overrides it with the geodesic out-of-sample extension, PCA with i
 
 from __future__ import annotations
 
-import inspect
 import math
 import typing
 from collections.abc import Mapping
@@ -41,7 +40,6 @@ __all__ = [
     "BaseEmbedder",
     "MappingConfig",
     "arpack_start",
-    "sklearn_params",
     "check_poses",
     "classical_mds",
 ]
@@ -70,44 +68,6 @@ class MappingConfig(PluginConfig):
         le=1000,
         description="How many nearest training points a kernel regression averages over.",
     )
-
-
-def sklearn_params(cls: type[BaseEmbedder]) -> type[BaseEmbedder]:
-    """Class decorator: give ``cls`` an ``__init__`` whose keyword parameters are its Config fields.
-
-    The parameters keep the Config's defaults; ``__init__`` only stores them (scikit-learn's rule:
-    validation happens in ``fit``, through the Config). The generated signature is what
-    ``inspect.signature`` and therefore ``get_params``/``clone`` see.
-    """
-    fields = {k: v for k, v in cls.Config.model_fields.items() if k != "type"}
-    params = [
-        inspect.Parameter("self", inspect.Parameter.POSITIONAL_OR_KEYWORD),
-        *(
-            inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=info.default)
-            for name, info in fields.items()
-        ),
-    ]
-    defaults = {name: info.default for name, info in fields.items()}
-
-    def __init__(self: BaseEmbedder, **kwargs: Any) -> None:
-        unknown = set(kwargs) - set(defaults)
-        if unknown:
-            raise TypeError(
-                f"{type(self).__name__}() got unexpected parameter(s) {sorted(unknown)}; "
-                f"valid: {sorted(defaults)}"
-            )
-        for name, default in defaults.items():
-            setattr(self, name, kwargs.get(name, default))
-
-    __init__.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
-    __init__.__qualname__ = f"{cls.__qualname__}.__init__"
-    lines = ["Parameters", "----------"]
-    for name, info in fields.items():
-        lines.append(f"{name} : default {info.default!r}")
-        lines.append(f"    {info.description}")
-    __init__.__doc__ = "\n".join(lines)
-    cls.__init__ = __init__  # type: ignore[method-assign,assignment]
-    return cls
 
 
 def check_poses(X: Any, *, min_samples: int = 2, name: str = "X") -> FloatArray:
@@ -218,7 +178,7 @@ class BaseEmbedder(Embedder[Any]):
     uses_graph: typing.ClassVar[bool] = False
 
     if typing.TYPE_CHECKING:
-        # The parameters are instance attributes set by the __init__ that @sklearn_params writes
+        # The parameters are instance attributes set by the __init__ that @config_init writes
         # from the Config fields; mypy cannot see them, so tell it they exist.
         def __getattr__(self, name: str) -> Any: ...
 

@@ -13,7 +13,8 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field
 
-from sparsectl.plugins.embedders._base import arpack_start, sklearn_params
+from sparsectl.plugin import config_init
+from sparsectl.plugins.embedders._base import arpack_start
 from sparsectl.plugins.embedders._graph import GraphConfig, GraphEmbedder
 from sparsectl.types import FloatArray
 
@@ -56,7 +57,7 @@ def hessian_functional(X: FloatArray, neighbourhoods: list[np.ndarray]) -> Any:
     return H.tocsr()
 
 
-@sklearn_params
+@config_init
 class HLLEEmbedder(GraphEmbedder):
     """Hessian locally linear embedding.
 

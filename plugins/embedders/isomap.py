@@ -24,7 +24,8 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field
 
-from sparsectl.plugins.embedders._base import classical_mds, sklearn_params
+from sparsectl.plugin import config_init
+from sparsectl.plugins.embedders._base import classical_mds
 from sparsectl.plugins.embedders._graph import GraphConfig, GraphEmbedder, knn_graph
 from sparsectl.types import FloatArray
 
@@ -70,7 +71,7 @@ def window_features(X: FloatArray, w: int, segments: np.ndarray) -> FloatArray:
     return typing.cast(FloatArray, out / np.sqrt(w))
 
 
-@sklearn_params
+@config_init
 class IsomapEmbedder(GraphEmbedder):
     """Isomap: geodesic distances on the kNN graph, embedded by classical MDS.
 
@@ -124,7 +125,7 @@ class IsomapEmbedder(GraphEmbedder):
         return out
 
 
-@sklearn_params
+@config_init
 class BPIsomapEmbedder(IsomapEmbedder):
     """BP-Isomap (seed 000, Algorithm 1): Isomap on the BP-denoised neighbourhood graph.
 
@@ -145,7 +146,7 @@ class _WindowedConfig(GraphConfig):
     )
 
 
-@sklearn_params
+@config_init
 class WindowedIsomapEmbedder(IsomapEmbedder):
     """Isomap on temporally windowed poses (seed 001): x~_i = (x_i, ..., x_{i+w-1}).
 
@@ -163,7 +164,7 @@ class WindowedIsomapEmbedder(IsomapEmbedder):
         return typing.cast(FloatArray, np.tile(P, (1, int(self.window))) / np.sqrt(self.window))
 
 
-@sklearn_params
+@config_init
 class STIsomapEmbedder(WindowedIsomapEmbedder):
     """Spatio-temporal Isomap (Jenkins and Mataric 2004) on windowed distances.
 

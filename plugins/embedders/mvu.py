@@ -23,7 +23,8 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field
 
-from sparsectl.plugins.embedders._base import arpack_start, sklearn_params
+from sparsectl.plugin import config_init
+from sparsectl.plugins.embedders._base import arpack_start
 from sparsectl.plugins.embedders._graph import GraphConfig, GraphEmbedder, graph_edges
 from sparsectl.types import FloatArray
 
@@ -107,7 +108,7 @@ class _MVUConfig(GraphConfig):
     max_iter: int = Field(200, ge=10, le=10000, description="Interior-point iterations at most.")
 
 
-@sklearn_params
+@config_init
 class MVUEmbedder(GraphEmbedder):
     """FastMVU. Fitted: ``embedding_`` (N, 2), ``gram_factor_`` P (m, m), ``basis_`` Q (N, m),
     ``solver_status_`` (clarabel's), ``max_stretch_`` the largest ratio of embedded (full
@@ -155,7 +156,7 @@ class MVUEmbedder(GraphEmbedder):
         self.max_stretch_ = float(np.max(dk * unit / np.maximum(lengths, 1e-300)))
 
 
-@sklearn_params
+@config_init
 class BPMVUEmbedder(MVUEmbedder):
     """BP-FastMVU (seed 000, Table I): FastMVU on the BP-denoised neighbourhood graph."""
 

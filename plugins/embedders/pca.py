@@ -8,13 +8,14 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field
 
-from sparsectl.plugins.embedders._base import BaseEmbedder, MappingConfig, sklearn_params
+from sparsectl.plugin import config_init
+from sparsectl.plugins.embedders._base import BaseEmbedder, MappingConfig
 from sparsectl.types import FloatArray
 
 __all__ = ["PCAEmbedder"]
 
 
-@sklearn_params
+@config_init
 class PCAEmbedder(BaseEmbedder):
     """Principal components analysis onto the two directions of largest variance.
 
