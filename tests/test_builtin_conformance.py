@@ -2,7 +2,8 @@
 
 No file names the classes: a new entry point of the `sparsectl` distribution is checked by the
 next test run. A plugin whose default config cannot build here (a loader needs a file) gets
-its config in CONFIGS; a check that cannot apply here is declared in EXPECTED with the reason.
+its config in CONFIGS, a planner the robot it is written for in CONTEXTS; a check that cannot
+apply here is declared in EXPECTED with the reason.
 """
 
 from __future__ import annotations
@@ -70,11 +71,67 @@ CONFIGS: dict[str, list[dict[str, Any]]] = {
     "qualisys-tsv": [{"path": FILES["tsv"], "dropout": "interpolate"}],
     "npz": [{"path": FILES["npz"], "feature": "central-moments", "moment_order": 6}],
     "csv": [{"path": FILES["csv"], "time_column": "time", "dropout": "drop-frames"}],
+    # a goal beyond the straight line's reach around the scene's objects: planned, then driven
+    "prm": [{"goal": [0.3, 0.3, 0.84], "obstacles": "scene"}],
+}
+
+
+def _robot(name: str, **config: Any) -> Any:
+    from sparsectl import build
+
+    return build("robots", {"type": name, **config}, rng=np.random.default_rng(0))
+
+
+def _hand_space() -> dict[str, Any]:
+    from sparsectl import build
+
+    ds = build("datasets", {"type": "synthetic-hand"}, rng=np.random.default_rng(7))
+    with ds:
+        data = ds.load()
+    emb = build("embedders", {"type": "pca"})
+    emb.fit_sequence(data)
+    return {"data": data, "embedder": emb}
+
+
+_SPACE: dict[str, Any] = {}
+
+
+def _space(key: str) -> Any:
+    if not _SPACE:  # fitted once per session: the checks only read it
+        _SPACE.update(_hand_space())
+    return _SPACE[key]
+
+
+QUICKSTART_SCENE = {
+    "objects": [
+        {"name": "water_bottle", "position": [0.3, -0.15]},
+        {"name": "eraser", "position": [0.3, 0.15], "yaw": 1.5707963, "stand": "side"},
+    ]
+}
+
+CONTEXTS: dict[str, dict[str, Any]] = {
+    # what the driving checks hand a planner: the robot it is written for (and its inputs)
+    "subspace": {
+        "robot": lambda: _robot("dlr-hit-hand", scene=QUICKSTART_SCENE),
+        "embedder": lambda: _space("embedder"),
+        "data": lambda: _space("data"),
+    },
+    "posture": {"robot": lambda: _robot("dlr-hit-hand")},
+    "motion-qp": {"robot": lambda: _robot("bionic-arm")},
+    "hybrid-motion-force": {"robot": lambda: _robot("bionic-arm")},
+    "gesture-mapping": {"robot": lambda: _robot("aubo-i5")},
+    "gesture-pick-place": {"robot": lambda: _robot("aubo-i5")},
+    "prm": {"robot": lambda: _robot("aubo-i5")},
 }
 
 EXPECTED: dict[str, dict[str, str]] = {
     "mouse": {"check_input_same_seed_same_events": "a Tk window: needs a display"},
     "replay": {"check_input_same_seed_same_events": "needs a recording file"},
+    "gesture-pick-place": {
+        "check_planner_same_seed_same_commands": "acts only after a pointing gesture at a "
+        "perceived object; tests/framework/test_same_seed_runs.py runs its shipped config "
+        "(Leap, RGB-D, PRM) twice with one seed"
+    },
 }
 
 
@@ -91,14 +148,14 @@ def builtin_cases() -> list[PluginCase]:
         if not info.ok:  # test_builtin_plugins reports it with the error
             continue
         for config in CONFIGS.get(info.name, [{}]):
-            cases.append(PluginCase(info.cls, config))
+            cases.append(PluginCase(info.cls, config, CONTEXTS.get(info.name, {})))
     return cases
 
 
 def test_every_builtin_plugin_has_a_case():
     names = {c.name for c in builtin_cases()}
     assert names == {i.name for i in builtin_infos()}
-    assert not set(CONFIGS) - names and not set(EXPECTED) - names  # no stale entries
+    assert not (set(CONFIGS) | set(EXPECTED) | set(CONTEXTS)) - names  # no stale entries
 
 
 @parametrize_with_checks(

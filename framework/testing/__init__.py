@@ -41,6 +41,7 @@ from sparsectl.plugin import (
     Embedder,
     GraspPlanner,
     InputDevice,
+    Perception,
     Plugin,
     PluginConfig,
     Robot,
@@ -75,10 +76,30 @@ HEAVY_MODULES = (
 
 @dataclass(frozen=True)
 class PluginCase:
-    """A plugin class with the config its checks build it from (default: the Config defaults)."""
+    """A plugin class with the config its checks build it from (default: the Config defaults)
+    and, for the checks that drive it, what it needs from a run.
+
+    ``context`` maps context names (``robot``, ``input``, ``embedder``, ``data``, ...) to
+    factories called afresh for every run of a check; plugins among the results are opened
+    before the plugin under test and closed after it. Without a ``robot`` the driving checks
+    use the kit's :class:`~sparsectl.testing.doubles.PointRobot`.
+    """
 
     cls: type[Plugin[Any]]
     config: Mapping[str, Any] = field(default_factory=dict)
+    context: Mapping[str, Callable[[], Any]] = field(default_factory=dict)
+
+    def make_context(self) -> dict[str, Any]:
+        """Fresh context objects, plugins opened (robots reset with seed 0)."""
+        out: dict[str, Any] = {}
+        for key, factory in self.context.items():
+            obj = factory()
+            if isinstance(obj, Plugin):
+                obj.open()
+                if isinstance(obj, Robot):
+                    obj.reset(0)
+            out[key] = obj
+        return out
 
     @property
     def name(self) -> str:
@@ -103,8 +124,8 @@ class PluginCase:
 def _as_case(item: Any) -> PluginCase:
     if isinstance(item, PluginCase):
         return item
-    if isinstance(item, tuple) and len(item) == 2:
-        return PluginCase(item[0], dict(item[1]))
+    if isinstance(item, tuple) and len(item) in (2, 3):
+        return PluginCase(item[0], dict(item[1]), dict(item[2]) if len(item) == 3 else {})
     if isinstance(item, type) and issubclass(item, Plugin):
         return PluginCase(item)
     raise TypeError(f"expected a plugin class or (class, config), got {item!r}")
@@ -590,7 +611,8 @@ def check_input_same_seed_same_events(case: PluginCase) -> None:
 
     runs = []
     for _ in range(2):
-        obj = typing.cast(InputDevice[Any], case.build(**_input_context()))
+        ctx = {**_input_context(), **case.make_context()}
+        obj = typing.cast(InputDevice[Any], case.build(**ctx))
         events: list[Any] = []
         try:
             obj.open()
@@ -600,6 +622,7 @@ def check_input_same_seed_same_events(case: PluginCase) -> None:
                 obj.feedback(Tick(index=i, t=i * _DT, dt=_DT, events=got))
         finally:
             obj.close()
+            _close_all(ctx.values())
         runs.append(events)
     _assert_same(case, "polled events", *runs)
 
@@ -630,6 +653,75 @@ def check_robot_same_seed_same_motion(case: PluginCase) -> None:
     _assert_same(case, "robot states", *runs)
 
 
+def _close_all(objs: Iterable[Any]) -> None:
+    for obj in objs:
+        if isinstance(obj, Plugin):
+            obj.close()
+
+
+def check_planner_same_seed_same_commands(case: PluginCase) -> None:
+    """Driven for 40 ticks twice with one seed (the case's robot and input, or the kit's point
+    robot and a sweeping cursor), a planner sends the same commands."""
+    from sparsectl.plugin import Tick
+    from sparsectl.testing.doubles import PointRobot, SweepCursor
+    from sparsectl.types import CursorEvent
+
+    runs = []
+    for _ in range(2):
+        ctx = case.make_context()
+        own: list[Any] = []
+        if "robot" not in ctx:
+            ctx["robot"] = PointRobot().open()
+            ctx["robot"].reset(0)
+            own.append(ctx["robot"])
+        consumes = getattr(case.cls, "consumes", ())
+        if "input" not in ctx and any(issubclass(CursorEvent, c) for c in consumes):
+            ctx["input"] = SweepCursor(rng=np.random.default_rng(0)).open()
+            own.append(ctx["input"])
+        robot, source = ctx["robot"], ctx.get("input")
+        planner = typing.cast(GraspPlanner[Any], case.build(**ctx))
+        commands: list[Any] = []
+        try:
+            planner.open()
+            for i in range(_TICKS):
+                t = i * _DT
+                events = list(source.poll(t)) if source is not None else []
+                cmd = planner.step(Tick(index=i, t=t, dt=_DT, events=events, state=robot.state()))
+                commands.append(cmd)
+                if cmd is not None:
+                    robot.apply(cmd)
+                robot.step(_DT)
+        finally:
+            planner.close()
+            _close_all([*own, *(v for k, v in ctx.items() if v not in own)])
+        runs.append(commands)
+    if all(c is None for c in runs[0]):
+        raise AssertionError(
+            f"{case.name}: no command in {_TICKS} ticks, so there is nothing to compare; give "
+            "the case a context it acts in (PluginCase(cls, config, context={'robot': ...}))"
+        )
+    _assert_same(case, "planned commands", *runs)
+
+
+def check_perception_same_seed_same_estimates(case: PluginCase) -> None:
+    """Two runs with one seed (in the case's robot's scene, or standalone) give the same
+    object estimates."""
+    runs = []
+    for _ in range(2):
+        ctx = case.make_context()
+        obj = typing.cast(Any, case.build(**ctx))
+        estimates: list[Any] = []
+        try:
+            obj.open()
+            for i in range(3):
+                estimates.append(list(obj.estimate(i * 0.1)))
+        finally:
+            obj.close()
+            _close_all(ctx.values())
+        runs.append(estimates)
+    _assert_same(case, "object estimates", *runs)
+
+
 _COMMON: tuple[Callable[[PluginCase], None], ...] = (
     check_name_declared_once,
     check_fields_described,
@@ -643,7 +735,8 @@ _COMMON: tuple[Callable[[PluginCase], None], ...] = (
 
 _PER_FAMILY: dict[type, tuple[Callable[[PluginCase], None], ...]] = {
     InputDevice: (check_input_declares_events, check_input_same_seed_same_events),
-    GraspPlanner: (check_planner_declares_wiring,),
+    GraspPlanner: (check_planner_declares_wiring, check_planner_same_seed_same_commands),
+    Perception: (check_perception_same_seed_same_estimates,),
     Embedder: (
         check_embedder_sklearn_conventions,
         check_embedder_fits_a_curve,

@@ -164,6 +164,28 @@ def test_an_embedder_with_unseeded_randomness_in_its_fit_is_caught():
     assert "check_embedder_same_seed_same_fit: kit-jittery: fitted embeddings differ" in report
 
 
+def test_a_planner_that_reads_the_wall_clock_is_caught():
+    import time
+
+    from sparsectl.testing.doubles import CursorToJoints
+    from sparsectl.types import RobotCommand
+
+    class Hurried(CursorToJoints):
+        """Scales its targets by how long the step took (the wall clock in the output)."""
+
+        class Config(CursorToJoints.Config):
+            type: Literal["kit-hurried"] = "kit-hurried"
+
+        def step(self, tick):
+            cmd = super().step(tick)
+            if cmd is None:
+                return None
+            return RobotCommand(joint_targets=cmd.joint_targets * (1 + 1e-9 * time.perf_counter()))
+
+    report = failures(Hurried)
+    assert "check_planner_same_seed_same_commands: kit-hurried: planned commands differ" in report
+
+
 def test_heavy_import_at_module_level_is_caught(tmp_path: Path, monkeypatch):
     module = tmp_path / "kit_heavy_plugin.py"
     module.write_text(
