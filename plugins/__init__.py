@@ -53,6 +53,34 @@ MOVED_MODULES: dict[str, str] = {
 """Old module path -> new module path (both under ``sparsectl.plugins``)."""
 
 
+def deprecated_names(
+    module: str, names: dict[str, str] | None = None, into: str | None = None
+) -> Any:
+    """A module ``__getattr__`` that serves the names of sparsectl 0.1 for one release, with a
+    DeprecationWarning: ``names`` maps an old name to its new name in the same module, ``into``
+    forwards every name to a submodule (a package that replaced a module of its name)."""
+
+    def __getattr__(name: str) -> Any:
+        if names is not None and name in names:
+            new = names[name]
+            target, where = importlib.import_module(module), f"{module}.{new}"
+        elif into is not None and not name.startswith("__"):
+            target, new = importlib.import_module(f"{module}.{into}"), name
+            where = f"{module}.{into}.{name}"
+            if not hasattr(target, name):
+                raise AttributeError(f"module {module!r} has no attribute {name!r}")
+        else:
+            raise AttributeError(f"module {module!r} has no attribute {name!r}")
+        warnings.warn(
+            f"{module}.{name} is now {where} (the old name goes in sparsectl 0.3)",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return getattr(target, new)
+
+    return __getattr__
+
+
 class _MovedModuleFinder(importlib.abc.MetaPathFinder, importlib.abc.Loader):
     """Imports an old module path as its new module (the same object, not a copy)."""
 

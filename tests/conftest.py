@@ -67,3 +67,34 @@ def hand_space():
     emb = build("embedders", {"type": "pca", "to_pose_method": "barycentric"})
     emb.fit_sequence(data)
     return data, emb
+
+
+@pytest.fixture(scope="module")
+def xvfb_server():
+    """A private X server for the GUI tests (Xvfb, 1024 x 768): its display ``:N``.
+
+    Xvfb takes the first free display itself and writes its number to a pipe once it listens,
+    so no two test workers (or test runs) race for one. Skips when Xvfb is not installed.
+    """
+    import select
+    import subprocess
+
+    if shutil.which("Xvfb") is None:
+        pytest.skip("Xvfb is not installed (apt-get install xvfb)")
+    read, write = os.pipe()
+    proc = subprocess.Popen(
+        ["Xvfb", "-displayfd", str(write), "-screen", "0", "1024x768x24", "-nolisten", "tcp"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        pass_fds=(write,),
+    )
+    os.close(write)
+    try:
+        ready, _, _ = select.select([read], [], [], 10.0)
+        number = os.read(read, 64).decode().strip() if ready else ""
+        assert number, "Xvfb did not start within 10 s"
+        yield f":{number}"
+    finally:
+        os.close(read)
+        proc.terminate()
+        proc.wait(timeout=10)

@@ -32,7 +32,7 @@ def test_an_old_module_path_is_the_new_module(old):
 )
 def test_a_package_that_replaced_a_module_forwards_its_names(package, name):
     module = importlib.import_module(package)
-    with pytest.warns(DeprecationWarning, match="moved to"):
+    with pytest.warns(DeprecationWarning, match=f"{package}.{name} is now {package}."):
         assert getattr(module, name) is not None
     with pytest.raises(AttributeError):
         module.no_such_name  # noqa: B018

@@ -34,6 +34,7 @@ from typing import Any, Literal
 import numpy as np
 
 from sparsectl.geometry import skew
+from sparsectl.plugins import deprecated_names
 from sparsectl.types import FloatArray
 
 __all__ = [
@@ -793,22 +794,11 @@ def optimize_grasp_forces(
     return problem.solve(wrench, tau_e)
 
 
+# the names of sparsectl 0.1, served for one release
 _DEPRECATED = {
     "SEED003_GRASP": "BIONIC_ARM_REFERENCE_GRASP",
     "seed003_grasp_problem": "bionic_arm_reference_problem",
 }
 
 
-def __getattr__(name: str) -> Any:
-    # the names of sparsectl 0.1, kept for one release
-    if name in _DEPRECATED:
-        import warnings
-
-        new = _DEPRECATED[name]
-        warnings.warn(
-            f"{__name__}.{name} is deprecated: use {new} (removed in 0.3)",
-            DeprecationWarning,
-            stacklevel=2,
-        )
-        return globals()[new]
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = deprecated_names(__name__, _DEPRECATED)

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from sparsectl.plugins import deprecated_names
 from sparsectl.types import FloatArray
 
 __all__ = ["BIONIC_ARM_LINKS", "BIONIC_ARM_Q0", "bionic_arm_fk", "bionic_arm_jacobian"]
@@ -61,19 +62,8 @@ def bionic_arm_jacobian(q: Any, lengths: Any = BIONIC_ARM_LINKS) -> FloatArray:
     return J
 
 
+# the names of sparsectl 0.1, served for one release
 _DEPRECATED = {"SEED003_LINKS": "BIONIC_ARM_LINKS", "SEED003_Q0": "BIONIC_ARM_Q0"}
 
 
-def __getattr__(name: str) -> Any:
-    # the names of sparsectl 0.1, kept for one release
-    if name in _DEPRECATED:
-        import warnings
-
-        new = _DEPRECATED[name]
-        warnings.warn(
-            f"{__name__}.{name} is deprecated: use {new} (removed in 0.3)",
-            DeprecationWarning,
-            stacklevel=2,
-        )
-        return globals()[new]
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = deprecated_names(__name__, _DEPRECATED)

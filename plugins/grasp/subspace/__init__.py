@@ -4,23 +4,6 @@
 here for one release (with a DeprecationWarning): use ``sparsectl.plugins.grasp.subspace.planner``.
 """
 
-from __future__ import annotations
+from sparsectl.plugins import deprecated_names
 
-from typing import Any
-
-
-def __getattr__(name: str) -> Any:
-    if name.startswith("__"):
-        raise AttributeError(name)
-    import importlib
-    import warnings
-
-    module = importlib.import_module(f"{__name__}.planner")
-    if not hasattr(module, name):
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    warnings.warn(
-        f"{__name__}.{name} moved to {__name__}.planner.{name} (the old path goes in 0.3)",
-        DeprecationWarning,
-        stacklevel=2,
-    )
-    return getattr(module, name)
+__getattr__ = deprecated_names(__name__, into="planner")

@@ -256,9 +256,9 @@ def test_compiled_network_steps_equal_the_numpy_steps():
 def test_the_old_names_work_for_one_release_with_a_warning():
     import sparsectl.plugins.grasp.optim as optim
 
-    with pytest.warns(DeprecationWarning, match="use BIONIC_ARM_REFERENCE_GRASP"):
+    with pytest.warns(DeprecationWarning, match="is now .*BIONIC_ARM_REFERENCE_GRASP"):
         assert optim.SEED003_GRASP is BIONIC_ARM_REFERENCE_GRASP
-    with pytest.warns(DeprecationWarning, match="use BIONIC_ARM_Q0"):
+    with pytest.warns(DeprecationWarning, match="is now .*BIONIC_ARM_Q0"):
         assert optim.SEED003_Q0 is optim.BIONIC_ARM_Q0
     with pytest.raises(AttributeError):
         optim.NO_SUCH_NAME  # noqa: B018

@@ -6,7 +6,6 @@ Skipped (with the reason) when Xvfb or xdotool is missing or no display can be s
 from __future__ import annotations
 
 import os
-import select
 import shutil
 import subprocess
 import time
@@ -21,43 +20,25 @@ from sparsectl.testing.doubles import PCA2D, CurveDataset, PointRobot
 
 
 @pytest.fixture(scope="module")
-def display():
-    if shutil.which("Xvfb") is None or shutil.which("xdotool") is None:
-        pytest.skip("Xvfb and xdotool are needed (apt-get install xvfb xdotool)")
-    # Xvfb takes the first free display itself and writes its number to the pipe once it
-    # listens: no race with another test worker (or test run) starting its own server
-    read, write = os.pipe()
-    proc = subprocess.Popen(
-        ["Xvfb", "-displayfd", str(write), "-screen", "0", "1024x768x24", "-nolisten", "tcp"],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        pass_fds=(write,),
-    )
-    os.close(write)
-    try:
-        ready, _, _ = select.select([read], [], [], 10.0)
-        n = os.read(read, 64).decode().strip() if ready else ""
-        env = {**os.environ, "DISPLAY": f":{n}"}
-        for _ in range(100 if n else 0):
-            if proc.poll() is not None:
-                break
-            ok = subprocess.run(["xdotool", "getmouselocation"], env=env, capture_output=True)
-            if ok.returncode == 0:
-                old = os.environ.get("DISPLAY")
-                os.environ["DISPLAY"] = f":{n}"
-                try:
-                    yield f":{n}"
-                finally:
-                    if old is None:
-                        os.environ.pop("DISPLAY", None)
-                    else:
-                        os.environ["DISPLAY"] = old
-                return
+def display(xvfb_server):
+    if shutil.which("xdotool") is None:
+        pytest.skip("xdotool is needed (apt-get install xdotool)")
+    env = {**os.environ, "DISPLAY": xvfb_server}
+    for _ in range(100):  # the server listens; wait until it answers clients too
+        if subprocess.run(["xdotool", "getmouselocation"], env=env, capture_output=True).returncode:
             time.sleep(0.05)
-    finally:
-        os.close(read)
-        proc.terminate()
-        proc.wait(5)
+            continue
+        old = os.environ.get("DISPLAY")
+        os.environ["DISPLAY"] = xvfb_server
+        try:
+            yield xvfb_server
+        finally:
+            if old is None:
+                os.environ.pop("DISPLAY", None)
+            else:
+                os.environ["DISPLAY"] = old
+        return
+    pytest.fail(f"xdotool could not reach the X server {xvfb_server}")
     pytest.skip("no X server could be started with Xvfb")
 
 
