@@ -69,7 +69,7 @@ class PluginConfig(BaseModel):
 ConfigT = TypeVar("ConfigT", bound=PluginConfig)
 
 
-PluginT = TypeVar("PluginT")
+PluginT = TypeVar("PluginT", bound="Plugin[Any]")
 
 
 def config_init(cls: type[PluginT]) -> type[PluginT]:
