@@ -12,7 +12,7 @@ import pytest
 
 from sparsectl import GestureEvent, HandFrameEvent, Tick
 from sparsectl.plugins.grasp.gestures.mapping import GestureMapping
-from sparsectl.plugins.inputs import gesture_eval
+from sparsectl.plugins.inputs.leap import gesture_eval
 from sparsectl.plugins.inputs.leap.frame import frame_to_json, read_jsonl, read_lmr
 from sparsectl.plugins.inputs.leap.gesture_eval import load_gesture_recordings, time_block_accuracy
 from sparsectl.plugins.inputs.leap.plugin import LeapInput
