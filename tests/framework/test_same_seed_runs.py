@@ -1,8 +1,7 @@
 """Two runs of a shipped config with one seed give the same numbers.
 
 The first run fits and trains (into an empty cache), the second loads what the first cached,
-so this also checks that a cached model behaves like a fresh one. Together the configs use
-every built-in planner and perception plugin that a loop runs. Only what measures the wall
+so this also checks that a cached model behaves like a fresh one. Only what measures the wall
 clock (latencies, solve and fit times, ticks per second), the port the OS picked, where the
 model came from, and free-text summaries (which quote those timings) are left out.
 """
@@ -38,11 +37,11 @@ def _flat(d: Any, prefix: str = "") -> dict[str, Any]:
 @pytest.mark.parametrize(
     "config",
     [
-        "quickstart.yaml",  # subspace planner, simulated user, BP-Isomap fit then cached
+        # (the kit drives every planner and perception plugin twice on its own; these add the
+        # models a run trains and caches, and the planners' real contacts)
         "semg_hand.yaml",  # posture planner, sEMG decoder trained then cached
-        "bionic_arm_grasp.yaml",  # hybrid motion/force
-        "semg_stereo_bionic_arm.yaml",  # stereo perception, motion QP
-        "leap_aubo_mapping.yaml",  # gesture mapping, leap over UDP
+        "bionic_arm_grasp.yaml",  # hybrid motion/force on the robot's measured contacts
+        "leap_aubo_mapping.yaml",  # gesture mapping, leap over UDP, gesture MLP then cached
         "leap_aubo_pick_place.yaml",  # gesture pick-and-place, PRM, RGB-D, object pose
     ],
 )
