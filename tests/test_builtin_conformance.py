@@ -71,6 +71,8 @@ CONFIGS: dict[str, list[dict[str, Any]]] = {
     "qualisys-tsv": [{"path": FILES["tsv"], "dropout": "interpolate"}],
     "npz": [{"path": FILES["npz"], "feature": "central-moments", "moment_order": 6}],
     "csv": [{"path": FILES["csv"], "time_column": "time", "dropout": "drop-frames"}],
+    # a short synthetic session: the checks open the input (and train its decoder) many times
+    "semg": [{"source": {"kind": "synthetic", "repetitions": 2, "hold_s": 2.0, "rest_s": 1.0}}],
     # a goal beyond the straight line's reach around the scene's objects: planned, then driven
     "prm": [{"goal": [0.3, 0.3, 0.84], "obstacles": "scene"}],
 }
