@@ -23,13 +23,9 @@ import time
 
 import numpy as np
 
-from sparsectl.plugins.inputs.semg.decoder import (
-    DecoderConfig,
-    EmgDecoder,
-    OnlineDecoder,
-    decision_delays,
-)
-from sparsectl.plugins.inputs.semg.evaluation import offline_throughput, stream
+from sparsectl.plugins.inputs.semg.decoder import DecoderConfig, EmgDecoder
+from sparsectl.plugins.inputs.semg.evaluation import decision_delays, offline_throughput, stream
+from sparsectl.plugins.inputs.semg.online import OnlineDecoder
 from sparsectl.plugins.inputs.semg.sources import SyntheticSourceConfig, synthesize
 
 

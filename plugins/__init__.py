@@ -57,13 +57,15 @@ def deprecated_names(
     module: str, names: dict[str, str] | None = None, into: str | None = None
 ) -> Any:
     """A module ``__getattr__`` that serves the names of sparsectl 0.1 for one release, with a
-    DeprecationWarning: ``names`` maps an old name to its new name in the same module, ``into``
-    forwards every name to a submodule (a package that replaced a module of its name)."""
+    DeprecationWarning: ``names`` maps an old name to its new name, in the same module or, written
+    ``"other.module:name"``, in another one; ``into`` forwards every name to a submodule (a
+    package that replaced a module of its name)."""
 
     def __getattr__(name: str) -> Any:
         if names is not None and name in names:
-            new = names[name]
-            target, where = importlib.import_module(module), f"{module}.{new}"
+            home, _, new = names[name].rpartition(":")
+            home = home or module
+            target, where = importlib.import_module(home), f"{home}.{new}"
         elif into is not None and not name.startswith("__"):
             target, new = importlib.import_module(f"{module}.{into}"), name
             where = f"{module}.{into}.{name}"

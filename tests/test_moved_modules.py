@@ -53,3 +53,17 @@ def test_from_import_of_an_old_path_works_in_a_fresh_interpreter():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert "warned sparsectl.plugins.inputs.emg_decoder moved to" in out.stdout
     assert out.stdout.strip().endswith("True")
+
+
+@pytest.mark.parametrize(
+    "name, home",
+    [
+        ("OnlineDecoder", "sparsectl.plugins.inputs.semg.online"),
+        ("PostProcessor", "sparsectl.plugins.inputs.semg.online"),
+        ("decision_delays", "sparsectl.plugins.inputs.semg.evaluation"),
+    ],
+)
+def test_a_name_that_moved_to_another_module_is_served_from_its_old_one(name, home):
+    old = importlib.import_module("sparsectl.plugins.inputs.semg.decoder")
+    with pytest.warns(DeprecationWarning, match=f"decoder.{name} is now {home}.{name}"):
+        assert getattr(old, name) is getattr(importlib.import_module(home), name)

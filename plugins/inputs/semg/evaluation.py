@@ -3,7 +3,7 @@ the confusion matrix (also as PNG), the decision delay of the streaming decoder,
 
 Window accuracy is over the steady windows of the test part (whole windows inside one label, at
 least ``transient_ms`` after it began; seed 003 recognises steady postures). The decision delay
-is measured on the whole test stream fed to :class:`~.emg_decoder.OnlineDecoder` an increment at a
+is measured on the whole test stream fed to :class:`~.online.OnlineDecoder` an increment at a
 time: for every change of the true label, the time until the post-processed decision first
 equals it (the window length, the vote and the muscles' own onset are all inside it).
 """
@@ -11,6 +11,7 @@ equals it (the window length, the vote and the muscles' own onset are all inside
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Literal
 
@@ -18,12 +19,8 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
-from sparsectl.plugins.inputs.semg.decoder import (
-    DecoderConfig,
-    EmgDecoder,
-    OnlineDecoder,
-    decision_delays,
-)
+from sparsectl.plugins.inputs.semg.decoder import DecoderConfig, EmgDecoder
+from sparsectl.plugins.inputs.semg.online import OnlineDecoder
 from sparsectl.plugins.inputs.semg.sources import EmgRecording
 
 
@@ -90,6 +87,33 @@ def per_class(cm: NDArray[np.int64], classes: tuple[str, ...]) -> dict[str, dict
             "recall": tp / row if row else 0.0,
             "support": int(row),
         }
+    return out
+
+
+def decision_delays(
+    t: NDArray[np.float64],
+    decided: Sequence[str | None],
+    truth_t: NDArray[np.float64],
+    truth: Sequence[str],
+    min_hold_s: float = 0.5,
+) -> list[float]:
+    """Delay from each change of the true label to the first decision that equals it, s.
+
+    Only changes followed by at least ``min_hold_s`` of the new label count (a decoder is not
+    expected to follow a blip); a change never matched before the next one is not counted.
+    """
+    true = np.asarray(truth)
+    change = np.flatnonzero(true[1:] != true[:-1]) + 1
+    bounds = list(change) + [len(true)]
+    decided_arr = np.asarray([("" if d is None else d) for d in decided], dtype=object)
+    out: list[float] = []
+    for a, b in zip(bounds[:-1], bounds[1:], strict=False):
+        t_on, t_off = truth_t[a], truth_t[b - 1]
+        if t_off - t_on < min_hold_s:
+            continue
+        sel = np.flatnonzero((t >= t_on) & (t <= t_off) & (decided_arr == true[a]))
+        if sel.size:
+            out.append(float(t[sel[0]] - t_on))
     return out
 
 

@@ -24,16 +24,9 @@ from pydantic import Field
 
 from sparsectl.errors import UserError
 from sparsectl.plugin import InputDevice, PluginConfig
-from sparsectl.plugins.inputs.semg.decoder import (
-    HOLD,
-    DecoderConfig,
-    EmgDecoder,
-    ModelMismatchError,
-    OnlineDecoder,
-    WindowDecision,
-    decision_delays,
-)
-from sparsectl.plugins.inputs.semg.evaluation import SplitConfig
+from sparsectl.plugins.inputs.semg.decoder import DecoderConfig, EmgDecoder, ModelMismatchError
+from sparsectl.plugins.inputs.semg.evaluation import SplitConfig, decision_delays
+from sparsectl.plugins.inputs.semg.online import HOLD, OnlineDecoder, WindowDecision
 from sparsectl.plugins.inputs.semg.sources import (
     EmgRecording,
     FileSourceConfig,

@@ -9,21 +9,16 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from sparsectl.plugins.inputs.semg.decoder import (
-    DecoderConfig,
-    EmgDecoder,
-    ModelMismatchError,
-    OnlineDecoder,
-    PostProcessor,
-    decision_delays,
-)
+from sparsectl.plugins.inputs.semg.decoder import DecoderConfig, EmgDecoder, ModelMismatchError
 from sparsectl.plugins.inputs.semg.evaluation import (
     SplitConfig,
     confusion,
+    decision_delays,
     evaluate,
     per_class,
     split,
 )
+from sparsectl.plugins.inputs.semg.online import OnlineDecoder, PostProcessor
 from sparsectl.plugins.inputs.semg.sources import (
     FileSourceConfig,
     SyntheticSourceConfig,
