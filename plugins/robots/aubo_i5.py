@@ -199,7 +199,7 @@ def arm_model(name: str = "aubo_i5") -> Model:
     return Model(name, "base", links, joints, [Coupling("gripper", "gripper_mimic", 1.0)])
 
 
-class AuboI5(BulletRobot[Any]):
+class AuboI5(BulletRobot["AuboI5.Config"]):
     """The AUBO-i5-style arm with gripper, F/T sensor and contact-force limit.
 
     Commands: ``joint_targets`` (7,) = six arm joints + the gripper jaw stroke (m); ``wrist`` a
@@ -237,6 +237,16 @@ class AuboI5(BulletRobot[Any]):
         )
 
     hand_link = "tcp"
+    # the protective stop's counters and the IK's errors, per reset (zero before the first)
+    _force_stops: int = 0
+    _max_contact: float = 0.0
+    _halted: bool = False
+
+    def __init__(self, config: Any = None, **context: Any) -> None:
+        super().__init__(config, **context)
+        self._ik_errors: list[float] = []  # solve_ik works before open() too
+        self._ik_rot_errors: list[float] = []
+
     finger_groups = {
         "jaw_left": ("jaw_left",),
         "jaw_right": ("jaw_right",),
@@ -277,7 +287,8 @@ class AuboI5(BulletRobot[Any]):
         self._force_stops = 0
         self._max_contact = 0.0
         self._halted = False
-        self._ik_errors: list[float] = []
+        self._ik_errors = []
+        self._ik_rot_errors = []
 
     # ------------------------------------------------------------------ commands
 
@@ -331,11 +342,11 @@ class AuboI5(BulletRobot[Any]):
             target_rot=quat_to_matrix(pose.orientation),
             iterations=self.config.ik_iterations,
         )
-        self.__dict__.setdefault("_ik_errors", []).append(err)
+        self._ik_errors.append(err)
         got = self.kinematics.forward("tcp", q)[:3, :3]
         want = quat_to_matrix(pose.orientation)
         cos = float(np.clip((np.trace(want.T @ got) - 1) / 2, -1.0, 1.0))
-        self.__dict__.setdefault("_ik_rot_errors", []).append(math.degrees(math.acos(cos)))
+        self._ik_rot_errors.append(math.degrees(math.acos(cos)))
         return q
 
     def tcp_pose(self) -> Pose:
@@ -370,7 +381,7 @@ class AuboI5(BulletRobot[Any]):
         target[:6] += dq
         target[6] = self.targets[6]
         held = self.kinematics.clip(target)
-        self.__dict__["_targets"] = held
+        self._targets = held
         self.sim.setJointMotorControlArray(
             self.body,
             self._act_ids[:6],
@@ -387,20 +398,19 @@ class AuboI5(BulletRobot[Any]):
         super().reset(seed)
         # the jaws' drive force is the protective limit itself
         self._efforts[6] = self.config.force_limit
-        follow = self.__dict__["_follow"]
-        self.__dict__["_follow"] = [(a, b, r, self.config.force_limit) for a, b, r, _ in follow]
+        self._set_followers([(a, b, r, self.config.force_limit) for a, b, r, _ in self._follow])
         self.set_joint_targets(self.targets)
         self._commands = 0
 
     def metrics(self) -> dict[str, Any]:
         out = super().metrics()
-        errs = self.__dict__.get("_ik_errors") or []
+        errs = self._ik_errors
         out.update(
             force_limit_n=self.config.force_limit,
-            force_stops=int(self.__dict__.get("_force_stops", 0)),
-            max_contact_force_n=round(float(self.__dict__.get("_max_contact", 0.0)), 4),
+            force_stops=int(self._force_stops),
+            max_contact_force_n=round(float(self._max_contact), 4),
             ik_solves=len(errs),
             ik_max_error_m=float(max(errs)) if errs else 0.0,
-            ik_max_rotation_error_deg=float(max(self.__dict__.get("_ik_rot_errors") or [0.0])),
+            ik_max_rotation_error_deg=float(max(self._ik_rot_errors or [0.0])),
         )
         return out

@@ -200,7 +200,7 @@ def bionic_model(name: str = "bionic_arm") -> Model:
     return model
 
 
-class BionicArm(BulletRobot[Any]):
+class BionicArm(BulletRobot["BionicArm.Config"]):
     """Seed 003's bionic arm and hand (see the module docstring).
 
     Commands: ``joint_targets`` (11,) = 5 arm joints then thumb roll, thumb, index, middle, ring,
@@ -280,7 +280,7 @@ class BionicArm(BulletRobot[Any]):
         Position only (5 DOF cannot also fix a full orientation); damped least squares within
         the limits, hand joints unchanged. Returns ``(q, error in m)``.
         """
-        start = self.targets if q0 is None and "_targets" in self.__dict__ else q0
+        start = self.targets if q0 is None and self._sim is not None else q0
         start = np.zeros(self.kinematics.n) if start is None else np.asarray(start, float)
         mask = np.zeros(self.kinematics.n, bool)
         mask[self.arm_joints] = True

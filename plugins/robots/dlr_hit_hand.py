@@ -21,6 +21,7 @@ vectorised search); limits are respected by clamping.
 from __future__ import annotations
 
 import math
+from functools import cached_property
 from typing import Any, Literal
 
 import numpy as np
@@ -390,7 +391,7 @@ def hand_limits() -> np.ndarray:
     return np.array(rows, float)
 
 
-class DlrHitHand(BulletRobot[Any]):
+class DlrHitHand(BulletRobot["DlrHitHand.Config"]):
     """The 13-DOF DLR/HIT-style hand on a commanded wrist (see the module docstring).
 
     Commands: ``joint_targets`` (13,) in ``joint_names`` order; ``wrist`` a world pose of the
@@ -428,13 +429,10 @@ class DlrHitHand(BulletRobot[Any]):
     def _base_pose(self) -> tuple[np.ndarray, np.ndarray]:
         return np.array(self.config.wrist_position), quat_from_rpy(self.config.wrist_rpy)
 
-    @property
+    @cached_property
     def ik(self) -> FingertipIK:
         """The closed-form fingertip IK of this hand's geometry."""
-        ik = self.__dict__.get("_ik")
-        if ik is None:
-            ik = self.__dict__["_ik"] = FingertipIK(self.config.phalanx_scale)
-        return ik
+        return FingertipIK(self.config.phalanx_scale)
 
     def _after_reset(self) -> None:
         pos, orn = self._base_pose()

@@ -37,6 +37,7 @@ wrist pose.
 from __future__ import annotations
 
 import math
+from functools import cached_property
 from typing import Any, Literal
 
 import numpy as np
@@ -248,7 +249,7 @@ def marker_hand_model(geom: HandGeometry, name: str = "marker_hand") -> Model:
     return Model(name, "palm", links, joints, min_inertia=2e-6)
 
 
-class MarkerHand(BulletRobot[Any]):
+class MarkerHand(BulletRobot["MarkerHand.Config"]):
     """Seed 001's marker-driven simulated hand (see the module docstring)."""
 
     class Config(BulletRobotConfig):
@@ -294,13 +295,16 @@ class MarkerHand(BulletRobot[Any]):
     hand_link = "palm"
     fixed_base = False
     finger_groups = {f: (f"{f}_",) for f in FINGERS}
+    # the springs' state: the current marker targets (world, NaN rows: missing markers), when
+    # and how fast they moved, the mass each spring pulls (built by reset())
+    _marker_targets: np.ndarray | None = None
+    _marker_time: float | None = None
+    _marker_vel: np.ndarray | None = None
+    _link_mass: dict[str, float] | None = None
 
-    @property
+    @cached_property
     def geometry(self) -> HandGeometry:
-        g = self.__dict__.get("_geom")
-        if g is None:
-            g = self.__dict__["_geom"] = HandGeometry(self.config.frame)
-        return g
+        return HandGeometry(self.config.frame)
 
     def build_model(self) -> Model:
         return marker_hand_model(self.geometry)
@@ -313,12 +317,9 @@ class MarkerHand(BulletRobot[Any]):
         """The markers that drive the hand, in command order."""
         return tuple(self._attach)
 
-    @property
+    @cached_property
     def _attach(self) -> dict[str, tuple[str, np.ndarray]]:
         """marker -> (link, point in the link frame) on the model at q = 0."""
-        a = self.__dict__.get("_attach_map")
-        if a is not None:
-            return a
         g = self.geometry
         a = {k: ("palm", g.markers[k].copy()) for k in HAND_MARKERS}
         for f in FINGERS:
@@ -332,7 +333,6 @@ class MarkerHand(BulletRobot[Any]):
                 # the markers sit on the back of the finger, SKIN above the bone axis
                 a[f"{f}_middle"] = (f"{f}_mcp_flex_link", np.array([l1, 0.0, SKIN]))
                 a[f"{f}_tip"] = (f"{f}_dip_link", np.array([l3, 0.0, SKIN]))
-        self.__dict__["_attach_map"] = a
         return a
 
     def _after_reset(self) -> None:
@@ -348,7 +348,7 @@ class MarkerHand(BulletRobot[Any]):
                 targetVelocity=0.0,
                 force=self.config.joint_friction,
             )
-        self._marker_targets: np.ndarray | None = None
+        self._marker_targets = None
         # Critical damping is computed for the mass of the link a spring pulls (a third of the
         # palm for each palm marker). The forces are explicit, so c dt / m_eff must stay below
         # 1, where m_eff at a phalanx end is about a third of its mass: with the defaults
@@ -371,7 +371,7 @@ class MarkerHand(BulletRobot[Any]):
         self._commands += 1
         self._clipped += int(np.any(np.abs(clipped - q) > 1e-12))
         self._targets = clipped
-        if "_body" in self.__dict__ and "_link_mass" in self.__dict__:
+        if self._link_mass is not None:  # reset() has built the springs
             pos, rot = self.base_pose()
             frames = self.kinematics.link_transforms(clipped)
             world = []
@@ -394,8 +394,7 @@ class MarkerHand(BulletRobot[Any]):
             raise ValueError("marker-hand: marker targets must be finite (NaN marks a missing one)")
         # the desired marker velocities, from successive targets (a moving capture stream): the
         # dampers act on the velocity error, so the springs track without a steady lag
-        prev = self.__dict__.get("_marker_targets")
-        prev_t = self.__dict__.get("_marker_time")
+        prev, prev_t = self._marker_targets, self._marker_time
         vel = np.zeros_like(p)
         if prev is not None and prev_t is not None and self._t > prev_t:
             vel = np.nan_to_num((p - prev) / (self._t - prev_t))
@@ -437,8 +436,8 @@ class MarkerHand(BulletRobot[Any]):
         return np.array(out)
 
     def _before_substep(self, dt: float) -> None:
-        targets = self.__dict__.get("_marker_targets")
-        if targets is None:
+        targets, link_mass = self._marker_targets, self._link_mass
+        if targets is None or link_mass is None:
             return
         sim = self.sim
         states = {
@@ -454,7 +453,7 @@ class MarkerHand(BulletRobot[Any]):
         base_pos, base_rot = self.base_pose()
         base_v, base_w = (np.array(v) for v in sim.getBaseVelocity(self.body))
         com_pos = np.array(sim.getBasePositionAndOrientation(self.body)[0])
-        target_vel = self.__dict__.get("_marker_vel")
+        target_vel = self._marker_vel
         if target_vel is None or target_vel.shape != targets.shape:
             target_vel = np.zeros_like(targets)
         for (link, point), target, vd in zip(
@@ -467,12 +466,12 @@ class MarkerHand(BulletRobot[Any]):
             if lid < 0:
                 x = base_rot @ point + base_pos
                 v = base_v + np.cross(base_w, x - com_pos)
-                mass = self._link_mass[link]
+                mass = link_mass[link]
             else:
                 st = states[lid]
                 x = quat_to_matrix(np.array(st[5])) @ point + np.array(st[4])
                 v = np.array(st[6]) + np.cross(np.array(st[7]), x - np.array(st[0]))
-                mass = self._link_mass[link]
+                mass = link_mass[link]
             # critically damped: c = 2 zeta sqrt(k m) for the mass the spring acts on
             c = 2.0 * self.config.damping_ratio * math.sqrt(k * max(mass, 1e-3))
             force = k * (target - x) + c * (vd - v)
@@ -480,8 +479,8 @@ class MarkerHand(BulletRobot[Any]):
 
     def metrics(self) -> dict[str, Any]:
         out = super().metrics()
-        targets = self.__dict__.get("_marker_targets")
-        if targets is not None and "_sim" in self.__dict__:
+        targets = self._marker_targets
+        if targets is not None and self._sim is not None:
             ok = np.all(np.isfinite(targets), axis=1)
             err = np.linalg.norm(self.marker_positions()[ok] - targets[ok], axis=1)
             out["marker_rms_error_m"] = float(np.sqrt(np.mean(err**2))) if err.size else 0.0

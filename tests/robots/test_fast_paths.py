@@ -57,7 +57,7 @@ def test_state_counts_the_contacts_and_reads_the_joints_as_the_plain_queries(squ
     state = hand.state()
     expected = {f: 0 for f in hand.finger_groups}
     for c in hand.contacts():
-        finger = hand._finger_of(c["link"])
+        finger = hand.finger_of(c["link"])
         if finger is not None:
             expected[finger] += 1
     assert sum(expected.values()) >= 3  # really squeezing: the check is not on an empty hand
@@ -71,7 +71,7 @@ def test_grasp_monitor_is_fed_the_poses_scene_and_link_pose_report(squeezing, mo
     hand, _ = squeezing
     fed = []
     monkeypatch.setattr(hand.grasp, "update", lambda dt, obj, pos, rot: fed.append((obj, pos, rot)))
-    hand._update_monitor(hand.config.time_step)
+    hand._monitor.update(hand.config.time_step)
     (obj, pos, rot) = fed[0]
     np.testing.assert_array_equal(obj, hand.scene.pose("water_bottle")[0])
     want_pos, want_rot = hand.link_pose("palm")
@@ -83,10 +83,10 @@ def test_recorded_shapes_sit_where_pybullet_has_the_links(squeezing):
     """The last recorded row of every primitive batch against link_pose() and the URDF's
     shape offsets composed with rotation matrices (the definition, not the fast path)."""
     hand, rec = squeezing
-    hand._log_dynamic()
+    hand.drawing.log_dynamic(hand.targets)
     rec.close()  # the file is complete; the hand is still where it was logged
     rows = _last_rows(rec.path)
-    for kind, items in hand._geometry.items():
+    for kind, items in hand.drawing.geometry.items():
         plural = {"box": "boxes", "capsule": "capsules", "cylinder": "cylinders"}.get(
             kind, "spheres"
         )

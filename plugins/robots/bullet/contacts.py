@@ -1,0 +1,144 @@
+"""What a PyBullet robot touches: its contact points per link or finger, and the grasp outcome.
+
+Both read PyBullet's own tuples straight from the module functions (``getContactPoints``,
+``getLinkState``) rather than through the client wrapper: they run every control tick.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from sparsectl.geometry import quat_to_matrix
+from sparsectl.plugins.robots.bullet.scene import GraspMonitor, Scene
+
+__all__ = ["BodyContacts", "GraspWatch"]
+
+
+class BodyContacts:
+    """The contacts of one robot body with the other bodies of its client.
+
+    ``link_names`` maps PyBullet link indices to link names (the root is -1); ``finger_groups``
+    (finger name -> link-name prefixes) makes :meth:`counts` count per finger instead of per link.
+    """
+
+    def __init__(
+        self,
+        client_id: int,
+        body: int,
+        link_names: dict[int, str],
+        scene: Scene,
+        finger_groups: dict[str, tuple[str, ...]],
+    ) -> None:
+        self._cid = client_id
+        self._body = body
+        self._link_names = link_names
+        self.scene = scene
+        self.finger_groups = finger_groups
+        self._keys: dict[int, str | None] = {}  # link index -> counting key, filled on first use
+        self._labels: dict[int, str] = {}
+        self._labelled = -1  # how many scene bodies _labels was built from
+
+    def finger_of(self, link: str) -> str | None:
+        """The finger a link belongs to, by the prefixes of ``finger_groups`` (None: no finger)."""
+        for finger, prefixes in self.finger_groups.items():
+            if link.startswith(prefixes):
+                return finger
+        return None
+
+    def _raw(self) -> list[Any]:
+        import pybullet as pb
+
+        body = self._body
+        return [
+            c
+            for c in pb.getContactPoints(bodyA=body, physicsClientId=self._cid)
+            if c[2] != body  # self-contacts are the robot's own business
+        ]
+
+    def points(self) -> list[dict[str, Any]]:
+        """Contact points now: ``link`` (robot link), ``other`` (scene label or body id),
+        ``position`` (on the robot, world), ``normal`` (unit, from the robot into the other
+        body: PyBullet's normal on B, which points from B to the robot, negated), ``force`` (N).
+        """
+        if self._labelled != len(self.scene.bodies):  # objects may be added after the build
+            self._labels = {}
+            for label, b in self.scene.bodies.items():  # the first label of a body, as label_of()
+                self._labels.setdefault(b, label)
+            self._labelled = len(self.scene.bodies)
+        labels, names = self._labels, self._link_names
+        return [
+            {
+                "link": names.get(c[3], str(c[3])),
+                "other": labels.get(c[2], c[2]),
+                "position": np.array(c[5]),
+                "normal": -np.array(c[7]),
+                "force": float(c[9]),
+            }
+            for c in self._raw()
+        ]
+
+    def forces(self, other: str | None = None) -> dict[str, float]:
+        """Total normal force (N) per robot link, optionally only against scene object ``other``."""
+        out: dict[str, float] = {}
+        for c in self.points():
+            if other is None or c["other"] == other:
+                out[c["link"]] = out.get(c["link"], 0.0) + c["force"]
+        return out
+
+    def counts(self) -> dict[str, int]:
+        """Number of contact points per finger (every finger listed, 0 included) or, without
+        finger groups, per link; counted from the raw tuples without building :meth:`points`."""
+        counts = dict.fromkeys(self.finger_groups, 0)
+        keys = self._keys
+        for c in self._raw():
+            link = c[3]
+            if link not in keys:
+                name = self._link_names.get(link, str(link))
+                keys[link] = self.finger_of(name) if self.finger_groups else name
+            key = keys[link]
+            if key is not None:
+                counts[key] = counts.get(key, 0) + 1
+        return counts
+
+
+class GraspWatch:
+    """Feeds a :class:`GraspMonitor` the object's position and the hand frame's pose each tick.
+
+    ``hand_id`` is the PyBullet link index of the hand frame (-1: the root, whose pose comes
+    from ``base_pose()``, position and rotation matrix).
+    """
+
+    def __init__(
+        self,
+        monitor: GraspMonitor,
+        client_id: int,
+        body: int,
+        object_body: int,
+        hand_id: int,
+        base_pose: Callable[[], tuple[np.ndarray, np.ndarray]],
+    ) -> None:
+        self.monitor = monitor
+        self._cid = client_id
+        self._body = body
+        self._object = object_body
+        self._hand = hand_id
+        self._base_pose = base_pose
+
+    def update(self, dt: float) -> None:
+        """One sample, ``dt`` seconds after the previous one."""
+        import pybullet as pb
+
+        cid = self._cid
+        # the same numbers as scene.pose() and link_pose(), read without the wrappers
+        obj = np.array(pb.getBasePositionAndOrientation(self._object, physicsClientId=cid)[0])
+        if self._hand < 0:
+            hand_pos, hand_rot = self._base_pose()
+        else:
+            st = pb.getLinkState(
+                self._body, self._hand, computeForwardKinematics=True, physicsClientId=cid
+            )
+            hand_pos, hand_rot = np.array(st[4]), quat_to_matrix(np.array(st[5]))
+        self.monitor.update(dt, obj, hand_pos, hand_rot)
