@@ -15,6 +15,7 @@ Invariants every plugin keeps (checked by :mod:`sparsectl.testing`):
 
 from __future__ import annotations
 
+import abc
 import functools
 import inspect
 import typing
@@ -160,7 +161,7 @@ def _close_once(fn: Callable[[Any], None]) -> Callable[[Any], None]:
     return close
 
 
-class Plugin(Generic[ConfigT]):
+class Plugin(Generic[ConfigT], metaclass=abc.ABCMeta):
     """Common behaviour of every plugin: config, context, resources, metrics.
 
     Parameters
@@ -272,6 +273,7 @@ class Dataset(Plugin[ConfigT]):
     group = "sparsectl.datasets"
     slot = "dataset"
 
+    @abc.abstractmethod
     def load(self) -> PoseSequence:
         """Read or generate the data. Deterministic for the config and the context's rng."""
         raise NotImplementedError
@@ -334,15 +336,18 @@ class Embedder(Plugin[ConfigT]):
         args = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
         return f"{type(self).__name__}({args})"
 
+    @abc.abstractmethod
     def fit(self, X: FloatArray, times: FloatArray | None = None, graph: Any = None) -> Self:
         """Learn the control space from poses X (N x D); ``graph`` is an optional precomputed
         neighbourhood graph (scipy sparse distance matrix) for graph-based embedders."""
         raise NotImplementedError
 
+    @abc.abstractmethod
     def to_pose(self, z: FloatArray) -> FloatArray:
         """Control point(s) (2,) or (M, 2) -> pose(s) (D,) or (M, D)."""
         raise NotImplementedError
 
+    @abc.abstractmethod
     def to_control(self, pose: FloatArray) -> FloatArray:
         """Pose(s) (D,) or (M, D) -> control point(s) (2,) or (M, 2)."""
         raise NotImplementedError
@@ -442,6 +447,7 @@ class InputDevice(Plugin[ConfigT]):
     slot = "input"
     produces: ClassVar[tuple[type[Event], ...]] = ()
 
+    @abc.abstractmethod
     def poll(self, t: float) -> Sequence[Event]:
         """Events that arrived up to simulated time t (may be empty). Never blocks for long."""
         raise NotImplementedError
@@ -461,27 +467,33 @@ class Robot(Plugin[ConfigT]):
     slot = "robot"
 
     @property
+    @abc.abstractmethod
     def joint_names(self) -> tuple[str, ...]:
         """Names of the actuated joints, in command order."""
         raise NotImplementedError
 
     @property
+    @abc.abstractmethod
     def joint_limits(self) -> FloatArray:
         """(n, 2) lower and upper limits of the actuated joints (rad or m)."""
         raise NotImplementedError
 
+    @abc.abstractmethod
     def reset(self, seed: int | None = None) -> None:
         """Put the robot and its scene in the initial state."""
         raise NotImplementedError
 
+    @abc.abstractmethod
     def apply(self, command: RobotCommand) -> None:
         """Apply a planner's command (targets are clipped to the limits by the robot)."""
         raise NotImplementedError
 
+    @abc.abstractmethod
     def step(self, dt: float) -> None:
         """Advance the simulation by dt seconds."""
         raise NotImplementedError
 
+    @abc.abstractmethod
     def state(self) -> RobotState:
         """Joint positions, velocities and contacts now."""
         raise NotImplementedError
@@ -494,6 +506,7 @@ class Perception(Plugin[ConfigT]):
     slot = "perception"
     rate_hz: ClassVar[float | None] = None  # None: every tick
 
+    @abc.abstractmethod
     def estimate(self, t: float) -> Sequence[ObjectEstimate]:
         """Estimates from the cameras of the robot/scene in the context."""
         raise NotImplementedError
@@ -537,6 +550,7 @@ class GraspPlanner(Plugin[ConfigT]):
 
         return tuple(r for r in cls.requires if r in CAPABILITIES)
 
+    @abc.abstractmethod
     def step(self, tick: Tick) -> RobotCommand | None:
         """The command for this tick (None: keep the last one)."""
         raise NotImplementedError

@@ -2,12 +2,15 @@
 
 Each family has an entry-point group (``sparsectl.embedders``, ...). An entry point's name must be
 the plugin's name (its ``Config.type``); a plugin that fails to import, is not a subclass of its
-family, or disagrees about its name is listed with its distribution, version and the error, and
+family, leaves one of the family's abstract methods unimplemented, or disagrees about its name is
+listed with its distribution, version and the error, and
 every other plugin still works. Two plugins with one name in a group are both refused, and the
 error names both distributions.
 """
 
 from __future__ import annotations
+
+import inspect
 
 import importlib.metadata as md
 import threading
@@ -145,6 +148,9 @@ class Registry:
         error = None
         if not (isinstance(obj, type) and issubclass(obj, base)):
             error = f"{ep.value} is not a subclass of sparsectl.{base.__name__}"
+        elif inspect.isabstract(obj):
+            missing = ", ".join(sorted(getattr(obj, "__abstractmethods__", ())))
+            error = f"{ep.value} does not implement sparsectl.{base.__name__}'s {missing}"
         else:
             try:
                 declared = plugin_name(obj)

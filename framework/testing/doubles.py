@@ -58,7 +58,7 @@ __all__ = [
 ]
 
 
-class SweepCursor(InputDevice[Any]):
+class SweepCursor(InputDevice["SweepCursor.Config"]):
     """A cursor sweeping a circle of radius ``radius`` at ``hz`` revolutions per second."""
 
     produces = (CursorEvent,)
@@ -105,7 +105,7 @@ class SweepCursor(InputDevice[Any]):
         return {"polls": getattr(self, "polls", 0)}
 
 
-class CursorToJoints(GraspPlanner[Any]):
+class CursorToJoints(GraspPlanner["CursorToJoints.Config"]):
     """Joint targets = offset + gain * (cursor x, cursor y, x, y, ...) for the robot's joints."""
 
     consumes = (CursorEvent,)
@@ -124,7 +124,7 @@ class CursorToJoints(GraspPlanner[Any]):
         return RobotCommand(joint_targets=self.config.gain * z)
 
 
-class PointRobot(Robot[Any]):
+class PointRobot(Robot["PointRobot.Config"]):
     """``n_joints`` joints in [-limit, limit] following targets with time constant ``tau``."""
 
     class Config(PluginConfig):
@@ -179,7 +179,7 @@ class PointRobot(Robot[Any]):
         return None if q is None else f"point-robot: |q| = {np.linalg.norm(q):.3f} rad at the end"
 
 
-class CurveDataset(Dataset[Any]):
+class CurveDataset(Dataset["CurveDataset.Config"]):
     """``frames`` samples of a helix in 3-D with Gaussian noise, at ``rate_hz``."""
 
     class Config(PluginConfig):
@@ -199,7 +199,7 @@ class CurveDataset(Dataset[Any]):
         )
 
 
-class PCA2D(Embedder[Any]):
+class PCA2D(Embedder["PCA2D.Config"]):
     """Principal components in numpy: the smallest embedder that follows the contract."""
 
     class Config(PluginConfig):
@@ -225,7 +225,7 @@ class PCA2D(Embedder[Any]):
         return self.mean_ + (np.asarray(z, float) * self.scale_) @ self.components_
 
 
-class FixedObject(Perception[Any]):
+class FixedObject(Perception["FixedObject.Config"]):
     """Reports one object at ``position`` (metres), at ``rate`` Hz of simulated time."""
 
     rate_hz = 10.0

@@ -8,7 +8,7 @@ returns the configured pose feature as a :class:`~sparsectl.types.PoseSequence`.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
 import numpy as np
 from pydantic import Field
@@ -19,8 +19,17 @@ from sparsectl.plugins.datasets.processing import MocapOptions, to_sequence
 from sparsectl.types import PoseSequence
 
 
-class _FileDataset(Dataset[Any]):
+class _FileOptions(MocapOptions):
+    path: str = Field(description="The file (relative to the working directory).")
+
+
+FileConfigT = TypeVar("FileConfigT", bound=_FileOptions)
+
+
+class _FileDataset(Dataset[FileConfigT]):
     """Shared behaviour: read the file, process, remember a summary for metrics()."""
+
+    _summary: dict[str, float] | None = None  # of the last load()
 
     def read(self) -> MarkerData:
         """The raw marker data of the file (metres, NaN where missing)."""
@@ -52,13 +61,13 @@ class _FileDataset(Dataset[Any]):
         return seq
 
     def metrics(self) -> dict[str, Any]:
-        return dict(self.__dict__.get("_summary", {}))
+        return dict(self._summary or {})
 
 
-class C3DDataset(_FileDataset):
+class C3DDataset(_FileDataset["C3DDataset.Config"]):
     """A C3D file (Vicon, Qualisys, ... exchange format), read with ezc3d."""
 
-    class Config(MocapOptions):
+    class Config(_FileOptions):
         type: Literal["c3d"] = "c3d"
         path: str = Field(description="The .c3d file (relative to the working directory).")
 
@@ -68,10 +77,10 @@ class C3DDataset(_FileDataset):
         return read_c3d(self._path())
 
 
-class QualisysTSVDataset(_FileDataset):
+class QualisysTSVDataset(_FileDataset["QualisysTSVDataset.Config"]):
     """A Qualisys Track Manager 3-D TSV export (mm, 0 or empty for missing)."""
 
-    class Config(MocapOptions):
+    class Config(_FileOptions):
         type: Literal["qualisys-tsv"] = "qualisys-tsv"
         path: str = Field(description="The .tsv file (relative to the working directory).")
 
@@ -81,10 +90,10 @@ class QualisysTSVDataset(_FileDataset):
         return read_qualisys_tsv(self._path())
 
 
-class CSVDataset(_FileDataset):
+class CSVDataset(_FileDataset["CSVDataset.Config"]):
     """A CSV with a header row: a column mapping says which columns are time, markers, joints."""
 
-    class Config(MocapOptions):
+    class Config(_FileOptions):
         type: Literal["csv"] = "csv"
         path: str = Field(description="The .csv file (relative to the working directory).")
         time_column: str | None = Field(
@@ -130,10 +139,10 @@ class CSVDataset(_FileDataset):
         )
 
 
-class NPZDataset(_FileDataset):
+class NPZDataset(_FileDataset["NPZDataset.Config"]):
     """A NumPy ``.npz`` with positions (N, M, 3), names, times or rate_hz (see readers)."""
 
-    class Config(MocapOptions):
+    class Config(_FileOptions):
         type: Literal["npz"] = "npz"
         path: str = Field(description="The .npz file (relative to the working directory).")
 

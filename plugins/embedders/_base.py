@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 import typing
 from collections.abc import Mapping
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
 import numpy as np
 from pydantic import Field, ValidationError
@@ -163,7 +163,10 @@ def _median_nn_spacing(P: FloatArray) -> float:
     return med
 
 
-class BaseEmbedder(Embedder[Any]):
+MappingConfigT = TypeVar("MappingConfigT", bound=MappingConfig)
+
+
+class BaseEmbedder(Embedder[MappingConfigT]):
     """Common behaviour of the built-in embedders (see the module docstring).
 
     Subclasses implement ``_fit(X, times, graph)`` which sets ``embedding_`` (N, 2) and may set
@@ -187,7 +190,7 @@ class BaseEmbedder(Embedder[Any]):
 
     # ---------------------------------------------------------------- fitting
 
-    def _checked_config(self) -> Any:
+    def _checked_config(self) -> MappingConfigT:
         try:
             return self.config
         except ValidationError as exc:

@@ -8,7 +8,7 @@ explicit zeros: duplicates stay connected and land on (almost) the same embeddin
 from __future__ import annotations
 
 import typing
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
 import numpy as np
 from pydantic import Field
@@ -202,7 +202,10 @@ class GraphConfig(MappingConfig):
     )
 
 
-class GraphEmbedder(BaseEmbedder):
+GraphConfigT = TypeVar("GraphConfigT", bound=GraphConfig)
+
+
+class GraphEmbedder(BaseEmbedder[GraphConfigT]):
     """Base of the graph-based embedders: builds, optionally denoises and connects the graph.
 
     Fitted attributes: ``graph_edges_`` (M, 2) and ``graph_weights_`` (M,) of the graph that was

@@ -58,7 +58,7 @@ def hessian_functional(X: FloatArray, neighbourhoods: list[np.ndarray]) -> Any:
 
 
 @config_init
-class HLLEEmbedder(GraphEmbedder):
+class HLLEEmbedder(GraphEmbedder["HLLEEmbedder.Config"]):
     """Hessian locally linear embedding.
 
     Neighbourhoods are each point's ``n_neighbors`` nearest neighbours in the (optionally given

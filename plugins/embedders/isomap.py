@@ -19,14 +19,14 @@ landmark formula with every frame a landmark).
 from __future__ import annotations
 
 import typing
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
 import numpy as np
 from pydantic import Field
 
 from sparsectl.plugin import config_init
 from sparsectl.plugins.embedders._base import classical_mds
-from sparsectl.plugins.embedders._graph import GraphConfig, GraphEmbedder, knn_graph
+from sparsectl.plugins.embedders._graph import GraphConfig, GraphConfigT, GraphEmbedder, knn_graph
 from sparsectl.types import FloatArray
 
 __all__ = ["IsomapEmbedder", "WindowedIsomapEmbedder", "STIsomapEmbedder", "BPIsomapEmbedder"]
@@ -72,7 +72,7 @@ def window_features(X: FloatArray, w: int, segments: np.ndarray) -> FloatArray:
 
 
 @config_init
-class IsomapEmbedder(GraphEmbedder):
+class IsomapEmbedder(GraphEmbedder[GraphConfigT]):
     """Isomap: geodesic distances on the kNN graph, embedded by classical MDS.
 
     Fitted attributes (besides the graph ones of :class:`GraphEmbedder`): ``embedding_``
@@ -126,7 +126,7 @@ class IsomapEmbedder(GraphEmbedder):
 
 
 @config_init
-class BPIsomapEmbedder(IsomapEmbedder):
+class BPIsomapEmbedder(IsomapEmbedder["BPIsomapEmbedder.Config"]):
     """BP-Isomap (seed 000, Algorithm 1): Isomap on the BP-denoised neighbourhood graph.
 
     The same as ``isomap`` with ``denoise='bp'``; ``removed_edges_`` lists what BP removed and
@@ -146,8 +146,11 @@ class _WindowedConfig(GraphConfig):
     )
 
 
+WindowedConfigT = TypeVar("WindowedConfigT", bound=_WindowedConfig)
+
+
 @config_init
-class WindowedIsomapEmbedder(IsomapEmbedder):
+class WindowedIsomapEmbedder(IsomapEmbedder[WindowedConfigT]):
     """Isomap on temporally windowed poses (seed 001): x~_i = (x_i, ..., x_{i+w-1}).
 
     ``times`` (optional) split the data into segments at gaps; windows never cross a segment end.
@@ -165,7 +168,7 @@ class WindowedIsomapEmbedder(IsomapEmbedder):
 
 
 @config_init
-class STIsomapEmbedder(WindowedIsomapEmbedder):
+class STIsomapEmbedder(WindowedIsomapEmbedder["STIsomapEmbedder.Config"]):
     """Spatio-temporal Isomap (Jenkins and Mataric 2004) on windowed distances.
 
     For each frame i, its k_cts best-matching spatio-temporal correspondences are its nearest

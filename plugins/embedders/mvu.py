@@ -18,7 +18,7 @@ original's gradient refinement of the SDP solution is not done (the SDP solution
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
 import numpy as np
 from pydantic import Field
@@ -108,8 +108,11 @@ class _MVUConfig(GraphConfig):
     max_iter: int = Field(200, ge=10, le=10000, description="Interior-point iterations at most.")
 
 
+MVUConfigT = TypeVar("MVUConfigT", bound=_MVUConfig)
+
+
 @config_init
-class MVUEmbedder(GraphEmbedder):
+class MVUEmbedder(GraphEmbedder[MVUConfigT]):
     """FastMVU. Fitted: ``embedding_`` (N, 2), ``gram_factor_`` P (m, m), ``basis_`` Q (N, m),
     ``solver_status_`` (clarabel's), ``max_stretch_`` the largest ratio of embedded (full
     rank-m Gram matrix) to graph edge length over all edges (<= 1 up to solver tolerance),
@@ -157,7 +160,7 @@ class MVUEmbedder(GraphEmbedder):
 
 
 @config_init
-class BPMVUEmbedder(MVUEmbedder):
+class BPMVUEmbedder(MVUEmbedder["BPMVUEmbedder.Config"]):
     """BP-FastMVU (seed 000, Table I): FastMVU on the BP-denoised neighbourhood graph."""
 
     class Config(_MVUConfig):

@@ -16,7 +16,7 @@ __all__ = ["PCAEmbedder"]
 
 
 @config_init
-class PCAEmbedder(BaseEmbedder):
+class PCAEmbedder(BaseEmbedder["PCAEmbedder.Config"]):
     """Principal components analysis onto the two directions of largest variance.
 
     Fitted attributes: ``mean_`` (D,), ``components_`` (2, D) orthonormal rows,

@@ -182,7 +182,7 @@ def blob_depth(depth: np.ndarray, blob: Blob, window: int | None = 2) -> float:
     return float(np.median(patch)) if len(patch) else float("nan")
 
 
-class ColorSegment(CameraPerception[Any]):
+class ColorSegment(CameraPerception["ColorSegment.Config"]):
     """Seed 003's red-marker localisation (L*a*b* threshold, Harris corners) on RGB-D depth."""
 
     class Config(CameraPerceptionConfig):

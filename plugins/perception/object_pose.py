@@ -308,7 +308,7 @@ def pose_scores(
     }
 
 
-class ObjectPose(RGBD):
+class ObjectPose(RGBD["ObjectPose.Config"]):
     """6D pose of a known catalogue object: RGB-D segmentation, box fit, ICP; Table 1 scores."""
 
     class Config(RGBD.Config):

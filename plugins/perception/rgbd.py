@@ -14,7 +14,7 @@ camera (a RealSense D415) runs at up to 60 fps; the default rate here is 30 Hz.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
 import numpy as np
 from pydantic import Field
@@ -99,7 +99,10 @@ def footprint_box(points: np.ndarray, normal: np.ndarray, d: float) -> BoxFit:
     return BoxFit(centre, rot, np.array([sides[0], sides[1], top]))
 
 
-class RGBD(CameraPerception[Any]):
+RGBDConfigT = TypeVar("RGBDConfigT", bound="RGBD.Config")
+
+
+class RGBD(CameraPerception[RGBDConfigT]):
     """Seed 004's RGB-D processing: every object on the table as a box standing on it."""
 
     rate_hz = 30.0

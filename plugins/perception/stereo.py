@@ -115,7 +115,7 @@ def compute_disparity(
     return disp
 
 
-class Stereo(CameraPerception[Any]):
+class Stereo(CameraPerception["Stereo.Config"]):
     """Seed 003's stereo camera: block matching, D = T f / d, Q reprojection, red-object search."""
 
     rate_hz = 20.0

@@ -16,11 +16,11 @@ import numpy as np
 import pytest
 import yaml
 
-from sparsectl import PluginConfig, Robot, config
+from sparsectl import config
 from sparsectl.cli import main
 from sparsectl.pipeline import execute, slot_rng
 from sparsectl.testing import recorded_rows
-from sparsectl.testing.doubles import doubles_registry
+from sparsectl.testing.doubles import PointRobot, doubles_registry
 
 
 def rerun_verify(rrd: Path) -> subprocess.CompletedProcess[str]:
@@ -248,9 +248,9 @@ def test_relative_paths_resolve_against_base_dir(doubles_dist, tmp_path, monkeyp
 def test_a_plugin_whose_open_fails_is_still_closed(tmp_path):
     closed: list[str] = []
 
-    class HalfOpen(Robot):
-        class Config(PluginConfig):
-            type: Literal["half-open"] = "half-open"
+    class HalfOpen(PointRobot):  # a whole robot whose open() fails half-way
+        class Config(PointRobot.Config):
+            type: Literal["half-open"] = "half-open"  # type: ignore[assignment]
 
         def open(self):
             super().open()

@@ -103,6 +103,35 @@ def test_an_entry_point_of_the_wrong_kind_is_refused(fake_distribution):
     assert not info.ok and "not a subclass of sparsectl.Robot" in (info.error or "")
 
 
+HALF_ROBOT = """
+from typing import Literal
+from sparsectl import PluginConfig, Robot
+
+class Arm(Robot):
+    class Config(PluginConfig):
+        type: Literal["half-arm"] = "half-arm"
+
+    def reset(self, seed=None):
+        pass
+"""
+
+
+def test_a_plugin_missing_its_familys_methods_is_refused_naming_them(fake_distribution):
+    fake_distribution(
+        "acme-arms",
+        entry_points={"sparsectl.robots": {"half-arm": "acme_arm:Arm"}},
+        modules={"acme_arm": HALF_ROBOT},
+    )
+    (info,) = by_name("robots", "half-arm")
+    assert not info.ok
+    assert info.error == (
+        "acme_arm:Arm does not implement sparsectl.Robot's apply, joint_limits, joint_names, "
+        "state, step"
+    )
+    with pytest.raises(PluginError, match="does not implement sparsectl.Robot's apply"):
+        build("robots", {"type": "half-arm"})
+
+
 def test_plugins_json_lists_failures_side_by_side(fake_distribution, capsys):
     from sparsectl.cli import main
 

@@ -289,7 +289,7 @@ def perceived_obstacles(perception: Any, ignore_near: np.ndarray | None = None) 
     return out
 
 
-class PRMPlanner(GraspPlanner[Any]):
+class PRMPlanner(GraspPlanner["PRMPlanner.Config"]):
     """Moves the tool to a goal along a collision-free roadmap path (see the module docstring)."""
 
     consumes: ClassVar[tuple[type[Event], ...]] = ()

@@ -11,11 +11,11 @@ from the context.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
-from sparsectl.plugin import InputDevice
+from sparsectl.plugin import InputDevice, PluginConfig
 from sparsectl.types import CursorEvent, Event, FloatArray
 
 __all__ = ["CursorDevice", "resolve_point"]
@@ -46,7 +46,10 @@ def resolve_point(spec: str | Sequence[float], context: dict[str, Any]) -> Float
     return z
 
 
-class CursorDevice(InputDevice[Any]):
+CursorConfigT = TypeVar("CursorConfigT", bound=PluginConfig)
+
+
+class CursorDevice(InputDevice[CursorConfigT]):
     """Base of the cursor inputs: counts, path length and recording of emitted events."""
 
     produces = (CursorEvent,)

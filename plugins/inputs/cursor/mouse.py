@@ -67,7 +67,7 @@ def _hex(rgb: Sequence[int]) -> str:
     return f"#{r:02x}{g:02x}{b:02x}"
 
 
-class MouseWindow(CursorDevice):
+class MouseWindow(CursorDevice["MouseWindow.Config"]):
     """A Tk window: move the mouse in the embedding to drive the hand, click to set a target."""
 
     class Config(PluginConfig):

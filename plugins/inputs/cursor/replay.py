@@ -97,7 +97,7 @@ def read_csv_cursor(path: str | Path) -> tuple[FloatArray, FloatArray, np.ndarra
     return t, p, np.array(C, bool)
 
 
-class ReplayCursor(CursorDevice):
+class ReplayCursor(CursorDevice["ReplayCursor.Config"]):
     """Cursor events of an earlier run (its recording.rrd) or of a CSV file."""
 
     class Config(PluginConfig):

@@ -36,7 +36,7 @@ class Waypoint(BaseModel):
     click: bool = Field(False, description="Click once on arrival.")
 
 
-class ScriptedCursor(CursorDevice):
+class ScriptedCursor(CursorDevice["ScriptedCursor.Config"]):
     """A cursor following waypoints in control coordinates or by pose name."""
 
     class Config(PluginConfig):

@@ -46,7 +46,7 @@ def fitts_time(distance: float, width: float, throughput: float, intercept: floa
     return intercept + bits / throughput
 
 
-class SimulatedUser(CursorDevice):
+class SimulatedUser(CursorDevice["SimulatedUser.Config"]):
     """A person reaching named target poses with minimum-jerk strokes, noise and corrections."""
 
     class Config(PluginConfig):

@@ -66,7 +66,7 @@ def parse_datagram(data: bytes) -> tuple[tuple[float, float], bool, bool] | str:
     return (float(x), float(y)), click, reset
 
 
-class UdpCursor(CursorDevice):
+class UdpCursor(CursorDevice["UdpCursor.Config"]):
     """Cursor events from JSON datagrams on a loopback UDP port."""
 
     class Config(PluginConfig):

@@ -14,6 +14,7 @@ Subclasses provide :meth:`BulletRobot.build_model` and may override :meth:`Bulle
 
 from __future__ import annotations
 
+import abc
 import os
 import shutil
 import sys
@@ -124,9 +125,9 @@ class BulletRobot(Robot[BulletConfigT]):
 
     # ------------------------------------------------------------------ description
 
+    @abc.abstractmethod
     def build_model(self) -> Model:
         """The robot's description (from the config); no I/O."""
-        raise NotImplementedError(f"{type(self).__name__} must implement build_model()")
 
     @cached_property
     def model(self) -> Model:
