@@ -13,12 +13,17 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from sparsectl.types import Pose
+
 __all__ = [
     "CAPABILITIES",
     "ArmAndHand",
     "ContactSensing",
+    "ForceTorqueSensing",
     "Kinematic",
+    "LinkPoses",
     "SceneAware",
+    "ToolPose",
     "capability_members",
     "missing_members",
 ]
@@ -72,11 +77,41 @@ class ArmAndHand(Protocol):
     hand_joints: Any
 
 
+@runtime_checkable
+class ToolPose(Protocol):
+    """Where the tool centre point is now, in the world."""
+
+    def tcp_pose(self) -> Pose:
+        """World pose of the tool centre point (orientation x, y, z, w)."""
+        ...
+
+
+@runtime_checkable
+class LinkPoses(Protocol):
+    """Where any named link is now, in the world."""
+
+    def link_pose(self, link: str) -> tuple[np.ndarray, np.ndarray]:
+        """World position (3,) and rotation matrix (3, 3) of ``link``; KeyError if unknown."""
+        ...
+
+
+@runtime_checkable
+class ForceTorqueSensing(Protocol):
+    """A wrist force/torque sensor."""
+
+    def wrench(self) -> np.ndarray:
+        """(6,) force (N) and torque (N m) the sensor measures, in the sensor's frame."""
+        ...
+
+
 CAPABILITIES: dict[str, type] = {
     "kinematics": Kinematic,
     "contacts": ContactSensing,
     "scene": SceneAware,
     "arm-and-hand": ArmAndHand,
+    "tool-pose": ToolPose,
+    "link-poses": LinkPoses,
+    "force-torque": ForceTorqueSensing,
 }
 """Capability names a planner's ``requires`` may use, and their protocols."""
 

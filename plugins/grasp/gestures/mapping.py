@@ -13,14 +13,15 @@ and commands the end effector with :class:`RobotCommand.wrist` poses:
   (10 N in seed 004) the part of a step that pushes further into the contact is removed.
 - G4 opens the gripper; no hand holds the last safe command.
 
-The robot is optional for testing (``self.context.get("robot")``): its end-effector pose is
-read through ``end_effector_pose()`` or ``tcp_pose()`` (the aubo-i5's), or ``link_pose(ee_link)``,
-when it has them; its contacts
-through ``contacts()``. Without a robot the commanded pose is the reference.
+What the robot must have is declared and checked at validation (``robot_capabilities``): its
+contacts (``contacts()``, for the force limit), its end-effector pose (``tcp_pose()``, the
+aubo-i5's, or ``link_pose(ee_link)``) and, unless ``table_z`` is given, its scene's table. A
+planner built by hand without a robot (tests) uses the commanded pose as the reference.
 """
 
 from __future__ import annotations
 
+import typing
 from typing import Any, ClassVar, Literal
 
 import numpy as np
@@ -28,6 +29,7 @@ from numpy.typing import NDArray
 from pydantic import Field
 
 from sparsectl import GestureEvent, GraspPlanner, HandFrameEvent, PluginConfig, Pose, Tick
+from sparsectl.capabilities import ContactSensing, LinkPoses, SceneAware, ToolPose
 from sparsectl.geometry import matrix_to_quat
 from sparsectl.plugins.grasp.gestures.fsm import STATES, ModeFSM, Selection
 from sparsectl.plugins.grasp.gestures.geometry import (
@@ -49,6 +51,13 @@ class GestureMapping(GraspPlanner["GestureMapping.Config"]):
     consumes: ClassVar[tuple[type[Event], ...]] = (HandFrameEvent, GestureEvent)
     requires: ClassVar[tuple[str, ...]] = ("robot",)
 
+    @classmethod
+    def robot_capabilities(cls, config: Any) -> tuple[str, ...]:
+        """Contacts for the force limit, the end effector's pose (the robot's TCP, or the link
+        ``ee_link`` names), and the robot's table unless ``table_z`` is given."""
+        pose = "link-poses" if config.ee_link else "tool-pose"
+        return ("contacts", pose) + (("scene",) if config.table_z is None else ())
+
     class Config(PluginConfig):
         type: Literal["gesture-mapping"] = "gesture-mapping"
         k: float = Field(1.0, gt=0, le=20, description="Translation gain k of Eq. 11.")
@@ -67,7 +76,7 @@ class GestureMapping(GraspPlanner["GestureMapping.Config"]):
         table_z: float | None = Field(
             None,
             description="Height of the table plane pointed at (m); None: the robot "
-            "scene's surface, else 0.72.",
+            "scene's surface (the robot must have a scene).",
         )
         max_point_range: float = Field(
             3.0, gt=0, le=20, description="Farthest table point a finger ray may indicate (m)."
@@ -167,31 +176,22 @@ class GestureMapping(GraspPlanner["GestureMapping.Config"]):
         robot = self._robot()
         if robot is None:
             return None
-        fn = getattr(robot, "end_effector_pose", None) or getattr(robot, "tcp_pose", None)
         try:
-            if callable(fn):
-                r = fn()
-                if isinstance(r, Pose):
-                    return r.position, r.orientation
-                pos, rot = r
-            elif self.config.ee_link and callable(getattr(robot, "link_pose", None)):
-                pos, rot = robot.link_pose(self.config.ee_link)
-            else:
-                return None
-        except (RuntimeError, KeyError, AttributeError):  # not opened / no such link
+            if self.config.ee_link:
+                pos, rot = typing.cast(LinkPoses, robot).link_pose(self.config.ee_link)
+                return np.asarray(pos, float), matrix_to_quat(np.asarray(rot, float))
+            tcp = typing.cast(ToolPose, robot).tcp_pose()
+        except (RuntimeError, KeyError):  # not opened / no such link
             return None
-        rot = np.asarray(rot, float)
-        q = matrix_to_quat(rot) if rot.shape == (3, 3) else rot / np.linalg.norm(rot)
-        return np.asarray(pos, float), q
+        return np.asarray(tcp.position, float), np.asarray(tcp.orientation, float)
 
     def _blocked_normals(self) -> list[FloatArray]:
         robot = self._robot()
-        fn = getattr(robot, "contacts", None) if robot is not None else None
-        if not callable(fn):
+        if robot is None:
             return []
         try:
-            contacts = fn()
-        except RuntimeError:
+            contacts = typing.cast(ContactSensing, robot).contacts()
+        except RuntimeError:  # not opened
             return []
         total = float(sum(float(c.get("force", 0.0)) for c in contacts))
         self._max_force = max(self._max_force, total)
@@ -214,13 +214,12 @@ class GestureMapping(GraspPlanner["GestureMapping.Config"]):
         that contact's point; others (e.g. a planner's own force-sensor normal) are kept.
         """
         robot = self._robot()
-        fn = getattr(robot, "contacts", None) if robot is not None else None
         pose = self.ee_pose()
-        if not normals or not callable(fn) or pose is None:
+        if not normals or robot is None or pose is None:
             return normals
         try:
-            contacts = fn()
-        except RuntimeError:
+            contacts = typing.cast(ContactSensing, robot).contacts()
+        except RuntimeError:  # not opened
             return normals
         out = []
         for n in normals:
@@ -252,10 +251,8 @@ class GestureMapping(GraspPlanner["GestureMapping.Config"]):
                 self.mapper.position = self.mapper.position + gap * n
 
     def table_height(self) -> float:
-        if self._table_z is None:
-            scene = getattr(self._robot(), "scene", None)
-            z = getattr(scene, "surface_z", None)
-            self._table_z = float(z) if isinstance(z, (int, float)) else 0.72
+        if self._table_z is None:  # validation made sure the robot has a scene
+            self._table_z = float(typing.cast(SceneAware, self._robot()).scene.surface_z)
         return self._table_z
 
     # ------------------------------------------------------------------ the loop

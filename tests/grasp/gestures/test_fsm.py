@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from sparsectl import GestureEvent, HandFrameEvent, Tick
+from sparsectl import GestureEvent, HandFrameEvent, Pose, Tick
 from sparsectl.plugins.grasp.gestures.fsm import ModeFSM, Selection
 from sparsectl.plugins.grasp.gestures.mapping import GestureMapping
 
@@ -125,8 +125,8 @@ class FakeArm:
         self.quat = np.array([1.0, 0, 0, 0])
         self.force = 0.0
 
-    def end_effector_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.pos.copy(), self.quat.copy()
+    def tcp_pose(self) -> Pose:
+        return Pose(self.pos.copy(), self.quat.copy())
 
     def contacts(self) -> list[dict[str, Any]]:
         if self.force <= 0:
@@ -293,3 +293,38 @@ def test_contact_normals_of_either_sign_block_the_way_in() -> None:
     assert arm.pos[2] == pytest.approx(z0 + 0.003)  # not pushed in, nor dragged down
     drive(planner, arm, [("G2", [0, 0.155 + 0.005 * i, 0]) for i in range(1, 5)])
     assert arm.pos[2] > z0 + 0.003  # the way out stays free
+
+
+@pytest.mark.parametrize(
+    "fields, needs",
+    [
+        ({}, ("contacts", "tool-pose", "scene")),
+        ({"ee_link": "flange"}, ("contacts", "link-poses", "scene")),
+        ({"table_z": 0.7}, ("contacts", "tool-pose")),
+    ],
+)
+def test_the_config_declares_what_it_needs_of_the_robot(fields, needs):
+    cfg = GestureMapping.Config.model_validate({"type": "gesture-mapping", **fields})
+    assert GestureMapping.robot_capabilities(cfg) == needs
+
+
+def test_a_robot_without_contacts_or_a_tool_pose_is_refused_at_validation():
+    """The force limit needs the robot's contacts: a robot without them is refused, not run
+    without the limit."""
+    from sparsectl import config
+    from sparsectl.config import ConfigError
+    from sparsectl.plugins.inputs.leap.plugin import LeapInput
+    from sparsectl.testing.doubles import doubles_registry
+
+    reg = doubles_registry(GestureMapping, LeapInput)
+    doc = {
+        "input": {"type": "leap"},
+        "robot": {"type": "point-robot"},
+        "grasp": {"type": "gesture-mapping", "table_z": 0.7},
+    }
+    with pytest.raises(ConfigError) as info:
+        config.validate(doc, source="c.yaml", registry=reg)
+    messages = sorted(p.message for p in info.value.problems)
+    assert len(messages) == 2, messages
+    assert "needs a robot with contacts (contact_forces, contacts)" in messages[0]
+    assert "needs a robot with tool-pose (tcp_pose)" in messages[1]
