@@ -10,9 +10,8 @@ error names both distributions.
 
 from __future__ import annotations
 
-import inspect
-
 import importlib.metadata as md
+import inspect
 import threading
 import traceback
 from collections.abc import Callable, Iterable
