@@ -9,7 +9,8 @@ or a planner first runs.
 - :class:`MotionQP`: the joint-limited motion QP (``clarabel`` / ``qpsolvers`` /
   ``neurodynamic``).
 - :class:`ProjectionNetwork`: the recurrent projection network of eqs. (30)-(33).
-- Planners ``motion-qp`` and ``hybrid-motion-force`` (:mod:`.planners`).
+- Planners ``motion-qp`` (:mod:`.motion_planner`) and ``hybrid-motion-force`` (:mod:`.hybrid`),
+  on the shared arm machinery of :mod:`.arm`.
 """
 
 from sparsectl.plugins.grasp.optim.grasp_force import (

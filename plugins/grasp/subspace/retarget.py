@@ -257,13 +257,14 @@ class JointPassthrough:
 
 
 def make_retargeter(
-    robot: Any, n_features: int, **options: Any
+    robot: Any, ik: Any, n_features: int, **options: Any
 ) -> HandRetargeter | JointPassthrough:
-    """The retargeting for ``robot`` and poses of ``n_features`` features.
+    """The retargeting for ``robot`` and poses of ``n_features`` features: a
+    :class:`HandRetargeter` (given ``options``) for fingertip poses and a robot with fingertip
+    IK ``ik`` (None: it has none), else joint angles passed through.
 
     Raises ValueError (one line, says what would fit) when neither applies.
     """
-    ik = getattr(robot, "ik", None)
     if ik is not None and n_features == 12:
         return HandRetargeter(ik, **options)
     limits = np.asarray(robot.joint_limits, float)

@@ -26,6 +26,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from sparsectl.types import FloatArray, PoseSequence
 
 __all__ = [
+    "FINGER_NAMES",
     "WristPlacement",
     "HandApproach",
     "enclosure_point",
@@ -34,11 +35,15 @@ __all__ = [
     "DEFAULT_TASKS",
     "named_frames",
     "named_control_point",
+    "named_pose",
     "known_names",
     "medoid",
 ]
 
 Vec3 = tuple[float, float, float]
+
+FINGER_NAMES = ("thumb", "index", "middle", "ring")
+"""The hand's digits, in the order of the fingertip features and of the robot's fingertip IK."""
 
 
 class WristPlacement(BaseModel):
@@ -313,9 +318,13 @@ def named_control_point(embedder: Any, data: PoseSequence, name: str) -> FloatAr
     return np.asarray(pts[medoid(pts)], float)
 
 
-def named_pose(embedder: Any, data: PoseSequence, name: str) -> FloatArray:
-    """The pose (features) of a name: the pose space medoid of its frames."""
-    X = np.asarray(embedder.X_fit_ if hasattr(embedder, "X_fit_") else data.poses[_valid(data)])
+def named_pose(data: PoseSequence, name: str, poses: FloatArray | None = None) -> FloatArray:
+    """The pose (features) of a name: the pose space medoid of its frames.
+
+    ``poses``: the rows the embedder was fitted on (its ``X_fit_``), when it kept them; the
+    data's valid frames otherwise.
+    """
+    X = np.asarray(data.poses[_valid(data)] if poses is None else poses)
     idx = named_frames(data, name)
     return np.asarray(X[idx][medoid(X[idx])], float)
 
@@ -341,7 +350,7 @@ def enclosure_point(
             break
     segs = [(np.array([0.0, -pt / 2]), np.array([pl, -pt / 2]))]
     ys = []
-    for f in ("thumb", "index", "middle", "ring"):
+    for f in FINGER_NAMES:
         chain = [
             kin.forward(f"{f}_{part}", q)[:3, 3] for part in ("proximal", "middle", "distal", "tip")
         ]

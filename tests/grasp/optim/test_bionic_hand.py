@@ -54,7 +54,7 @@ def test_the_seeds_object_is_too_heavy_for_table_1_finger_torques(tripod, solver
 def test_planner_points_the_bionic_palm_while_reaching():
     """Position (3 rows) plus a palm axis (2 rows) on the bionic-arm robot's own kinematics."""
     from sparsectl.plugin import Tick
-    from sparsectl.plugins.grasp.optim.planners import MotionQPPlanner
+    from sparsectl.plugins.grasp.optim.motion_planner import MotionQPPlanner
     from sparsectl.types import RobotState
 
     robot = bionic.BionicArm({"scene": {"table": False}}).open()
@@ -99,7 +99,7 @@ def test_bionic_arm_run_grasps_lifts_and_holds_the_bottle(tmp_path):
 
     from sparsectl import config
     from sparsectl.pipeline import execute
-    from sparsectl.plugins.grasp.optim.planners import HybridMotionForcePlanner
+    from sparsectl.plugins.grasp.optim.hybrid import HybridMotionForcePlanner
     from sparsectl.testing.doubles import doubles_registry
 
     from .test_planners import ScriptedDecisions

@@ -13,8 +13,9 @@ from pydantic import Field
 from sparsectl import config
 from sparsectl.pipeline import execute
 from sparsectl.plugin import InputDevice, PluginConfig, Tick
+from sparsectl.plugins.grasp.optim.hybrid import HybridMotionForcePlanner
 from sparsectl.plugins.grasp.optim.kinematics import bionic_arm_fk, bionic_arm_jacobian
-from sparsectl.plugins.grasp.optim.planners import HybridMotionForcePlanner, MotionQPPlanner
+from sparsectl.plugins.grasp.optim.motion_planner import MotionQPPlanner
 from sparsectl.testing import recorded_rows
 from sparsectl.testing.doubles import doubles_registry
 from sparsectl.types import DecisionEvent, Event, RobotState

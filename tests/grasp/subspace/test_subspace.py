@@ -266,12 +266,12 @@ def test_pinch_open_approach_straddles_the_pinch_point(hand_space):
         eraser["approach"] = {"hand": "pinch-open"}
         planner = SubspacePlanner({"tasks": [eraser]}, robot=hand, embedder=emb, data=data).open()
         task = planner.config.tasks[0]
-        q = planner._open_q(task)
+        q = planner.fingers.open_hand(task)
         tips = hand.ik.forward(q)
         gap = tips[1] - tips[0]
         assert np.linalg.norm(gap) == pytest.approx(task.approach.open_gap, abs=3e-3)
         assert abs(gap[0]) > 0.9 * np.linalg.norm(gap)  # along the hand's x axis
-        pinch = planner._grasp_point(task)
+        pinch = planner.wrist.grasp_point(task)
         np.testing.assert_allclose(0.5 * (tips[0] + tips[1]), pinch, atol=0.01)
         planner.close()
 
@@ -288,7 +288,7 @@ def test_a_pinch_task_keeps_thumb_and_index_on_the_pinch_line(hand_space):
         eraser = SubspacePlanner.Config().tasks[1]
         assert eraser.pinch
         planner = _hand_planner(hand, emb, data, tasks=[eraser.model_dump()])
-        rt = planner.retarget
+        rt = planner.fingers.retarget
         X = np.asarray(emb.X_fit_)
         reach = set(named_frames(data, "precision-index").tolist())
         for k in np.linspace(0, len(X) - 1, 25).astype(int).tolist() + sorted(reach)[::4]:
@@ -323,10 +323,10 @@ def test_joint_interpolation_blends_the_retargeted_training_poses(hand_space):
             v = tri.simplices[s]
             w = np.array([0.2, 0.3, 0.5])
             z = w @ E[v]
-            corners = np.array([joints.retarget(X[i]) for i in v])
+            corners = np.array([joints.fingers.retarget(X[i]) for i in v])
             np.testing.assert_allclose(joints.joint_targets_for(z), w @ corners, atol=1e-9)
             np.testing.assert_allclose(
-                poses.joint_targets_for(z), poses.retarget(w @ X[v]), atol=1e-12
+                poses.joint_targets_for(z), poses.fingers.retarget(w @ X[v]), atol=1e-12
             )
             np.testing.assert_allclose(joints.joint_targets_for(E[v[0]]), corners[0], atol=1e-9)
         joints.close()
@@ -345,11 +345,12 @@ def test_a_reset_event_starts_the_current_task_over(hand_space):
             cmd = planner.step(Tick(i, i * dt, dt, [CursorEvent(i * dt, z)], hand.state()))
             hand.apply(cmd)
             hand.step(dt)
-        assert planner._phase == "approach"
+        runner = planner.runner
+        assert runner.phase == "approach"
         t = 72 * dt
         planner.step(Tick(72, t, dt, [CursorEvent(t, z, reset=True)], hand.state()))
-        assert planner._phase == "transit" and planner.task.name == "precision-eraser"
-        assert planner._t0 == pytest.approx(t) and planner.results == []
+        assert runner.phase == "transit" and runner.task.name == "precision-eraser"
+        assert runner.t0 == pytest.approx(t) and runner.results == []
         assert hand.time == 0.0  # the robot was reset
         assert planner.metrics()["restarts"] == 1
         planner.close()
@@ -365,12 +366,95 @@ def test_the_wrist_waits_grip_s_before_it_lifts(hand_space):
         power = SubspacePlanner.Config().tasks[0]
         assert power.success.grip_s == pytest.approx(0.3)
         planner = _hand_planner(hand, emb, data, tasks=[power.model_dump()])
-        grasp_z = planner._wrist_path["grasp"][2]
-        planner._set_phase("lift", 10.0)
-        for t in (10.0, 10.15, 10.3):
-            assert planner._wrist(t).position[2] == pytest.approx(grasp_z, abs=1e-12)
-        mid = planner._wrist(10.3 + power.success.lift_s / 2).position[2]
+        wrist, task = planner.wrist, planner.runner.task
+        grasp_z = wrist.path.grasp[2]
+        for el in (0.0, 0.15, 0.3):
+            assert wrist.pose(task, "lift", el).position[2] == pytest.approx(grasp_z, abs=1e-12)
+        mid = wrist.pose(task, "lift", 0.3 + power.success.lift_s / 2).position[2]
         assert grasp_z < mid < grasp_z + power.success.lift_height
-        top = planner._wrist(10.3 + power.success.lift_s).position[2]
+        top = wrist.pose(task, "lift", 0.3 + power.success.lift_s).position[2]
         assert top == pytest.approx(grasp_z + power.success.lift_height, abs=1e-12)
+        hold = wrist.pose(task, "hold", 0.0).position[2]
+        assert hold == pytest.approx(grasp_z + power.success.lift_height, abs=1e-12)
         planner.close()
+
+
+# --------------------------------------------------------------------------- collaborators
+
+
+def test_tasks_declare_contacts_and_a_scene_and_fingers_only_nothing():
+    from sparsectl.capabilities import missing_members
+
+    with_tasks = SubspacePlanner.robot_capabilities(SubspacePlanner.Config())
+    assert with_tasks == ("contacts", "scene")
+    assert SubspacePlanner.robot_capabilities(SubspacePlanner.Config(tasks=[])) == ()
+    assert all(missing_members(DlrHitHand, need) == [] for need in with_tasks)
+    assert missing_members(PointRobot, "contacts")  # so it drives the fingers only
+
+
+class _TaskRobotDouble:
+    """Contacts as the test sets them, a scene holding a cup, a count of resets."""
+
+    def __init__(self):
+        self.touching: list[dict] = []
+        self.resets = 0
+        self.scene = type("Scene", (), {"specs": {"table": None, "cup": None}})()
+
+    def contacts(self):
+        return self.touching
+
+    def contact_forces(self, other=None):
+        raise NotImplementedError
+
+    def reset(self, seed=None):
+        self.resets += 1
+
+
+def test_the_task_runner_settles_through_flicker_then_lifts_and_holds():
+    """Without a grasp monitor a task counts as held after hold_s; a tick without the grasp
+    condition takes one tick back from the settle time instead of starting it over."""
+    from sparsectl.plugins.grasp.subspace.phases import TaskRunner
+    from sparsectl.plugins.grasp.subspace.tasks import SuccessCondition, Task, WristPlacement
+    from sparsectl.recording import NullRecorder
+
+    dt = 1 / 16  # exact in binary: phases change on known ticks
+    task = Task(
+        name="cup",
+        object="cup",
+        target="x",
+        wrist=WristPlacement(transit_s=2 * dt, approach_s=2 * dt),
+        success=SuccessCondition(
+            fingers=["thumb", "index"], min_fingers=2, min_force_n=1.0, settle_s=3 * dt
+        ),
+    )
+    task.success.lift_s, task.success.hold_s = 2 * dt, 3 * dt
+    robot = _TaskRobotDouble()
+    started = []
+    runner = TaskRunner(
+        [task, task.model_copy(update={"name": "cup-2"})],
+        robot,
+        None,
+        NullRecorder(),
+        None,
+        reset_between_tasks=True,
+        on_start=lambda t, reset: started.append((t.name, reset)),
+    )
+    runner.start(0, 0.0)
+    grip = [{"other": "cup", "link": f"{f}_distal", "force": 0.6} for f in ("thumb", "index")]
+    phases = []
+    for i in range(1, 16):
+        if runner.phase == "grasp":  # touch, touch, let go, then touch for good
+            robot.touching = [] if len(phases) - phases.index("grasp") == 3 else grip
+        runner.advance(Tick(i, i * dt, dt))
+        phases.append(runner.phase)
+        if runner.k == 1:
+            break
+    # the grasp phase from tick 4; touching on ticks 5, 6, 8 and 9, not 7: settled on the 9th
+    # (starting over at 7 would have taken until the 10th)
+    assert phases[:11] == ["transit"] + ["approach"] * 2 + ["grasp"] * 5 + ["lift"] * 2 + ["hold"]
+    (result,) = runner.results
+    assert result["outcome"] == "held" and result["success"]
+    assert result["time_to_grasp_s"] == pytest.approx(9 * dt)
+    assert result["duration_s"] == pytest.approx(14 * dt)  # 3 * dt after the hold began
+    assert result["max_grip_force_n"] == pytest.approx(1.2)
+    assert started == [("cup", False), ("cup-2", True)] and robot.resets == 1
