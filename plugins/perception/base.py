@@ -86,11 +86,20 @@ class CameraPerception(Perception[CameraConfigT]):
     def open(self) -> Any:
         super().open()
         robot = self.context.get("robot")
-        if robot is not None and hasattr(robot, "sim"):
+        if robot is not None:
+            # the cameras render the robot's own PyBullet world; a robot without one would leave
+            # them looking at an empty scene of their own
+            if not hasattr(type(robot), "sim"):
+                from sparsectl.errors import UserError
+
+                raise UserError(
+                    f"{self.name()}: the robot {robot.name()!r} has no PyBullet world "
+                    "(`sim`, `scene`) for the cameras to render"
+                )
             self._sim = robot.sim
             self._scene = robot.scene
             self._owns = False
-        else:
+        else:  # standalone (no robot in the config): the plugin's own world
             from sparsectl.plugins.robots.bullet.client import connect
             from sparsectl.plugins.robots.bullet.scene import Scene
 
@@ -151,7 +160,7 @@ class CameraPerception(Perception[CameraConfigT]):
         rng = self.rng if self.config.seed_noise else None
         frame = cam.render(self.sim, rng, self._link_pose(cam))
         robot = self.context.get("robot")
-        if self.config.self_filter and robot is not None and hasattr(robot, "body"):
+        if self.config.self_filter and robot is not None:
             own = frame.seg == int(robot.body)
             frame.depth[own] = np.inf
             frame.rgb[own] = 128  # neutral grey: no colour blob on the robot's own links

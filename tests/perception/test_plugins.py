@@ -303,3 +303,15 @@ def test_configs_of_the_issue_validate() -> None:
             cwd=root,
         )
         assert out.returncode == 0, out.stdout + out.stderr
+
+
+def test_a_camera_next_to_a_robot_without_a_pybullet_world_is_refused():
+    """The cameras render the robot's world: a robot that has none is an error, not an empty
+    scene of the plugin's own."""
+    from sparsectl.errors import UserError
+    from sparsectl.testing.doubles import PointRobot
+
+    robot = PointRobot().open()
+    with pytest.raises(UserError, match="robot 'point-robot' has no PyBullet world"):
+        RGBD(robot=robot).open()
+    robot.close()
