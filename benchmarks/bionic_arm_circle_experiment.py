@@ -1,12 +1,12 @@
 """Seed 003, section VI, reproduced: the arm's tracking experiment and the three-finger grasp.
 
-    .venv/bin/python benchmarks/optim_seed003_experiment.py --out runs/seed003 [--json]
+    .venv/bin/python benchmarks/bionic_arm_circle_experiment.py --out runs/circle [--json]
 
 Motion: the 4-joint arm (links 26.5, 33.5, 15.0 cm) from q(0) = [0.1 pi, 0.1 pi, 0.1 pi, 0]
 tracks a closed circle (radius 0.2 m, through the start, centre toward the base) for 6 s at a
 50 ms period with the motion QP (lambda = 3), with each solver. Writes the joint-angle plots
 (the seed's Figs. 13-15) and the task-space plots (Figs. 16-18) as PNG, and a Rerun recording
-of joint and end-effector trajectories against their targets (``seed003_motion.rrd``).
+of joint and end-effector trajectories against their targets (``bionic_arm_motion.rrd``).
 
 Grasp: the seed's contact points, mu = 0.8, m = 0.51 kg; forces from all three solvers, and
 the PyBullet hold check (:mod:`sparsectl.plugins.grasp.optim.bullet_hold`): the object pressed
@@ -75,7 +75,7 @@ def plots(out: Path, r: dict, q_ref: np.ndarray) -> list[str]:
         ax.set_xlabel("t (s)")
     axes[0, 0].legend()
     fig.tight_layout()
-    f = out / "seed003_joints.png"
+    f = out / "bionic_arm_joints.png"
     fig.savefig(f, dpi=110)
     files.append(str(f))
     plt.close(fig)
@@ -92,7 +92,7 @@ def plots(out: Path, r: dict, q_ref: np.ndarray) -> list[str]:
     axes[3].set_xlabel("t (s)")
     axes[3].set_ylabel("mm")
     fig.tight_layout()
-    f = out / "seed003_task.png"
+    f = out / "bionic_arm_task.png"
     fig.savefig(f, dpi=110)
     files.append(str(f))
     plt.close(fig)
@@ -102,7 +102,7 @@ def plots(out: Path, r: dict, q_ref: np.ndarray) -> list[str]:
     ax.plot(*r["chi"].T, "b-", label="real")
     ax.set_title("end-effector path")
     ax.legend()
-    f = out / "seed003_path3d.png"
+    f = out / "bionic_arm_path3d.png"
     fig.savefig(f, dpi=110)
     files.append(str(f))
     plt.close(fig)
@@ -115,7 +115,7 @@ def record(out: Path, r: dict, q_ref: np.ndarray) -> str:
     from sparsectl.recording import Recorder
 
     stream = rr.RecordingStream("sparsectl-seed003")
-    path = out / "seed003_motion.rrd"
+    path = out / "bionic_arm_motion.rrd"
     stream.save(str(path))
     rec = Recorder(stream, "/grasp")
     rec.log("ee/desired_path", rr.LineStrips3D([r["chi_d"]], colors=[[0, 0, 0]]), static=True)
@@ -188,7 +188,7 @@ def bionic_hand_capacity() -> dict[str, object]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--out", default="runs/seed003", help="folder for PNG and .rrd files")
+    ap.add_argument("--out", default="runs/bionic_arm_circle", help="folder for PNG and .rrd files")
     ap.add_argument("--json", action="store_true", help="print JSON (the only output format)")
     ap.add_argument("--radius", type=float, default=0.2, help="circle radius (m)")
     args = ap.parse_args()
