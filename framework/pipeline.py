@@ -166,8 +166,15 @@ class Pipeline:
         self.data: PoseSequence | None = None
         self.fit_info: dict[str, Any] = {}
         self.loop_facts: dict[str, Any] = {}
+        self.running = ""
+        """Which plugin call runs now ("grasp 'subspace' step()"), for naming a failure."""
 
     # ------------------------------------------------------------------ build and fit
+
+    def _in(self, slot: str, call: str) -> None:
+        """Say which plugin's code runs now: an exception from it is reported under its name."""
+        section = self.run.slots().get(slot)
+        self.running = f"{slot} {section.type!r} {call}" if section is not None else call
 
     def build(self) -> None:
         """Instantiate every configured slot, in :data:`BUILD_ORDER`, and open it."""
@@ -176,6 +183,7 @@ class Pipeline:
             section = sections.get(slot)
             if section is None:
                 continue
+            self._in(slot, "construction")
             cls = self.registry.get(GROUPS[slot], section.type)
             context: dict[str, Any] = dict(self.plugins)
             context.update(
@@ -189,7 +197,9 @@ class Pipeline:
             if slot == "dataset":
                 plugin = cls.from_config(section, **context)
                 self.plugins[slot] = plugin  # registered first: closed even if open() fails
+                self._in(slot, "open()")
                 plugin.open()
+                self._in(slot, "load()")
                 self.data = typing.cast(Dataset[Any], plugin).load()
                 self._log_data(self.data)
                 continue
@@ -198,9 +208,12 @@ class Pipeline:
             plugin = cls.from_config(section, **context)
             if slot == "embedder":
                 assert isinstance(plugin, Embedder)
+                self._in(slot, "fit()")
                 plugin = self._fit(plugin, context)
             self.plugins[slot] = plugin  # registered first: closed even if open() fails
+            self._in(slot, "open()")
             plugin.open()
+        self.running = ""
 
     def _fit(self, embedder: Embedder, context: dict[str, Any]) -> Embedder:
         from sparsectl.progress import stage
@@ -296,30 +309,54 @@ class Pipeline:
             "feedback": source,
             "tick": True,
         }
+        # what each stage calls, for naming the plugin whose code raised (a string per stage,
+        # built once: the loop only assigns them)
+        where = {slot: "" for slot in ("input", "perception", "grasp", "robot")}
+        for slot, call in (("input", "poll()"), ("perception", "estimate()"), ("grasp", "step()")):
+            self._in(slot, call)
+            where[slot] = self.running
+        self._in("robot", "state()")
+        in_state = self.running
+        self._in("robot", "apply()/step()")
+        in_robot = self.running
+        self._in("input", "feedback()")
+        in_feedback = self.running
         try:
             for i in range(n_max):
                 t = i * dt
                 rec.set_time(i, t)
                 t0 = clock()
+                self.running = where["input"]
                 events = source.poll(t) if source is not None else ()
                 t1 = clock()
                 if seer is not None and i % every == 0:
+                    self.running = where["perception"]
                     estimates = seer.estimate(t)
                 t2 = clock()
+                self.running = in_state
                 state = robot.state() if robot is not None else None
                 tick = Tick(i, t, dt, events, state, estimates)
+                self.running = where["grasp"]
                 command = planner.step(tick) if planner is not None else None
+                if command is not None and not isinstance(command, RobotCommand):
+                    raise TypeError(
+                        f"returned a {type(command).__name__}; a planner's step() returns a "
+                        "sparsectl.types.RobotCommand or None"
+                    )
                 t3 = clock()
                 if robot is not None:
+                    self.running = in_robot
                     if command is not None:
                         robot.apply(command)
                     robot.step(dt)
                 t4 = clock()
                 if source is not None:
+                    self.running = in_feedback
                     source.feedback(tick)
                 t5 = clock()
                 lat[:, i] = (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t5 - t0)
                 done = i + 1
+                self.running = ""
                 if log_ticks and done - flushed >= TICK_LOG_BATCH:
                     self._log_tick_ms(lat, flushed, done, dt)
                     flushed = done
@@ -483,9 +520,15 @@ def execute(
                 except UserError as exc:
                     status, code = "error", EXIT_USER
                     metrics["error"] = str(exc)
+                    if pipe.running:
+                        metrics["failed_in"] = pipe.running
                 except Exception as exc:  # noqa: BLE001 - report it; the run folder stays valid
                     status, code = "error", EXIT_ERROR
-                    metrics["error"] = f"{type(exc).__name__}: {exc}"
+                    # the plugin whose code raised, first: the traceback may end in another's
+                    where = f"in {pipe.running}: " if pipe.running else ""
+                    metrics["error"] = f"{where}{type(exc).__name__}: {exc}"
+                    if pipe.running:
+                        metrics["failed_in"] = pipe.running
                     metrics["traceback"] = traceback.format_exc()
                 finally:
                     stop.soft = False

@@ -20,7 +20,7 @@ from sparsectl import config
 from sparsectl.cli import main
 from sparsectl.pipeline import execute, slot_rng
 from sparsectl.testing import recorded_rows
-from sparsectl.testing.doubles import PointRobot, doubles_registry
+from sparsectl.testing.doubles import CursorToJoints, PointRobot, doubles_registry
 
 
 def rerun_verify(rrd: Path) -> subprocess.CompletedProcess[str]:
@@ -292,3 +292,46 @@ def test_the_recording_opens_on_the_default_layout(doubles_dist, full_config, tm
         "Time series": "TimeSeries",
         "Events": "TextLog",
     }
+
+
+def test_an_exception_inside_a_plugin_names_the_plugin_and_its_call(tmp_path):
+    run = config.validate(
+        {
+            "loop": {"rate_hz": 10, "duration_s": 1},
+            "input": {"type": "sweep-cursor", "fail_at_tick": 2},
+            "robot": {"type": "point-robot"},
+            "grasp": {"type": "cursor-to-joints"},
+        },
+        registry=doubles_registry(),
+    )
+    m = execute(run, tmp_path / "r", registry=doubles_registry()).metrics
+    assert m["failed_in"] == "input 'sweep-cursor' poll()"
+    assert m["error"].startswith("in input 'sweep-cursor' poll(): RuntimeError: ")
+
+
+def test_a_planner_that_returns_something_else_than_a_command_is_named(tmp_path):
+    """A numpy array instead of a RobotCommand is the planner's fault, not the robot's."""
+
+    class ArrayPlanner(CursorToJoints):
+        class Config(CursorToJoints.Config):
+            type: Literal["array-planner"] = "array-planner"  # type: ignore[assignment]
+
+        def step(self, tick):
+            return np.zeros(3)
+
+    reg = doubles_registry(ArrayPlanner)
+    run = config.validate(
+        {
+            "loop": {"rate_hz": 10, "duration_s": 1},
+            "input": {"type": "sweep-cursor"},
+            "robot": {"type": "point-robot"},
+            "grasp": {"type": "array-planner"},
+        },
+        registry=reg,
+    )
+    result = execute(run, tmp_path / "r", registry=reg)
+    assert result.exit_code == 1
+    assert result.metrics["error"] == (
+        "in grasp 'array-planner' step(): TypeError: returned a ndarray; a planner's step() "
+        "returns a sparsectl.types.RobotCommand or None"
+    )
