@@ -20,6 +20,7 @@ they are marked ``xfail`` under pytest and reported if they unexpectedly pass.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import io
 import json
@@ -28,7 +29,7 @@ import sys
 import tokenize
 import typing
 import warnings
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -47,7 +48,7 @@ from sparsectl.plugin import (
     Robot,
     plugin_name,
 )
-from sparsectl.types import Event, PoseSequence
+from sparsectl.types import Event, ObjectEstimate, PoseSequence
 
 __all__ = [
     "HEAVY_MODULES",
@@ -593,6 +594,96 @@ _TICKS = 40
 _DT = 0.01
 
 
+@contextlib.contextmanager
+def _calling(case: PluginCase, call: str) -> Iterator[None]:
+    """An exception from the plugin's code becomes a failure naming the plugin and the call
+    (a kit failure that points into the kit's doubles would send the author the wrong way)."""
+    try:
+        yield
+    except AssertionError:
+        raise
+    except Exception as exc:
+        raise AssertionError(f"{case.name}: {call} raised {type(exc).__name__}: {exc}") from exc
+
+
+def _check_events(case: PluginCase, got: Sequence[Any], t: float) -> None:
+    """Each event is one of the input's declared types, with a finite time not after ``t``."""
+    declared = tuple(getattr(case.cls, "produces", ()))
+    names = ", ".join(c.__name__ for c in declared) or "nothing"
+    for event in got:
+        if not isinstance(event, Event):
+            raise AssertionError(
+                f"{case.name}: poll({t:g}) returned a {type(event).__name__}; an input emits "
+                "sparsectl.types events (CursorEvent, HandFrameEvent, GestureEvent, DecisionEvent)"
+            )
+        if not isinstance(event, declared):
+            raise AssertionError(
+                f"{case.name}: poll({t:g}) emitted a {type(event).__name__}, which it does not "
+                f"declare (produces = {names}); add it to `produces` so that validation can "
+                "check the planner consumes it, or stop emitting it"
+            )
+        if not (np.isfinite(event.t) and event.t <= t + 1e-9):
+            raise AssertionError(
+                f"{case.name}: poll({t:g}) emitted an event at t = {event.t!r}; an event's t is "
+                "the simulated time it happened, finite and not after the poll's t"
+            )
+
+
+def _check_command(case: PluginCase, cmd: Any, robot: Any, tick: int) -> None:
+    """None, or a RobotCommand whose joint targets fit the robot's joints and limits."""
+    from sparsectl.types import RobotCommand
+
+    if cmd is None:
+        return
+    if not isinstance(cmd, RobotCommand):
+        raise AssertionError(
+            f"{case.name}: step() at tick {tick} returned a {type(cmd).__name__}; return a "
+            "sparsectl.types.RobotCommand (joint_targets, wrist, gripper) or None"
+        )
+    if cmd.joint_targets is None:
+        return
+    q = np.asarray(cmd.joint_targets, dtype=float)
+    lim = np.asarray(robot.joint_limits, dtype=float)
+    if q.shape != (len(lim),):
+        raise AssertionError(
+            f"{case.name}: step() at tick {tick} sent joint_targets of shape {q.shape} to a "
+            f"robot with {len(lim)} joints; send one target per robot.joint_names entry"
+        )
+    if not np.all(np.isfinite(q)):
+        raise AssertionError(f"{case.name}: step() at tick {tick} sent non-finite joint targets")
+    bad = np.flatnonzero((q < lim[:, 0] - 1e-9) | (q > lim[:, 1] + 1e-9))
+    if bad.size:
+        names = list(robot.joint_names)
+        j = int(bad[0])
+        raise AssertionError(
+            f"{case.name}: step() at tick {tick} sent {names[j]} = {q[j]:.6g}, outside the "
+            f"robot's limits [{lim[j, 0]:.6g}, {lim[j, 1]:.6g}] ({bad.size} joint(s) out); clip "
+            "to robot.joint_limits"
+        )
+
+
+def _check_state(case: PluginCase, st: Any, n: int, t_prev: float) -> float:
+    """A RobotState with (n,) finite q and qd and a time that does not go back."""
+    from sparsectl.types import RobotState
+
+    if not isinstance(st, RobotState):
+        raise AssertionError(
+            f"{case.name}: state() returned a {type(st).__name__}; return a "
+            "sparsectl.types.RobotState(t, q, qd, contacts)"
+        )
+    for what in ("q", "qd"):
+        v = np.asarray(getattr(st, what), dtype=float)
+        if v.shape != (n,) or not np.all(np.isfinite(v)):
+            raise AssertionError(
+                f"{case.name}: state().{what} has shape {v.shape} (finite: "
+                f"{bool(np.all(np.isfinite(v)))}); it must be ({n},) finite values, one per "
+                "joint_names entry"
+            )
+    if not (np.isfinite(st.t) and st.t >= t_prev):
+        raise AssertionError(f"{case.name}: state().t went from {t_prev} to {st.t}")
+    return float(st.t)
+
+
 def _input_context() -> dict[str, Any]:
     """What an input may need from a run: a dataset (the kit's curve) and a fitted embedder."""
     from sparsectl.testing.doubles import PCA2D, CurveDataset
@@ -615,11 +706,15 @@ def check_input_same_seed_same_events(case: PluginCase) -> None:
         obj = typing.cast(InputDevice[Any], case.build(**ctx))
         events: list[Any] = []
         try:
-            obj.open()
+            with _calling(case, "open()"):
+                obj.open()
             for i in range(_TICKS):
-                got = list(obj.poll(i * _DT))
+                with _calling(case, f"poll({i * _DT:g})"):
+                    got = list(obj.poll(i * _DT))
+                _check_events(case, got, i * _DT)
                 events.append(got)
-                obj.feedback(Tick(index=i, t=i * _DT, dt=_DT, events=got))
+                with _calling(case, "feedback()"):
+                    obj.feedback(Tick(index=i, t=i * _DT, dt=_DT, events=got))
         finally:
             obj.close()
             _close_all(ctx.values())
@@ -637,15 +732,28 @@ def check_robot_same_seed_same_motion(case: PluginCase) -> None:
         obj = typing.cast(Robot[Any], case.build())
         states = []
         try:
-            obj.open()
-            obj.reset(0)
+            with _calling(case, "open()"):
+                obj.open()
+            with _calling(case, "reset(0)"):
+                obj.reset(0)
+            n = len(obj.joint_names)
             lim = np.asarray(obj.joint_limits, dtype=float)
+            if lim.shape != (n, 2):
+                raise AssertionError(
+                    f"{case.name}: joint_limits has shape {lim.shape}; it must be ({n}, 2), "
+                    "lower and upper limit per joint_names entry"
+                )
             lo = np.where(np.isfinite(lim[:, 0]), lim[:, 0], -1.0)
             hi = np.where(np.isfinite(lim[:, 1]), lim[:, 1], 1.0)
-            obj.apply(RobotCommand(joint_targets=lo + 0.3 * (hi - lo)))
+            with _calling(case, "apply(RobotCommand(joint_targets=...))"):
+                obj.apply(RobotCommand(joint_targets=lo + 0.3 * (hi - lo)))
+            t_prev = -np.inf
             for _ in range(10):
-                obj.step(_DT)
-                st = obj.state()
+                with _calling(case, f"step({_DT})"):
+                    obj.step(_DT)
+                with _calling(case, "state()"):
+                    st = obj.state()
+                t_prev = _check_state(case, st, n, t_prev)
                 states.append((np.asarray(st.q), np.asarray(st.qd)))
         finally:
             obj.close()
@@ -682,11 +790,15 @@ def check_planner_same_seed_same_commands(case: PluginCase) -> None:
         planner = typing.cast(GraspPlanner[Any], case.build(**ctx))
         commands: list[Any] = []
         try:
-            planner.open()
+            with _calling(case, "open()"):
+                planner.open()
             for i in range(_TICKS):
                 t = i * _DT
                 events = list(source.poll(t)) if source is not None else []
-                cmd = planner.step(Tick(index=i, t=t, dt=_DT, events=events, state=robot.state()))
+                tick = Tick(index=i, t=t, dt=_DT, events=events, state=robot.state())
+                with _calling(case, f"step() at tick {i}"):
+                    cmd = planner.step(tick)
+                _check_command(case, cmd, robot, i)
                 commands.append(cmd)
                 if cmd is not None:
                     robot.apply(cmd)
@@ -712,9 +824,18 @@ def check_perception_same_seed_same_estimates(case: PluginCase) -> None:
         obj = typing.cast(Any, case.build(**ctx))
         estimates: list[Any] = []
         try:
-            obj.open()
+            with _calling(case, "open()"):
+                obj.open()
             for i in range(3):
-                estimates.append(list(obj.estimate(i * 0.1)))
+                with _calling(case, f"estimate({i * 0.1:g})"):
+                    got = list(obj.estimate(i * 0.1))
+                for est in got:
+                    if not isinstance(est, ObjectEstimate):
+                        raise AssertionError(
+                            f"{case.name}: estimate() returned a {type(est).__name__}; return "
+                            "sparsectl.types.ObjectEstimate(name, pose, confidence) items"
+                        )
+                estimates.append(got)
         finally:
             obj.close()
             _close_all(ctx.values())

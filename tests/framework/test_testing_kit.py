@@ -232,3 +232,81 @@ def test_cases_with_a_config():
 
     assert "check_default_builds" in failures(NeedsPath)
     check_plugin((NeedsPath, {"path": "x.txt"}))
+
+
+class WrongEvents(Good):
+    """Declares CursorEvent, emits DecisionEvent (the planner would never see a cursor)."""
+
+    class Config(PluginConfig):
+        type: Literal["kit-wrong-events"] = "kit-wrong-events"
+
+    def poll(self, t):
+        from sparsectl.types import DecisionEvent
+
+        return [DecisionEvent(t=t, label="open")]
+
+
+class Crashes(Good):
+    class Config(PluginConfig):
+        type: Literal["kit-crashes"] = "kit-crashes"
+
+    def poll(self, t):
+        return {}["missing key"]
+
+
+def test_an_input_that_emits_an_undeclared_event_type_is_caught():
+    report = failures(WrongEvents)
+    assert (
+        "check_input_same_seed_same_events: kit-wrong-events: poll(0) emitted a DecisionEvent, "
+        "which it does not declare (produces = CursorEvent)"
+    ) in report
+
+
+def test_an_exception_inside_the_plugin_names_the_plugin_and_the_call():
+    report = failures(Crashes)
+    assert "kit-crashes: poll(0) raised KeyError: 'missing key'" in report
+
+
+def _planner(step):
+    from sparsectl.testing.doubles import CursorToJoints
+
+    class Planted(CursorToJoints):
+        class Config(CursorToJoints.Config):
+            type: Literal["kit-planted"] = "kit-planted"  # type: ignore[assignment]
+
+    Planted.step = step  # type: ignore[method-assign]
+    return Planted
+
+
+def test_a_planner_returning_an_array_is_caught_naming_the_planner():
+    import numpy as np
+
+    report = failures(_planner(lambda self, tick: np.zeros(2)))
+    assert (
+        "kit-planted: step() at tick 0 returned a ndarray; return a sparsectl.types.RobotCommand"
+    ) in report
+
+
+def test_a_planner_commanding_beyond_the_robots_limits_is_caught():
+    import numpy as np
+
+    from sparsectl.types import RobotCommand
+
+    report = failures(_planner(lambda self, tick: RobotCommand(joint_targets=np.full(3, 9.0))))
+    assert "kit-planted: step() at tick 0 sent j0 = 9, outside the robot's limits" in report
+
+
+def test_a_robot_whose_state_has_the_wrong_shape_is_caught():
+    from sparsectl.testing.doubles import PointRobot
+    from sparsectl.types import RobotState
+
+    class Short(PointRobot):
+        class Config(PointRobot.Config):
+            type: Literal["kit-short"] = "kit-short"  # type: ignore[assignment]
+
+        def state(self):
+            st = super().state()
+            return RobotState(t=st.t, q=st.q[:-1], qd=st.qd)
+
+    report = failures(Short)
+    assert "check_robot_same_seed_same_motion: kit-short: state().q has shape (2,)" in report
