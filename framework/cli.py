@@ -98,9 +98,11 @@ def _plugins(args: argparse.Namespace) -> int:
     from sparsectl.registry import registry
 
     infos = registry.all()
+    # --check: a plugin that failed to load fails the command (for CI and install scripts)
+    code = 2 if args.check and not all(i.ok for i in infos) else 0
     if args.json:
         print(json.dumps([i.as_json() for i in infos], indent=2))
-        return 0
+        return code
     if not infos:
         print("no plugins installed")
     group = None
@@ -113,7 +115,10 @@ def _plugins(args: argparse.Namespace) -> int:
             print(f"  {info.name:<22} {where}")
         else:
             print(f"  {info.name:<22} {where}  FAILED: {info.error}")
-    return 0
+    if code:
+        failed = sum(not i.ok for i in infos)
+        print(f"{failed} plugin(s) failed to load", file=sys.stderr)
+    return code
 
 
 def _schema(args: argparse.Namespace) -> int:
@@ -219,6 +224,7 @@ def build_parser(plugin_commands: bool = True) -> argparse.ArgumentParser:
 
     p = sub.add_parser("plugins", help="list installed plugins, failures included")
     p.add_argument("--json", action="store_true", help="machine-readable list")
+    p.add_argument("--check", action="store_true", help="exit 2 when any plugin failed to load")
     p.set_defaults(func=_plugins)
 
     p = sub.add_parser("schema", help="write the JSON Schema of configs (for editors)")

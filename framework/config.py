@@ -21,6 +21,7 @@ to another plugin). Command-line overrides (``--set embedder.n_neighbors=12``) a
 
 from __future__ import annotations
 
+import copy
 import difflib
 import typing
 from collections.abc import Iterable, Mapping, Sequence
@@ -57,10 +58,13 @@ class Problem:
 
 
 class ConfigError(ValueError):
-    """A config that cannot be used; ``str()`` is one line per problem."""
+    """A config that cannot be used; ``str()`` is one line per problem, by file and line (the
+    command line's ``--set`` problems after the file's)."""
 
     def __init__(self, problems: Sequence[Problem]) -> None:
-        self.problems = list(problems)
+        self.problems = sorted(
+            problems, key=lambda p: (p.file.startswith("--set"), p.file, p.line or 1 << 30)
+        )
         super().__init__("\n".join(str(p) for p in self.problems))
 
 
@@ -125,6 +129,10 @@ class RunConfig(BaseModel):
 class _Doc:
     data: dict[str, Any]
     where: dict[tuple[str, ...], Location] = field(default_factory=dict)
+    overrides: dict[tuple[str, ...], str] = field(default_factory=dict)
+    """Dotted path -> the ``--set`` text that set it."""
+    before_overrides: dict[str, Any] | None = None
+    """The data as the files had it (a deep copy taken before the first ``--set``)."""
 
 
 def _read_yaml(path: Path, shown: str) -> _Doc:
@@ -255,6 +263,9 @@ def parse_override(text: str) -> tuple[tuple[str, ...], Any]:
 
 
 def _apply_overrides(doc: _Doc, overrides: Iterable[str]) -> None:
+    overrides = list(overrides)
+    if overrides and doc.before_overrides is None:
+        doc.before_overrides = copy.deepcopy(doc.data)
     for text in overrides:
         path, value = parse_override(text)
         node: Any = doc.data
@@ -270,6 +281,7 @@ def _apply_overrides(doc: _Doc, overrides: Iterable[str]) -> None:
             node.clear()  # a different plugin: the old plugin's keys do not apply
         node[path[-1]] = value
         doc.where[path] = (f"--set {text}", 0)
+        doc.overrides[path] = text
 
 
 # --------------------------------------------------------------------------- validation
@@ -280,9 +292,9 @@ def _describe_error(err: Mapping[str, Any], model: type[BaseModel] | None) -> st
     if kind == "extra_forbidden" and model is not None:
         key = str(err["loc"][-1])
         allowed = _fields_at(model, err["loc"][:-1])
-        hint = difflib.get_close_matches(key, allowed, n=1)
-        did = f"; did you mean {hint[0]!r}?" if hint else ""
-        return f"unknown key {key!r}{did} (allowed: {', '.join(allowed)})"
+        hint = closest(key, allowed)
+        did = f"; did you mean {hint!r}?" if hint else ""
+        return f"unknown key {key!r}{did} (allowed: {', '.join(allowed) or 'none'})"
     if kind == "missing":
         return "required field is missing"
     value = err.get("input")
@@ -290,22 +302,61 @@ def _describe_error(err: Mapping[str, Any], model: type[BaseModel] | None) -> st
     return f"{err.get('msg', 'invalid')}{got}"
 
 
-def _fields_at(model: type[BaseModel], loc: Sequence[Any]) -> list[str]:
-    current: Any = model
-    for part in loc:
-        fld = current.model_fields.get(str(part)) if hasattr(current, "model_fields") else None
-        ann = fld.annotation if fld else None
-        ann = next(
-            (
-                a
-                for a in typing.get_args(ann) or (ann,)
-                if isinstance(a, type) and issubclass(a, BaseModel)
-            ),
-            None,
+def _edit_distance(a: str, b: str) -> int:
+    """Optimal string alignment distance: insertions, deletions, substitutions and swaps of two
+    neighbouring letters each cost 1 (a swapped pair, the commonest typo, is one edit)."""
+    d = [[i + j if i * j == 0 else 0 for j in range(len(b) + 1)] for i in range(len(a) + 1)]
+    for i in range(1, len(a) + 1):
+        for j in range(1, len(b) + 1):
+            d[i][j] = min(
+                d[i - 1][j] + 1, d[i][j - 1] + 1, d[i - 1][j - 1] + (a[i - 1] != b[j - 1])
+            )
+            if i > 1 and j > 1 and a[i - 1] == b[j - 2] and a[i - 2] == b[j - 1]:
+                d[i][j] = min(d[i][j], d[i - 2][j - 2] + 1)
+    return d[len(a)][len(b)]
+
+
+def closest(word: str, candidates: Iterable[str]) -> str | None:
+    """The candidate nearest ``word`` by edit distance (ties: the most similar by difflib),
+    if it is near enough to be what was meant (at most a third of the word's letters off)."""
+    scored = [
+        (
+            _edit_distance(word.lower(), c.lower()),
+            -difflib.SequenceMatcher(None, word, c).ratio(),
+            c,
         )
-        if ann is None:
+        for c in candidates
+    ]
+    if not scored:
+        return None
+    dist, _, best = min(scored)
+    return best if dist <= max(1, len(word) // 3) else None
+
+
+def _model_in(annotation: Any) -> type[BaseModel] | None:
+    """The pydantic model an annotation holds (``M``, ``M | None``, ``list[M]``, ``dict[str,
+    M]``...), if any."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    for arg in typing.get_args(annotation):
+        found = _model_in(arg)
+        if found is not None:
+            return found
+    return None
+
+
+def _fields_at(model: type[BaseModel], loc: Sequence[Any]) -> list[str]:
+    current: type[BaseModel] = model
+    for part in loc:
+        fld = current.model_fields.get(str(part))
+        if fld is None:
+            if isinstance(part, int) or str(part).isdigit() or str(part) in ("", "*"):
+                continue  # a list index or a dict key: the item's model is already current
             return []
-        current = ann
+        found = _model_in(fld.annotation)
+        if found is None:
+            return []
+        current = found
     return sorted(current.model_fields)
 
 
@@ -329,6 +380,28 @@ def _problems_from(
         file, line = _locate(doc, (*prefix, *loc), shown)
         out.append(Problem(file, line, ".".join((*prefix, *loc)), _describe_error(err, model)))
     return out
+
+
+def _blame_overrides(
+    problems: list[Problem], slot: str, model: type[BaseModel], doc: _Doc
+) -> list[Problem]:
+    """A section-wide check (a plugin's own model validator) that fails only because of a
+    ``--set`` is that ``--set``'s problem, not the YAML line of the section: the section as the
+    files have it is validated again to tell."""
+    texts = [t for path, t in doc.overrides.items() if path[0] == slot]
+    if not texts or doc.before_overrides is None:
+        return problems
+    whole = [p for p in problems if p.path == slot]
+    if not whole:
+        return problems
+    original = doc.before_overrides.get(slot)
+    if isinstance(original, dict) and original.get("type") == doc.data[slot].get("type"):
+        try:
+            model.model_validate(original)
+        except ValidationError:
+            return problems  # the files' section is wrong by itself
+    where = " ".join(f"--set {t}" for t in texts)
+    return [Problem(where, 0, p.path, p.message) if p in whole else p for p in problems]
 
 
 def _names(events: Iterable[type]) -> str:
@@ -381,7 +454,8 @@ def validate(
             sections[slot] = cls.Config.model_validate(raw)
             classes[slot] = cls
         except ValidationError as exc:
-            problems += _problems_from(exc, (slot,), doc, source, cls.Config)
+            found = _problems_from(exc, (slot,), doc, source, cls.Config)
+            problems += _blame_overrides(found, slot, cls.Config, doc)
     try:
         run = RunConfig.model_validate(data)
     except ValidationError as exc:

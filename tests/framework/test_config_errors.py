@@ -6,11 +6,14 @@ import re
 import subprocess
 import sys
 from pathlib import Path
+from typing import Literal
 
 import pytest
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from sparsectl import config
+from sparsectl import PluginConfig, config
 from sparsectl.cli import main
+from sparsectl.testing.doubles import CursorToJoints
 
 GOOD = "name: t\nloop:\n  rate_hz: 50\n  duration_s: 0.2\n"
 
@@ -149,3 +152,83 @@ def test_console_script_exit_code_and_no_traceback(doubles_dist, tmp_path):
     )
     assert out.returncode == 2
     assert out.stderr.count("\n") == 1 and "Traceback" not in out.stderr, out.stderr
+
+
+class _Stop(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    at: float = Field(0.0, description="When (s).")
+    step: float = Field(0.1, description="Step (s).")
+
+
+class _Stops(CursorToJoints):
+    """A planner with a list of sub-models and a section-wide validator, as plugins have."""
+
+    class Config(PluginConfig):
+        type: Literal["stops"] = "stops"
+        stops: list[_Stop] = Field(default_factory=list, description="Stops.")
+        step: float = Field(0.1, description="Step (s).")
+        lo: float = Field(0.0, description="Low.")
+        hi: float = Field(1.0, description="High.")
+
+        @model_validator(mode="after")
+        def _ordered(self) -> _Stops.Config:
+            if self.lo >= self.hi:
+                raise ValueError("lo must be below hi")
+            return self
+
+
+def _stops_planner() -> type:
+    return _Stops
+
+
+def _stops_config(tmp_path, grasp: str) -> Path:
+    text = GOOD + "input:\n  type: sweep-cursor\nrobot:\n  type: point-robot\n" + grasp
+    return write(tmp_path, "x.yaml", text)
+
+
+def test_a_misspelt_key_in_a_list_item_lists_the_items_keys(tmp_path):
+    from sparsectl.testing.doubles import doubles_registry
+
+    reg = doubles_registry(_stops_planner())
+    path = _stops_config(tmp_path, "grasp:\n  type: stops\n  stops:\n    - {at: 1, time: 2}\n")
+    with pytest.raises(config.ConfigError) as info:
+        config.load(path, registry=reg)
+    (problem,) = info.value.problems
+    assert problem.path == "grasp.stops.0.time"
+    assert problem.message == "unknown key 'time' (allowed: at, step)"
+
+
+def test_did_you_mean_picks_the_closest_key_of_that_model(tmp_path):
+    """'stpe' is one swap from 'step' and two edits from 'type'."""
+    from sparsectl.testing.doubles import doubles_registry
+
+    reg = doubles_registry(_stops_planner())
+    path = _stops_config(tmp_path, "grasp:\n  type: stops\n  stpe: 0.2\n")
+    with pytest.raises(config.ConfigError) as info:
+        config.load(path, registry=reg)
+    assert "unknown key 'stpe'; did you mean 'step'?" in str(info.value)
+    assert config.closest("typ", ["step", "type"]) == "type"
+    assert config.closest("velocity", ["step", "type"]) is None  # nothing close: no guess
+
+
+def test_problems_are_sorted_by_file_and_line(doubles_dist, tmp_path, capsys):
+    text = GOOD + "robot:\n  type: point-robt\ninput:\n  type: sweep-cursor\n  radus: 1\n"
+    code, err = validate(write(tmp_path, "x.yaml", text), capsys, "--set", "seed=-1")
+    assert code == 2 and len(err) == 3, err
+    assert ":6 robot.type" in err[0] and ":9 input.radus" in err[1]
+    assert err[2].startswith("--set seed=-1"), err
+
+
+def test_a_section_validator_failing_because_of_a_set_names_the_set(tmp_path):
+    from sparsectl.testing.doubles import doubles_registry
+
+    reg = doubles_registry(_stops_planner())
+    path = _stops_config(tmp_path, "grasp:\n  type: stops\n  lo: 0.2\n")
+    config.load(path, registry=reg)  # fine as the file has it
+    with pytest.raises(config.ConfigError) as info:
+        config.load(path, ["grasp.hi=0.1"], registry=reg)
+    assert str(info.value).startswith("--set grasp.hi=0.1 grasp: "), str(info.value)
+    bad = _stops_config(tmp_path, "grasp:\n  type: stops\n  lo: 2\n")
+    with pytest.raises(config.ConfigError) as info:  # wrong in the file already: the file's line
+        config.load(bad, ["grasp.step=0.2"], registry=reg)
+    assert str(info.value).startswith(f"{bad.resolve()}:"), str(info.value)

@@ -163,3 +163,18 @@ def test_listing_and_validating_import_no_heavy_module():
         "    assert main(argv) == 0, argv\n"
     )
     assert heavy_imports(code) == []
+
+
+def test_plugins_check_exits_2_when_a_plugin_failed_to_load(fake_distribution, capsys):
+    from sparsectl.cli import main
+
+    assert main(["plugins", "--check"]) == 0  # the installed ones all load
+    fake_distribution(
+        "acme-broken",
+        entry_points={"sparsectl.inputs": {"acme-broken": "acme_broken:Device"}},
+        modules={"acme_broken": "raise RuntimeError('driver missing')\n"},
+    )
+    assert main(["plugins"]) == 0  # listing alone still succeeds
+    assert main(["plugins", "--check"]) == 2
+    assert main(["plugins", "--check", "--json"]) == 2
+    assert "1 plugin(s) failed to load" in capsys.readouterr().err
