@@ -352,7 +352,11 @@ class Recorder:
         only buffers the values and builds the archetype once per chunk of rows: use it for
         what is logged every tick. Give each field with its instances along the first axis
         (``positions=[[x, y]]``, ``colors=[[r, g, b]]``, ``scalars=q``); a scalar is one instance.
+        ``archetype`` is a rerun archetype class or its name (``"Points2D"``): with the name a
+        plugin needs no rerun import of its own, and a run that records nothing imports none.
         """
+        if isinstance(archetype, str):
+            archetype = _archetype(archetype)
         b = self._batcher
         if b is None or archetype.__name__ == "Clear":
             self.log(path, archetype.from_fields(**fields))
@@ -426,6 +430,16 @@ class NullRecorder(Recorder):
 
     def scalar_series(self, path: str, ticks: Any, sim_times: Any, values: Any) -> None:
         pass
+
+
+def _archetype(name: str) -> Any:
+    """The rerun archetype class called ``name`` (``"Points2D"``, ``"Scalars"``, ...)."""
+    import rerun as rr
+
+    cls = getattr(rr, name, None)
+    if not (isinstance(cls, type) and hasattr(cls, "from_fields")):
+        raise ValueError(f"rerun has no archetype {name!r} (e.g. 'Points2D', 'Scalars')")
+    return cls
 
 
 def _recursive_clear(batches: list[Any]) -> bool:

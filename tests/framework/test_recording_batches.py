@@ -201,3 +201,20 @@ def test_a_run_ending_early_or_in_error_still_records_every_buffered_row(tmp_pat
     assert rows["/input/cursor"] == rows["/input/echo"] == rows["/metrics/tick_ms"] == ticks
     rec = result.metrics["recording"]
     assert rec["batched_rows"] == 2 * ticks and "errors" not in rec
+
+
+def test_a_row_names_its_archetype_without_importing_rerun(tmp_path: Path) -> None:
+    import rerun as rr
+
+    by_class = RunRecorder(tmp_path / "class.rrd")
+    by_name = RunRecorder(tmp_path / "name.rrd")
+    for rec, arch in ((by_class, rr.Points2D), (by_name, "Points2D")):
+        for i in range(5):
+            rec.set_time(i, i * 0.1)
+            rec.row("cursor", arch, positions=[[i, 2.0 * i]])
+        rec.close()
+    assert _rows(tmp_path / "name.rrd") == _rows(tmp_path / "class.rrd")
+    bad = RunRecorder(tmp_path / "bad.rrd")
+    with pytest.raises(ValueError, match="rerun has no archetype 'Pointz2D'"):
+        bad.row("cursor", "Pointz2D", positions=[[0, 0]])
+    bad.close()
