@@ -57,6 +57,7 @@ __all__ = [
     "heavy_imports",
     "parametrize_with_checks",
     "recorded_rows",
+    "run_config",
     "yield_checks",
 ]
 
@@ -928,3 +929,30 @@ def parametrize_with_checks(
             ident = f"{case.name}-{check.__name__}"
             params.append(pytest.param(case, check, id=ident, marks=marks))
     return pytest.mark.parametrize("plugin, check", params)
+
+
+def run_config(
+    doc: Mapping[str, Any], *classes: type[Plugin[Any]], run_dir: str | Path | None = None
+) -> Any:
+    """Validate a config mapping and run it, with ``classes`` (the plugins under test) beside
+    the installed plugins and the kit's doubles: a plugin in a real loop, from a test.
+
+    Returns the :class:`~sparsectl.pipeline.RunResult` (``status``, ``exit_code``,
+    ``metrics``: what ``metrics.json`` holds). Raises :class:`~sparsectl.config.ConfigError`
+    for a config that does not validate. ``run_dir`` (default: none) keeps the run folder
+    (``metrics.json``, ``recording.rrd``)::
+
+        result = run_config(
+            {"loop": {"duration_s": 2}, "input": {"type": "my-keys"},
+             "robot": {"type": "dlr-hit-hand"}, "grasp": {"type": "my-planner"}},
+            MyKeys, MyPlanner,
+        )
+        assert result.status == "ok", result.metrics.get("error")
+    """
+    from sparsectl import config
+    from sparsectl.pipeline import execute
+    from sparsectl.testing.doubles import registry_with
+
+    reg = registry_with(*classes)
+    run = config.validate(doc, source="<run_config>", registry=reg)
+    return execute(run, Path(run_dir) if run_dir is not None else None, registry=reg)

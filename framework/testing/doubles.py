@@ -252,9 +252,20 @@ DOUBLES: tuple[type[Plugin[Any]], ...] = (
 
 def doubles_registry(*extra: type[Plugin[Any]]) -> Any:
     """A Registry holding the doubles (and ``extra`` classes) as if they were installed."""
+    return _registry((*DOUBLES, *extra), installed=False)
+
+
+def registry_with(*classes: type[Plugin[Any]]) -> Any:
+    """A Registry of the installed plugins (the built-in robots and planners among them), the
+    doubles, and ``classes`` as if they were installed too: a plugin under test meets the real
+    ones in a config. A class whose name an installed plugin already has is refused, as two
+    installed plugins of one name are."""
+    return _registry((*DOUBLES, *classes), installed=True)
+
+
+def _registry(classes: tuple[type[Plugin[Any]], ...], installed: bool) -> Any:
     from sparsectl.registry import Registry
 
-    classes: tuple[type[Plugin[Any]], ...] = (*DOUBLES, *extra)
     eps = [
         md.EntryPoint(
             name=cls.name(), value=f"{cls.__module__}:{cls.__qualname__}", group=cls.group
@@ -268,6 +279,7 @@ def doubles_registry(*extra: type[Plugin[Any]]) -> Any:
             return table[self.value]
 
     def entry_points(group: str) -> list[md.EntryPoint]:
-        return [_Loaded(e.name, e.value, e.group) for e in eps if e.group == group]
+        own = [_Loaded(e.name, e.value, e.group) for e in eps if e.group == group]
+        return [*md.entry_points(group=group), *own] if installed else own
 
     return Registry(entry_points=entry_points)

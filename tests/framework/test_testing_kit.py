@@ -310,3 +310,34 @@ def test_a_robot_whose_state_has_the_wrong_shape_is_caught():
 
     report = failures(Short)
     assert "check_robot_same_seed_same_motion: kit-short: state().q has shape (2,)" in report
+
+
+def test_run_config_runs_a_plugin_under_test_beside_the_installed_ones(tmp_path: Path):
+    import numpy as np
+
+    from sparsectl.testing import run_config
+    from sparsectl.testing.doubles import CursorToJoints
+    from sparsectl.types import RobotCommand
+
+    class HalfClose(CursorToJoints):
+        """Commands every joint of the robot half way to its upper limit."""
+
+        class Config(CursorToJoints.Config):
+            type: Literal["kit-half-close"] = "kit-half-close"  # type: ignore[assignment]
+
+        def step(self, tick):
+            lim = self.context["robot"].joint_limits
+            return RobotCommand(joint_targets=lim[:, 0] + 0.5 * (lim[:, 1] - lim[:, 0]))
+
+    doc = {
+        "loop": {"rate_hz": 30, "duration_s": 0.5},
+        "input": {"type": "sweep-cursor"},
+        "robot": {"type": "dlr-hit-hand"},  # an installed plugin
+        "grasp": {"type": "kit-half-close"},
+        "record": {"rrd": False},
+    }
+    result = run_config(doc, HalfClose, run_dir=tmp_path / "run")
+    assert result.status == "ok", result.metrics.get("error")
+    assert result.metrics["robot"]["dof"] == 13 and result.metrics["ticks"] == 15
+    assert (tmp_path / "run" / "metrics.json").exists()
+    assert np.isfinite(result.metrics["robot"]["sim_time_s"])
