@@ -279,7 +279,9 @@ def _registry(classes: tuple[type[Plugin[Any]], ...], installed: bool) -> Any:
             return table[self.value]
 
     def entry_points(group: str) -> list[md.EntryPoint]:
-        own = [_Loaded(e.name, e.value, e.group) for e in eps if e.group == group]
+        own: list[md.EntryPoint] = [
+            _Loaded(e.name, e.value, e.group) for e in eps if e.group == group
+        ]
         return [*md.entry_points(group=group), *own] if installed else own
 
     return Registry(entry_points=entry_points)
