@@ -478,6 +478,12 @@ class Robot(Plugin[ConfigT]):
         """(n, 2) lower and upper limits of the actuated joints (rad or m)."""
         raise NotImplementedError
 
+    @property
+    def postures(self) -> dict[str, dict[str, float]]:
+        """Named postures a planner may command by name ({"power": {joint: target}, ...}, rad
+        or m; joints a posture does not name keep their targets). Default: none."""
+        return {}
+
     @abc.abstractmethod
     def reset(self, seed: int | None = None) -> None:
         """Put the robot and its scene in the initial state."""

@@ -20,44 +20,11 @@ from pydantic import Field
 
 from sparsectl import GraspPlanner, PluginConfig, Tick
 from sparsectl.errors import UserError
+from sparsectl.plugins.robots.dlr_hit_hand import DlrHitHand
 from sparsectl.types import DecisionEvent, RobotCommand
 
-_FINGERS = ("index", "middle", "ring")
-
-DLR_HAND_POSTURES: dict[str, dict[str, float]] = {
-    # every joint of the hand at 0: fingers straight, thumb beside the palm
-    "open": {
-        "thumb_opp": 0.0,
-        "thumb_abd": 0.0,
-        "thumb_prox": 0.0,
-        "thumb_mid": 0.0,
-        **{f"{f}_{j}": 0.0 for f in _FINGERS for j in ("abd", "prox", "mid")},
-    },
-    # the fingers wrap and the opposed thumb closes over them (a 38 mm cylinder's grip)
-    "power": {
-        "thumb_opp": 1.2,
-        "thumb_abd": 0.0,
-        "thumb_prox": 0.7,
-        "thumb_mid": 0.6,
-        **{f"{f}_abd": 0.0 for f in _FINGERS},
-        **{f"{f}_prox": 1.1 for f in _FINGERS},
-        **{f"{f}_mid": 0.9 for f in _FINGERS},
-    },
-    # thumb tip meets index tip; middle and ring stay out of the way
-    "precision": {
-        "thumb_opp": 1.4,
-        "thumb_abd": 0.0,
-        "thumb_prox": 0.5,
-        "thumb_mid": 0.4,
-        "index_abd": 0.0,
-        "index_prox": 0.8,
-        "index_mid": 0.6,
-        "middle_prox": 0.0,
-        "middle_mid": 0.0,
-        "ring_prox": 0.0,
-        "ring_mid": 0.0,
-    },
-}
+# the hand's own named postures (open, power, precision): the robot's knowledge, not the planner's
+DLR_HAND_POSTURES = DlrHitHand.POSTURES
 
 
 class PosturePlanner(GraspPlanner["PosturePlanner.Config"]):

@@ -21,6 +21,7 @@ vectorised search); limits are respected by clamping.
 from __future__ import annotations
 
 import math
+import typing
 from functools import cached_property
 from typing import Any, Literal
 
@@ -391,6 +392,44 @@ def hand_limits() -> np.ndarray:
     return np.array(rows, float)
 
 
+_POSTURE_FINGERS = ("index", "middle", "ring")
+
+_POSTURES: dict[str, dict[str, float]] = {
+    # every joint of the hand at 0: fingers straight, thumb beside the palm
+    "open": {
+        "thumb_opp": 0.0,
+        "thumb_abd": 0.0,
+        "thumb_prox": 0.0,
+        "thumb_mid": 0.0,
+        **{f"{f}_{j}": 0.0 for f in _POSTURE_FINGERS for j in ("abd", "prox", "mid")},
+    },
+    # the fingers wrap and the opposed thumb closes over them (a 38 mm cylinder's grip)
+    "power": {
+        "thumb_opp": 1.2,
+        "thumb_abd": 0.0,
+        "thumb_prox": 0.7,
+        "thumb_mid": 0.6,
+        **{f"{f}_abd": 0.0 for f in _POSTURE_FINGERS},
+        **{f"{f}_prox": 1.1 for f in _POSTURE_FINGERS},
+        **{f"{f}_mid": 0.9 for f in _POSTURE_FINGERS},
+    },
+    # thumb tip meets index tip; middle and ring stay out of the way
+    "precision": {
+        "thumb_opp": 1.4,
+        "thumb_abd": 0.0,
+        "thumb_prox": 0.5,
+        "thumb_mid": 0.4,
+        "index_abd": 0.0,
+        "index_prox": 0.8,
+        "index_mid": 0.6,
+        "middle_prox": 0.0,
+        "middle_mid": 0.0,
+        "ring_prox": 0.0,
+        "ring_mid": 0.0,
+    },
+}
+
+
 class DlrHitHand(BulletRobot["DlrHitHand.Config"]):
     """The 13-DOF DLR/HIT-style hand on a commanded wrist (see the module docstring).
 
@@ -422,6 +461,13 @@ class DlrHitHand(BulletRobot["DlrHitHand.Config"]):
     hand_link = "palm"
     fixed_base = False
     finger_groups = {f: (f"{f}_",) for f in FINGERS}
+    POSTURES: typing.ClassVar[dict[str, dict[str, float]]] = _POSTURES
+
+    @property
+    def postures(self) -> dict[str, dict[str, float]]:
+        """Named postures: open (all joints 0), power (a 38 mm cylinder's wrap) and precision
+        (thumb tip to index tip), each {joint name: target (rad)}."""
+        return {name: dict(joints) for name, joints in self.POSTURES.items()}
 
     def build_model(self) -> Model:
         return hand_model(self.config.phalanx_scale)
