@@ -13,6 +13,14 @@ increments, seed 003), then measures on a held-out synthetic session:
 - ``decoder_delay_s``: the same on a session whose muscles switch at the cue: the recogniser's
   own delay (window filling + vote + compute), what seed 003's 300 ms budget is about.
 Goals: p99 < 1 ms, >= 10,000 windows/s, delay within 300 ms.
+
+``cross_session`` (issue 16; skipped with a reason when ../shared/data or LibEMG is absent):
+train on session 1, test on session 2 for each of the six people of
+``../shared/data/emg_uci_gestures_two_sessions`` (configs/semg_uci_cross_session.yaml: 200 ms
+windows, 50 ms increments), for every candidate decoder (LDA, SVM, AdaBoost-SVM x Hudgins,
+Hudgins+AR, LS4, TD-PSD); the leave-one-subject-out choice (for each person, the candidate best
+on the other five); LibEMG's standard feature groups x classifiers on the same windows. Goals:
+the shipped default >= 0.95 and >= LibEMG's best; AdaBoost-SVM >= LDA.
 """
 
 from __future__ import annotations
@@ -259,10 +267,11 @@ def cross_session() -> dict[str, Any]:
     means = {k: float(np.mean(v)) for k, v in table.items()}
     loso = _loso_choice(table, subjects)
     lib = libemg_side(fold_list, base)
-    seed_name, lda_name = f"adaboost-svm+{fset}", f"lda+{fset}"
     goals = {
         "default_mean_at_least_0.95": means.get(default_name, 0.0) >= 0.95,
-        "adaboost_svm_at_least_lda": means[seed_name] >= means[lda_name],
+        # on the seed's features (the issue's comparison) and on the default's
+        "adaboost_svm_at_least_lda_hudgins": means["adaboost-svm+hudgins"] >= means["lda+hudgins"],
+        f"adaboost_svm_at_least_lda_{fset}": means[f"adaboost-svm+{fset}"] >= means[f"lda+{fset}"],
     }
     if "best" in lib:
         goals["default_at_least_libemg_best"] = (

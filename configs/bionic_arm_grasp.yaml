@@ -15,6 +15,9 @@ input:
   type: semg           # synthetic seed-003 protocol: rest 5 s, then the postures are held
   source:
     kind: synthetic
+  decoder:
+    classifier: adaboost-svm
+    features: [mav, wl, zc, ssc]   # seed 003's decoder (Hudgins + AdaBoost-SVM), kept
 robot:
   type: bionic-arm
   monitor: water_bottle

@@ -22,6 +22,7 @@ input:
     window_ms: 64.0
     increment_ms: 16.0
     classifier: adaboost-svm
+    features: [mav, wl, zc, ssc]   # seed 003's decoder (Hudgins + AdaBoost-SVM), kept
     vote_n: 8              # 8 x 16 ms: steadier commands, still inside the 300 ms budget
   emit: every              # the planner reads the current command each tick (it may be busy reaching)
 robot:

@@ -23,6 +23,7 @@ input:
     window_ms: 64.0
     increment_ms: 16.0
     classifier: adaboost-svm
+    features: [mav, wl, zc, ssc]   # seed 003's decoder (Hudgins + AdaBoost-SVM), kept
     vote_n: 8              # 8 x 16 ms: steadier commands, still inside the 300 ms budget
 robot:
   type: dlr-hit-hand

@@ -24,6 +24,8 @@ input:
     window_ms: 200.0
     increment_ms: 16.0
     transient_ms: 0.0
+    classifier: adaboost-svm
+    features: [mav, wl, zc, ssc]   # seed 003's decoder (Hudgins + AdaBoost-SVM), kept
     vote_n: 8
   emit: every
 robot:

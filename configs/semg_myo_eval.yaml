@@ -14,6 +14,8 @@ input:
     increment_ms: 16.0
     # each file is one steady 3 s hold: there is no cue change inside a file to guard against
     transient_ms: 0.0
+    classifier: adaboost-svm
+    features: [mav, wl, zc, ssc]   # seed 003's decoder (Hudgins + AdaBoost-SVM), kept
   evaluation:
     by: trial
     test: [5, 6]

@@ -19,6 +19,9 @@ input:
   type: semg
   source:
     kind: synthetic
+  decoder:              # seed 003's decoder (Hudgins + AdaBoost-SVM), kept
+    classifier: adaboost-svm
+    features: [mav, wl, zc, ssc]
 robot:
   type: bionic-arm
   monitor: red_bottle

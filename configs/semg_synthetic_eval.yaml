@@ -12,6 +12,8 @@ input:
   decoder:
     window_ms: 64.0
     increment_ms: 16.0
+    classifier: adaboost-svm
+    features: [mav, wl, zc, ssc]   # seed 003's decoder (Hudgins + AdaBoost-SVM), kept
   evaluation:
     by: repetition
     test: [3]

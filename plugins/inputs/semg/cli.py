@@ -8,9 +8,11 @@ Both commands read the ``input`` section (which must be ``type: semg``) of a run
 - ``sparsectl emg send CONFIG --port N [--fast] [--loop]`` replays the config's file or synthetic
   source as UDP datagrams (what an amplifier bridge sends), for a run with a ``udp`` source.
 - ``sparsectl emg eval CONFIG [--json] [--classifiers a,b] [--window-ms 64,200] [--png DIR]``
-  splits the training recording by ``input.evaluation`` (trial, repetition or time), trains on one
-  part, and reports window accuracy, per-class precision/recall, the confusion matrix (PNG), the
-  decision delay, and the offline throughput, for each classifier x window length asked for.
+  splits the training recording by ``input.evaluation`` (selectors such as train {session: 1},
+  test {session: 2}; leave one subject out; trial, repetition, session or time), per subject
+  where there are several, trains on one part and reports per fold and on average: window
+  accuracy, per-class precision/recall, confusion matrices (PNG), the decision delay at gesture
+  onsets and the offline throughput, for each classifier x window length asked for.
 """
 
 from __future__ import annotations
@@ -92,15 +94,17 @@ def _fit(args: argparse.Namespace) -> int:
 
 
 def _eval(args: argparse.Namespace) -> int:
-    from sparsectl.plugins.inputs.semg.evaluation import confusion_png, evaluate, split
+    from sparsectl.plugins.inputs.semg.evaluation import confusion_png, evaluate_folds, folds
 
     plugin = _input(args)
     cfg = plugin.config
     try:
         rec = plugin.load_recording(plugin._train_config())
-        train, test = split(rec, cfg.evaluation)
+        names = [name for name, _train, _test in folds(rec, cfg.evaluation)]
     except (OSError, ValueError) as exc:
         raise UserError(str(exc)) from exc
+    for note in rec.meta.get("notes", []):
+        print(f"data: {note}", file=sys.stderr)
     classifiers = (args.classifiers or cfg.decoder.classifier).split(",")
     windows = [float(w) for w in args.window_ms.split(",")] if args.window_ms else [None]
     results: list[dict[str, Any]] = []
@@ -114,21 +118,20 @@ def _eval(args: argparse.Namespace) -> int:
                 dcfg = type(cfg.decoder).model_validate({**cfg.decoder.model_dump(), **update})
             except ValueError as exc:
                 raise UserError(f"--classifiers/--window-ms: {exc}") from exc
-            res = evaluate(dcfg, train, test, rng=plugin.rng)
+            try:
+                res = evaluate_folds(dcfg, rec, cfg.evaluation, rng=plugin.rng)
+            except ValueError as exc:
+                raise UserError(f"{args.config}: {exc}") from exc
+            # one figure for the whole evaluation: the mean over folds (or the one fold)
+            res["window_accuracy"] = res["mean_accuracy"]
             if args.png:
-                name = f"confusion_{res['classifier']}_{int(res['window_ms'])}ms.png"
-                title = (
-                    f"{res['classifier']}, {res['window_ms']:g} ms: {res['window_accuracy']:.3f}"
-                )
-                res["confusion_png"] = str(
-                    confusion_png(res["confusion"], res["classes"], f"{args.png}/{name}", title)
-                )
+                _pngs(res, args.png, confusion_png)
             results.append(res)
     out = {
         "config": args.config,
         "split": cfg.evaluation.model_dump(),
-        "train_samples": int(train.data.shape[0]),
-        "test_samples": int(test.data.shape[0]),
+        "folds": names,
+        "data": {"notes": rec.meta.get("notes", []), "samples": int(rec.data.shape[0])},
         "results": results,
     }
     if args.json:
@@ -136,6 +139,26 @@ def _eval(args: argparse.Namespace) -> int:
         return 0
     _print_table(out)
     return 0
+
+
+def _pngs(res: dict[str, Any], folder: str, confusion_png: Any) -> None:
+    """The pooled confusion matrix, and one per fold when there are several."""
+    stem = f"confusion_{res['classifier']}_{int(res['window_ms'])}ms"
+    title = f"{res['classifier']}, {res['window_ms']:g} ms: mean {res['mean_accuracy']:.3f}"
+    res["confusion_png"] = str(
+        confusion_png(res["confusion"], res["classes"], f"{folder}/{stem}.png", title)
+    )
+    if len(res["folds"]) > 1:
+        for f in res["folds"]:
+            tag = f["fold"].replace(" ", "_")
+            f["confusion_png"] = str(
+                confusion_png(
+                    f["confusion"],
+                    f["classes"],
+                    f"{folder}/{stem}_{tag}.png",
+                    f"{res['classifier']}, {f['fold']}: {f['window_accuracy']:.3f}",
+                )
+            )
 
 
 def _send(args: argparse.Namespace) -> int:
@@ -167,25 +190,28 @@ def _send(args: argparse.Namespace) -> int:
 def _print_table(out: dict[str, Any]) -> None:
     w = sys.stdout.write
     s = out["split"]
-    held = f"{s['by']} {s['test']}" if s["by"] != "time" else f"last {s['test_fraction']:.0%}"
+    w(f"folds: {', '.join(out['folds'])} ({_describe_split(s)})\n")
     w(
-        f"held out: {held} ({out['test_samples']} of "
-        f"{out['test_samples'] + out['train_samples']} samples)\n"
-    )
-    w(
-        f"{'classifier':<14}{'window':>8}{'accuracy':>10}{'delay p50':>11}{'p99 ms':>8}"
-        f"{'win/s':>9}{'fit s':>7}\n"
+        f"{'classifier':<14}{'window':>8}{'fold':>14}{'accuracy':>10}{'delay p50':>11}"
+        f"{'p99 ms':>8}{'win/s':>9}{'fit s':>7}\n"
     )
     for r in out["results"]:
-        d = r["decision_delay_s"]["p50"]
-        delay = f"{d * 1e3:.0f} ms" if d is not None else "-"
-        w(
-            f"{r['classifier']:<14}{r['window_ms']:>6g}ms{r['window_accuracy']:>10.4f}"
-            f"{delay:>11}{r['increment_compute_ms']['p99'] or 0:>8.3f}"
-            f"{r['offline_windows_per_s'] or 0:>9.0f}{r['fit_s']:>7.1f}\n"
-        )
+        for f in r["folds"]:
+            d = f["decision_delay_s"]["p50"]
+            delay = f"{d * 1e3:.0f} ms" if d is not None else "-"
+            w(
+                f"{r['classifier']:<14}{r['window_ms']:>6g}ms{f['fold']:>14}"
+                f"{f['window_accuracy']:>10.4f}{delay:>11}"
+                f"{f['increment_compute_ms']['p99'] or 0:>8.3f}"
+                f"{f['offline_windows_per_s'] or 0:>9.0f}{f['fit_s']:>7.1f}\n"
+            )
+        if len(r["folds"]) > 1:
+            w(
+                f"{r['classifier']:<14}{r['window_ms']:>6g}ms{'mean':>14}"
+                f"{r['mean_accuracy']:>10.4f}   (worst {r['min_accuracy']:.4f})\n"
+            )
     for r in out["results"]:
-        w(f"\n{r['classifier']} {r['window_ms']:g} ms: precision / recall per class\n")
+        w(f"\n{r['classifier']} {r['window_ms']:g} ms, all folds: precision / recall per class\n")
         for name, pr in r["per_class"].items():
             w(f"  {name:<18}{pr['precision']:>7.3f}{pr['recall']:>8.3f}  (n={pr['support']})\n")
         w("  confusion (rows true, columns predicted):\n")
@@ -193,3 +219,13 @@ def _print_table(out: dict[str, Any]) -> None:
             w(f"  {name:<18}" + "".join(f"{v:>7d}" for v in row) + "\n")
         if "confusion_png" in r:
             w(f"  {r['confusion_png']}\n")
+
+
+def _describe_split(s: dict[str, Any]) -> str:
+    if isinstance(s["test"], dict):
+        return f"train {s['train'] or 'the rest'}, test {s['test']}"
+    if s["by"] == "time":
+        return f"test the last {s['test_fraction']:.0%}"
+    if s["by"] == "subject":
+        return "leave one subject out"
+    return f"by {s['by']}, test {s['test'] if s['test'] is not None else 'default'}"

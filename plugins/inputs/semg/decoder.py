@@ -7,6 +7,7 @@ post-processed decisions out) is :mod:`.online`; held-out evaluation is :mod:`.e
 
 from __future__ import annotations
 
+import copy
 import json
 import time
 from dataclasses import dataclass
@@ -21,9 +22,10 @@ from sparsectl.errors import UserError
 from sparsectl.plugins import deprecated_names
 from sparsectl.plugins.inputs.semg.classifiers import CompiledSVC, KernelEnsemble
 from sparsectl.plugins.inputs.semg.features import (
+    FEATURE_SETS,
     FEATURES,
-    HUDGINS,
     CausalFilter,
+    FeatureName,
     auto_thresholds,
     extract_features,
     feature_names,
@@ -35,8 +37,12 @@ from sparsectl.plugins.inputs.semg.sources import EmgRecording
 
 FloatArray = NDArray[np.float64]
 
+DEFAULT_FEATURE_SET = "ls4"
+"""With LDA, the shipped default: the best mean across sessions on the six shared people, and
+the choice of leave-one-subject-out selection for every one of them (docs/semg.md)."""
+
 MODEL_FORMAT = "sparsectl-semg-decoder"
-MODEL_VERSION = 1
+MODEL_VERSION = 2
 """Bump when the saved layout or the meaning of a saved array changes; older files are refused."""
 
 
@@ -58,9 +64,20 @@ class DecoderConfig(BaseModel):
         None, gt=0, description="Optional mains notch frequency, Hz (50 or 60)."
     )
     filter_order: int = Field(4, ge=1, le=8, description="Butterworth order of the band-pass.")
-    features: list[Literal["mav", "wl", "zc", "ssc", "rms", "ar"]] = Field(
-        default_factory=lambda: list(HUDGINS),
-        description="Features per channel (seed 003 Table 2: mav, wl, zc, ssc).",
+    features: list[FeatureName] = Field(
+        default_factory=lambda: list(FEATURE_SETS[DEFAULT_FEATURE_SET]),
+        description="Features per channel (default LS4: ls, mfl, msr, wamp, chosen across "
+        "sessions; seed 003 Table 2: mav, wl, zc, ssc; also rms, ar, tdpsd).",
+    )
+    feature_set: Literal["hudgins", "hudgins-ar", "ls4", "tdpsd"] | None = Field(
+        None,
+        description="A standard feature set instead of `features`: hudgins (seed 003), "
+        "hudgins-ar (+ AR(ar_order)), ls4 (ls, mfl, msr, wamp), tdpsd.",
+    )
+    normalise: Literal["training", "session"] = Field(
+        "training",
+        description="Feature standardisation: by the training set's mean and std, or per "
+        "session (each training session by its own; a new session by its calibration part).",
     )
     ar_order: int = Field(4, ge=1, le=12, description="AR coefficients when 'ar' is a feature.")
     threshold: float | None = Field(
@@ -72,6 +89,11 @@ class DecoderConfig(BaseModel):
     threshold_factor: float = Field(
         1.0, ge=0, description="Auto threshold: multiple of the training noise floor (std)."
     )
+    wamp_threshold: float | None = Field(
+        None,
+        ge=0,
+        description="WAMP threshold in signal units, also MFL's floor (None: like threshold).",
+    )
     transient_ms: float = Field(
         500.0,
         ge=0,
@@ -79,7 +101,9 @@ class DecoderConfig(BaseModel):
         "left out of training and of steady-state accuracy (seed 003 classifies steady states).",
     )
     classifier: Literal["adaboost-svm", "svm", "lda"] = Field(
-        "adaboost-svm", description="Classifier: seed 003's AdaBoost-SVM, or a baseline."
+        "lda",
+        description="Classifier: LDA (the default, chosen across sessions), seed 003's "
+        "AdaBoost-SVM, or an RBF SVM.",
     )
     sigma_ini: float = Field(
         4.0, gt=0, description="AdaBoost-SVM: initial RBF sigma (x sqrt(n_features))."
@@ -129,6 +153,13 @@ class DecoderConfig(BaseModel):
             )
         if self.band_hz is not None and not 0 <= self.band_hz[0] < self.band_hz[1]:
             raise ValueError(f"band_hz must be (lo, hi) with 0 <= lo < hi, got {self.band_hz}")
+        if self.feature_set is not None:
+            if "features" in self.model_fields_set and self.features != list(
+                FEATURE_SETS[self.feature_set]
+            ):
+                raise ValueError("give features or feature_set, not both")
+            # bypass validate_assignment: this validator would run again on assignment
+            object.__setattr__(self, "features", list(FEATURE_SETS[self.feature_set]))
         if not self.features:
             raise ValueError("features must not be empty")
         unknown = set(self.features) - set(FEATURES)
@@ -149,6 +180,7 @@ class DecoderConfig(BaseModel):
                 "features",
                 "ar_order",
                 "classifier",
+                "normalise",
             },
         )
 
@@ -267,14 +299,21 @@ def _train_classifier(
 # --------------------------------------------------------------------------- decoder
 
 
+def _standardiser(F: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Mean and std of feature rows; a constant feature gets scale 1 (stays 0, not NaN)."""
+    sd = F.std(axis=0)
+    return F.mean(axis=0), np.where(sd > 1e-12, sd, 1.0)
+
+
 @dataclass
 class WindowSet:
     """Features of every complete window of a recording.
 
     features : (W, D); labels : (W,) class name at each window's last sample; steady : (W,) True
     where the window lies wholly in one label, at least ``transient_ms`` after it began;
-    t_end : (W,) time of each window's last sample, s; segment, trial, repetition : (W,) ids;
-    raw_std, raw_max : (W, C) std and largest |x| of the unfiltered windows.
+    t_end : (W,) time of each window's last sample, s; segment, trial, repetition, subject,
+    session : (W,) ids; raw_std, raw_max : (W, C) std and largest |x| of the unfiltered windows;
+    finite : (W,) False where a raw sample of the window is not finite (never classified).
     """
 
     features: FloatArray
@@ -286,6 +325,9 @@ class WindowSet:
     repetition: NDArray[np.int64]
     raw_std: FloatArray
     raw_max: FloatArray
+    subject: NDArray[np.str_]
+    session: NDArray[np.str_]
+    finite: NDArray[np.bool_]
 
 
 class EmgDecoder:
@@ -339,11 +381,14 @@ class EmgDecoder:
         for seg in np.unique(rec.segment):
             where = np.flatnonzero(rec.segment == seg)
             x = rec.data[where]
+            # non-finite samples reach the filter as zeros (its state stays finite, as online);
+            # the windows holding them are marked and never classified
+            x0 = np.where(np.isfinite(x), x, 0.0)
             if filt is not None:
                 filt.reset()  # every recording starts with a fresh filter, as a live session
-                xf = filt(x)
+                xf = filt(x0)
             else:
-                xf = x
+                xf = x0
             starts = window_starts(len(x), n, step)
             if starts.size == 0:
                 continue
@@ -366,6 +411,9 @@ class EmgDecoder:
         W = np.concatenate(wins)
         R = np.concatenate(raws)
         ends = np.concatenate(idx_end)
+        finite = np.asarray(np.isfinite(R).all(axis=(1, 2)), dtype=bool)
+        with np.errstate(invalid="ignore"):
+            raw_std, raw_max = np.std(R, axis=1), np.max(np.abs(R), axis=1)
         ws = WindowSet(
             np.zeros((len(W), 0)),
             np.concatenate(labels).astype(str),
@@ -374,30 +422,41 @@ class EmgDecoder:
             rec.segment[ends],
             rec.trial[ends],
             rec.repetition[ends],
-            np.std(R, axis=1),
-            np.max(np.abs(R), axis=1),
+            raw_std,
+            raw_max,
+            rec.subject[ends],
+            rec.session[ends],
+            finite,
         )
         return W, R, ws
 
     def features(self, W: FloatArray) -> FloatArray:
         """Raw (unnormalised) feature matrix of filtered windows."""
         cfg = self.config
-        return extract_features(W, cfg.features, self.zc_eps_, self.ssc_eps_, cfg.ar_order)
+        return extract_features(
+            W, cfg.features, self.zc_eps_, self.ssc_eps_, cfg.ar_order, self.wamp_eps_
+        )
 
     def fit(self, rec: EmgRecording, rng: np.random.Generator | None = None) -> EmgDecoder:
         """Train on the steady labelled windows of ``rec`` (transitions are left out).
 
         ``rng`` draws the stratified subsample when there are more than ``max_train_windows``.
+        Windows with a non-finite sample are skipped and counted (``train_info_``).
         """
         cfg = self.config
         t0 = time.perf_counter()
         rng = rng if rng is not None else np.random.default_rng(0)
+        if not np.any(rec.labels != ""):
+            raise ValueError(
+                "the training data has no labels: set source.label_column, a (?P<cls>...) group "
+                "in file_pattern or a sidecar 'class' (or source.classes keeps none)"
+            )
         W, _R, ws = self.windows(rec)
-        keep = ws.steady
+        keep = ws.steady & ws.finite
         if not np.any(keep):
             raise ValueError(
-                "no steady labelled training windows (labels are empty or change too often for "
-                f"transient_ms={cfg.transient_ms})"
+                "no steady labelled training windows with finite samples (labels change too "
+                f"often for transient_ms={cfg.transient_ms}, or every window has NaN/inf)"
             )
         classes = sorted(set(ws.labels[keep].tolist()))
         if len(classes) < 2:
@@ -406,17 +465,18 @@ class EmgDecoder:
         self.fs_ = float(rec.fs)
         self.n_channels_ = int(rec.n_channels)
         self.channel_names_ = tuple(rec.channel_names)
-        if cfg.threshold is not None:
-            eps = np.full(rec.n_channels, cfg.threshold)
-        else:
-            eps = auto_thresholds(W[keep], cfg.threshold_factor)
+        auto = auto_thresholds(W[keep], cfg.threshold_factor)
+        eps = np.full(rec.n_channels, cfg.threshold) if cfg.threshold is not None else auto
         self.zc_eps_ = eps
         self.ssc_eps_ = eps.copy()
+        self.wamp_eps_ = (
+            np.full(rec.n_channels, cfg.wamp_threshold) if cfg.wamp_threshold is not None else eps
+        )
         self.noise_floor_ = np.percentile(ws.raw_std[keep], 5, axis=0)
         self.rail_ = (
             np.full(rec.n_channels, cfg.saturation_level)
             if cfg.saturation_level is not None
-            else np.max(np.abs(rec.data), axis=0)
+            else np.max(np.abs(np.where(np.isfinite(rec.data), rec.data, 0.0)), axis=0)
         )
         idx = np.flatnonzero(keep)
         y_all = np.searchsorted(np.asarray(classes), ws.labels[idx])
@@ -430,19 +490,39 @@ class EmgDecoder:
             idx = np.sort(np.concatenate(chosen))
         F = self.features(W[idx])
         y = np.searchsorted(np.asarray(classes), ws.labels[idx]).astype(np.int64)
-        self.mean_ = F.mean(axis=0)
-        sd = F.std(axis=0)
-        self.scale_ = np.where(sd > 1e-12, sd, 1.0)  # a constant feature stays 0, not NaN
-        Z = (F - self.mean_) / self.scale_
+        self.mean_, self.scale_ = _standardiser(F)
+        if cfg.normalise == "session":
+            # each training session by its own statistics over all its usable windows
+            # (labelled or not), as a new session is by its calibration part
+            Z = np.empty_like(F)
+            usable = np.flatnonzero(ws.finite)
+            for s in np.unique(ws.session[idx]):
+                mu, sd = _standardiser(self.features(W[usable[ws.session[usable] == s]]))
+                rows = ws.session[idx] == s
+                Z[rows] = (F[rows] - mu) / sd
+        else:
+            Z = (F - self.mean_) / self.scale_
         self._clf, info = _train_classifier(cfg, Z, y, len(classes))
         self.train_info_ = {
             "windows": int(len(idx)),
             "windows_available": int(keep.sum()),
+            "skipped_nonfinite": int(np.sum(ws.steady & ~ws.finite)),
             "classes": list(classes),
             "fit_s": time.perf_counter() - t0,
             **info,
         }
         return self
+
+    def calibrated(self, rec: EmgRecording) -> EmgDecoder:
+        """A copy normalising features by ``rec``'s usable windows (labels unused): per-session
+        normalisation for a new session, from its calibration part."""
+        self._check_stream(rec.fs, rec.n_channels)
+        W, _R, ws = self.windows(rec)
+        if not np.any(ws.finite):
+            raise ValueError("the calibration part has no window with finite samples")
+        out = copy.copy(self)
+        out.mean_, out.scale_ = _standardiser(self.features(W[ws.finite]))
+        return out
 
     def predict_proba_features(self, F: FloatArray) -> FloatArray:
         """Class scores (M, K) of raw feature rows."""
@@ -451,12 +531,15 @@ class EmgDecoder:
         return self._clf.proba((F - self.mean_) / self.scale_)
 
     def predict_proba(self, rec: EmgRecording) -> tuple[FloatArray, WindowSet]:
-        """Class scores of every window of a recording, with the windows' bookkeeping."""
+        """Class scores of every window of a recording, with the windows' bookkeeping; rows of
+        windows with a non-finite sample (``ws.finite`` False) are NaN."""
         self._check_stream(rec.fs, rec.n_channels)
         W, _R, ws = self.windows(rec)
         F = self.features(W)
         ws.features = F
-        return self.predict_proba_features(F), ws
+        proba = self.predict_proba_features(F)
+        proba[~ws.finite] = np.nan
+        return proba, ws
 
     def _check_stream(self, fs: float, n_channels: int) -> None:
         if not self.fitted:
@@ -495,9 +578,10 @@ class EmgDecoder:
             "n_components": self._clf.n_components,
             "train_info": self.train_info_,
         }
-        arrays = {
+        arrays: dict[str, NDArray[Any]] = {
             "zc_eps": self.zc_eps_,
             "ssc_eps": self.ssc_eps_,
+            "wamp_eps": self.wamp_eps_,
             "mean": self.mean_,
             "scale": self.scale_,
             "noise_floor": self.noise_floor_,
@@ -507,7 +591,7 @@ class EmgDecoder:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         with open(path, "wb") as fh:
-            np.savez(fh, __meta__=np.array(json.dumps(meta)), **arrays)
+            np.savez(fh, allow_pickle=False, __meta__=np.array(json.dumps(meta)), **arrays)
 
     @classmethod
     def load(cls, path: str | Path, expect: DecoderConfig | None = None) -> EmgDecoder:
@@ -556,6 +640,7 @@ class EmgDecoder:
         obj.train_info_ = dict(meta.get("train_info", {}))
         obj.zc_eps_ = arrays["zc_eps"]
         obj.ssc_eps_ = arrays["ssc_eps"]
+        obj.wamp_eps_ = arrays["wamp_eps"]
         obj.mean_ = arrays["mean"]
         obj.scale_ = arrays["scale"]
         obj.noise_floor_ = arrays["noise_floor"]

@@ -24,13 +24,38 @@ from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
 
-FeatureName = Literal["mav", "wl", "zc", "ssc", "rms", "ar"]
+FeatureName = Literal["mav", "wl", "zc", "ssc", "rms", "ar", "ls", "mfl", "msr", "wamp", "tdpsd"]
 
-FEATURES: tuple[FeatureName, ...] = ("mav", "wl", "zc", "ssc", "rms", "ar")
-"""Feature names understood by :func:`extract_features` (``ar`` gives ``ar_order`` columns)."""
+FEATURES: tuple[FeatureName, ...] = (
+    "mav",
+    "wl",
+    "zc",
+    "ssc",
+    "rms",
+    "ar",
+    "ls",
+    "mfl",
+    "msr",
+    "wamp",
+    "tdpsd",
+)
+"""Feature names understood by :func:`extract_features` (``ar`` gives ``ar_order`` columns,
+``tdpsd`` six)."""
 
 HUDGINS: tuple[FeatureName, ...] = ("mav", "wl", "zc", "ssc")
 """Seed 003's Table 2 feature set."""
+
+FEATURE_SETS: dict[str, tuple[FeatureName, ...]] = {
+    "hudgins": HUDGINS,
+    "hudgins-ar": (*HUDGINS, "ar"),
+    "ls4": ("ls", "mfl", "msr", "wamp"),
+    "tdpsd": ("tdpsd",),
+}
+"""The standard sets: seed 003's (Hudgins), Hudgins with AR(ar_order), Phinyomark et al.'s LS4
+(2018) and Al-Timemy / Khushaba's TD-PSD (2016); docs/semg.md gives each formula."""
+
+TDPSD_NAMES = ("m0", "m2", "m4", "sparsi", "irf", "wlf")
+"""The six TD-PSD columns per channel."""
 
 
 def ms_to_samples(ms: float, fs: float) -> int:
@@ -69,13 +94,18 @@ def feature_names(features: Sequence[str], n_channels: int, ar_order: int = 4) -
     """Column names of :func:`extract_features`' output, channel-major."""
     per: list[str] = []
     for f in features:
-        per.extend([f"ar{k + 1}" for k in range(ar_order)] if f == "ar" else [f])
+        if f == "ar":
+            per.extend(f"ar{k + 1}" for k in range(ar_order))
+        elif f == "tdpsd":
+            per.extend(f"tdpsd_{m}" for m in TDPSD_NAMES)
+        else:
+            per.append(f)
     return tuple(f"ch{c}_{name}" for c in range(n_channels) for name in per)
 
 
 def n_feature_columns(features: Sequence[str], ar_order: int = 4) -> int:
     """Columns per channel for a feature list."""
-    return sum(ar_order if f == "ar" else 1 for f in features)
+    return sum(ar_order if f == "ar" else len(TDPSD_NAMES) if f == "tdpsd" else 1 for f in features)
 
 
 def mav(w: FloatArray) -> FloatArray:
@@ -142,12 +172,77 @@ def ar_coefficients(w: FloatArray, order: int = 4) -> FloatArray:
     return coef.reshape(n_win, n_ch, order)
 
 
+def l_scale(w: FloatArray) -> FloatArray:
+    """L-scale, the second sample L-moment: 2 b1 - b0 with b0 the mean and
+    b1 = (1/N) sum_i (i-1)/(N-1) x_(i) over the sorted window (Hosking 1990)."""
+    s = np.sort(w, axis=1)
+    n = w.shape[1]
+    rank = (np.arange(n, dtype=np.float64) / (n - 1))[None, :, None]
+    return np.asarray(2.0 * np.mean(rank * s, axis=1) - np.mean(s, axis=1))
+
+
+def max_fractal_length(w: FloatArray, floor: FloatArray | float = 0.0) -> FloatArray:
+    """Maximum fractal length: log10 sqrt(sum (x_{i+1} - x_i)^2) (Phinyomark et al. 2018).
+
+    The root is floored at ``floor`` (signal units, per channel) so that a flat window gives a
+    finite value, the one of a window at the noise level, not -inf.
+    """
+    root = np.sqrt(np.sum(np.diff(w, axis=1) ** 2, axis=1))
+    low = np.maximum(np.asarray(floor, dtype=np.float64), np.finfo(np.float64).tiny)
+    return np.asarray(np.log10(np.maximum(root, low)))
+
+
+def mean_square_root(w: FloatArray) -> FloatArray:
+    """Mean of the square root of |x|: (1/N) sum sqrt(|x_i|)."""
+    return np.mean(np.sqrt(np.abs(w)), axis=1)
+
+
+def willison_amplitude(w: FloatArray, eps: FloatArray | float = 0.0) -> FloatArray:
+    """Willison amplitude: #{i : |x_i - x_{i+1}| >= eps} (eps scalar or per channel)."""
+    hit = np.abs(np.diff(w, axis=1)) >= np.asarray(eps, dtype=np.float64)
+    return np.sum(hit, axis=1).astype(np.float64)
+
+
+def td_psd(w: FloatArray) -> FloatArray:
+    """Time-domain power-spectral descriptors, ``(n_windows, n_channels, 6)``.
+
+    Al-Timemy et al. 2016 as LibEMG computes them: with m0 = sqrt(sum x^2) / (N-1),
+    m2 = sqrt(sum (dx)^2 / (N-1)), m4 = sqrt(sum (d2x)^2 / (N-1)), each power-normalised
+    m -> m^0.1 / 0.1, the raw descriptors are log m0, log(m0 - m2), log(m0 - m4),
+    log(sqrt((m0 - m2)(m0 - m4)) / m0) (sparseness), log(m2 / sqrt(m0 m4)) (irregularity) and
+    log(sqrt(sum |dx| / sum |d2x|)) (waveform-length ratio), all of |.|. Each is computed on the
+    window (a) and on log(x^2 + 2.2e-16) (b), and the feature is the orientation
+    -2 a b / (a^2 + b^2), in [-1, 1] and unitless.
+    """
+
+    def raw(x: FloatArray) -> list[FloatArray]:
+        n = x.shape[1]
+        d1 = np.diff(x, axis=1)
+        d2 = np.diff(d1, axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            m0 = (np.sqrt(np.sum(x**2, axis=1)) / (n - 1)) ** 0.1 / 0.1
+            m2 = np.sqrt(np.sum(d1**2, axis=1) / (n - 1)) ** 0.1 / 0.1
+            m4 = np.sqrt(np.sum(d2**2, axis=1) / (n - 1)) ** 0.1 / 0.1
+            sparsi = np.sqrt(np.abs((m0 - m2) * (m0 - m4))) / m0
+            irf = m2 / np.sqrt(m0 * m4)
+            wlf = np.sqrt(np.sum(np.abs(d1), axis=1) / np.sum(np.abs(d2), axis=1))
+            return [np.log(np.abs(v)) for v in (m0, m0 - m2, m0 - m4, sparsi, irf, wlf)]
+
+    a = raw(w)
+    b = raw(np.log(w**2 + np.spacing(1.0)))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = np.stack([-2.0 * x * y / (x * x + y * y) for x, y in zip(b, a, strict=True)], -1)
+    # a flat window has no spectrum: its descriptors are 0 (neither orientation), not NaN
+    return np.asarray(np.where(np.isfinite(out), out, 0.0))
+
+
 def extract_features(
     windows: FloatArray,
     features: Sequence[str] = HUDGINS,
     zc_eps: FloatArray | float = 0.0,
     ssc_eps: FloatArray | float = 0.0,
     ar_order: int = 4,
+    wamp_eps: FloatArray | float = 0.0,
 ) -> FloatArray:
     """Feature matrix ``(n_windows, n_channels * per_channel)`` of windows, channel-major.
 
@@ -157,6 +252,7 @@ def extract_features(
     features : names from :data:`FEATURES`, in output order.
     zc_eps, ssc_eps : ZC and SSC thresholds in signal units, scalar or per channel.
     ar_order : number of AR coefficients when ``"ar"`` is requested.
+    wamp_eps : WAMP threshold in signal units, also the floor of MFL's root.
     """
     w = np.asarray(windows, dtype=np.float64)
     if w.ndim != 3:
@@ -175,6 +271,16 @@ def extract_features(
             blocks.append(rms(w)[..., None])
         elif name == "ar":
             blocks.append(ar_coefficients(w, ar_order))
+        elif name == "ls":
+            blocks.append(l_scale(w)[..., None])
+        elif name == "mfl":
+            blocks.append(max_fractal_length(w, wamp_eps)[..., None])
+        elif name == "msr":
+            blocks.append(mean_square_root(w)[..., None])
+        elif name == "wamp":
+            blocks.append(willison_amplitude(w, wamp_eps)[..., None])
+        elif name == "tdpsd":
+            blocks.append(td_psd(w))
         else:
             raise ValueError(f"unknown feature {name!r} (known: {', '.join(FEATURES)})")
     out = np.concatenate(blocks, axis=2)  # (n_windows, n_channels, per_channel)

@@ -2,7 +2,8 @@
 
 Samples come from a source (a recording replayed in simulated time, the seeded synthetic
 generator, or a loopback UDP stream from an amplifier bridge); every increment the last window is
-classified by the trained decoder (Hudgins features, AdaBoost-SVM by default), decisions are
+classified by the trained decoder (LS4 features and LDA by default, chosen across sessions;
+seed 003's Hudgins features and AdaBoost-SVM on request), decisions are
 smoothed by a majority vote and rejected below a confidence threshold, and every change of the
 resulting hand command (``commands`` maps class names to the planner's words: power, open,
 precision, hold) is emitted as a :class:`~sparsectl.types.DecisionEvent` whose ``onset`` is the
@@ -25,7 +26,7 @@ from pydantic import Field
 from sparsectl.errors import UserError
 from sparsectl.plugin import InputDevice, PluginConfig
 from sparsectl.plugins.inputs.semg.decoder import DecoderConfig, EmgDecoder, ModelMismatchError
-from sparsectl.plugins.inputs.semg.evaluation import SplitConfig, decision_delays
+from sparsectl.plugins.inputs.semg.evaluation import SplitConfig, decision_delays, delay_summary
 from sparsectl.plugins.inputs.semg.online import HOLD, OnlineDecoder, WindowDecision
 from sparsectl.plugins.inputs.semg.sources import (
     EmgRecording,
@@ -441,12 +442,10 @@ class SemgInput(InputDevice["SemgInput.Config"]):
             tr = np.asarray(truth)
             known = tr != ""
             out["online_window_accuracy"] = float(np.mean(raw[known] == tr[known]))
-            delays = decision_delays(t, self._dec_label, t, truth)
+            # at gesture onsets only (from a rest class), as `sparsectl emg eval` measures
+            delays = decision_delays(
+                t, self._dec_label, t, truth, rest=self.config.evaluation.rest_classes
+            )
             if delays:
-                out["decision_delay_s"] = {
-                    "mean": float(np.mean(delays)),
-                    "p50": float(np.median(delays)),
-                    "max": float(np.max(delays)),
-                    "n": len(delays),
-                }
+                out["decision_delay_s"] = delay_summary(delays)
         return out

@@ -18,6 +18,7 @@ from sparsectl.plugins.inputs.semg.evaluation import (
     per_class,
     split,
 )
+from sparsectl.plugins.inputs.semg.features import HUDGINS
 from sparsectl.plugins.inputs.semg.online import OnlineDecoder, PostProcessor
 from sparsectl.plugins.inputs.semg.sources import (
     FileSourceConfig,
@@ -25,6 +26,9 @@ from sparsectl.plugins.inputs.semg.sources import (
     load_file,
     synthesize,
 )
+
+SEED = DecoderConfig(classifier="adaboost-svm", features=list(HUDGINS), max_train_windows=2000)
+"""Seed 003's decoder (Hudgins features, AdaBoost-SVM): what these tests are about."""
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +41,7 @@ def sessions():
 
 @pytest.fixture(scope="module")
 def trained(sessions):
-    cfg = DecoderConfig(max_train_windows=2000)
+    cfg = DecoderConfig(classifier="adaboost-svm", features=list(HUDGINS), max_train_windows=2000)
     return EmgDecoder(cfg).fit(sessions[0], rng=np.random.default_rng(0))
 
 
@@ -52,7 +56,7 @@ def test_adaboost_svm_on_a_held_out_synthetic_repetition():
     # windows. Over seeds 300-309 this gives mean 99.1 %, min 97.5 % (docs/semg.md); seed 302:
     rec = synthesize(SyntheticSourceConfig(repetitions=4), np.random.default_rng(302))
     train, test = split(rec, SplitConfig(by="repetition", test=[3]))
-    cfg = DecoderConfig(window_ms=200, max_train_windows=2000)
+    cfg = SEED.model_copy(update={"window_ms": 200.0})
     dec = EmgDecoder(cfg).fit(train, rng=np.random.default_rng(0))
     assert dec.classes_ == ("close", "open", "pinch", "relax")
     assert steady_accuracy(dec, test) >= 0.98
@@ -67,16 +71,17 @@ def test_adaboost_svm_on_another_synthetic_session(trained, sessions):
 
 def test_baselines_train_and_are_reported(sessions):
     for clf in ("lda", "svm"):
-        dec = EmgDecoder(DecoderConfig(classifier=clf, max_train_windows=1500)).fit(sessions[0])
+        cfg = DecoderConfig(classifier=clf, features=list(HUDGINS), max_train_windows=1500)
+        dec = EmgDecoder(cfg).fit(sessions[0])
         # both are reasonable on this data; the issue asks for them beside AdaBoost-SVM
         assert steady_accuracy(dec, sessions[1]) > 0.9
 
 
 def test_real_myo_recording_train_trials_1_4_test_5_6(shared_data):
-    rec = load_file(FileSourceConfig(path=str(shared_data / "emg_myo_one_subject")))
+    rec = load_file(FileSourceConfig(path=str(shared_data / "emg_myo_one_subject"), fs=200.0))
     train, test = split(rec, SplitConfig(by="trial", test=[5, 6]))
     assert set(test.trial.tolist()) == {5, 6} and set(train.trial.tolist()) == {1, 2, 3, 4}
-    cfg = DecoderConfig(window_ms=200, increment_ms=16, transient_ms=0, max_train_windows=2000)
+    cfg = SEED.model_copy(update={"window_ms": 200.0, "increment_ms": 16.0, "transient_ms": 0.0})
     res = evaluate(cfg, train, test, rng=np.random.default_rng(0))
     assert res["classes"] == [
         "Hand_Close",

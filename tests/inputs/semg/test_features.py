@@ -6,17 +6,23 @@ import numpy as np
 import pytest
 
 from sparsectl.plugins.inputs.semg.features import (
+    FEATURE_SETS,
     CausalFilter,
     ar_coefficients,
     auto_thresholds,
     extract_features,
     feature_names,
+    l_scale,
     mav,
+    max_fractal_length,
+    mean_square_root,
     ms_to_samples,
     rms,
     sliding_windows,
     slope_sign_changes,
+    td_psd,
     waveform_length,
+    willison_amplitude,
     window_starts,
     zero_crossings,
 )
@@ -156,3 +162,36 @@ def test_notch_removes_mains_and_band_pass_keeps_emg_band():
     # at 200 Hz (Myo), 20-450 Hz becomes a 20 Hz high-pass; a 50 Hz notch still fits
     assert CausalFilter.design(200.0, 8, band=(20.0, 450.0), notch_hz=50.0) is not None
     assert CausalFilter.design(200.0, 8, band=None, notch_hz=None) is None
+
+
+def test_ls4_features_by_hand():
+    # L-scale is half the mean absolute difference of all pairs (Gini): for 4, 1, 3, 2 the six
+    # differences sum to 10, so 10 / 6 / 2
+    assert l_scale(one([4, 1, 3, 2]))[0, 0] == pytest.approx(10 / 12)
+    # MFL: differences 3 and 4, root 5
+    assert max_fractal_length(one([0, 3, 7]))[0, 0] == pytest.approx(np.log10(5.0))
+    # a flat window stays finite: the root is floored at the threshold (here 1e-3)
+    assert max_fractal_length(one([2, 2, 2]), 1e-3)[0, 0] == pytest.approx(-3.0)
+    assert mean_square_root(one([-4, 1, 9]))[0, 0] == pytest.approx(2.0)
+    # WAMP: |differences| 1, 2, 0.5 against 1
+    assert willison_amplitude(one([0, 1, 3, 2.5]), 1.0)[0, 0] == 2
+    F = extract_features(one([0, 1, 3, 2.5]), FEATURE_SETS["ls4"], wamp_eps=1.0)
+    assert F.shape == (1, 4) and F[0, 3] == 2
+    assert feature_names(FEATURE_SETS["tdpsd"], 1)[:2] == ("ch0_tdpsd_m0", "ch0_tdpsd_m2")
+
+
+def test_td_psd_by_its_definition():
+    x = np.random.default_rng(3).normal(size=(2, 64, 3)) * 1e-3
+    f = td_psd(x)
+    assert f.shape == (2, 3, 6) and np.all(np.abs(f) <= 1.0)
+
+    def log_m0(w):
+        return np.log((np.sqrt(np.sum(w**2)) / 63) ** 0.1 / 0.1)
+
+    w = x[1, :, 2]
+    a, b = log_m0(w), log_m0(np.log(w**2 + np.spacing(1.0)))
+    assert f[1, 2, 0] == pytest.approx(-2 * a * b / (a * a + b * b))
+    # scaling the signal changes the power-normalised moments: TD-PSD is not scale-free
+    assert not np.allclose(td_psd(10 * x)[..., 0], f[..., 0])
+    # a flat window has no spectrum: zeros, not NaN
+    assert np.all(td_psd(np.zeros((1, 16, 1))) == 0.0)

@@ -14,6 +14,7 @@ from sparsectl.plugins.inputs.semg.sources import (
     MUSCLES,
     PACKET_HEADER,
     FileSourceConfig,
+    RecordingError,
     SyntheticSourceConfig,
     UdpReceiver,
     UdpSourceConfig,
@@ -26,7 +27,7 @@ MYO_CLASSES = ("Hand_Close", "Hand_Open", "No_Motion", "Wrist_Extension", "Wrist
 
 
 def test_myo_folder_layout_with_labels_from_metadata(shared_data):
-    rec = load_file(FileSourceConfig(path=str(shared_data / "emg_myo_one_subject")))
+    rec = load_file(FileSourceConfig(path=str(shared_data / "emg_myo_one_subject"), fs=200.0))
     assert rec.n_channels == 8 and rec.fs == 200.0
     assert rec.classes == MYO_CLASSES
     assert sorted(set(rec.trial.tolist())) == [1, 2, 3, 4, 5, 6]
@@ -36,7 +37,9 @@ def test_myo_folder_layout_with_labels_from_metadata(shared_data):
     first = rec.segment == rec.segment[0]
     assert first.sum() == 600 and set(rec.labels[first]) == {"Hand_Close"}
     assert np.all(np.abs(rec.data) <= 128)  # the Myo's int8 counts
-    only = load_file(FileSourceConfig(path=str(shared_data / "emg_myo_one_subject"), trials=[5]))
+    only = load_file(
+        FileSourceConfig(path=str(shared_data / "emg_myo_one_subject"), fs=200.0, trials=[5])
+    )
     assert set(only.trial.tolist()) == {5}
 
 
@@ -46,11 +49,13 @@ def test_folder_label_from_file_name_without_metadata(tmp_path):
         d.mkdir(exist_ok=True)
         np.savetxt(d / f"R_0_C_{cls}.csv", np.full((20, 2), cls + 1.0), delimiter=",")
     rec = load_file(
-        FileSourceConfig(path=str(tmp_path), metadata_name=None, class_names={"1": "open"})
+        FileSourceConfig(
+            path=str(tmp_path), fs=100.0, metadata_name=None, class_names={"1": "open"}
+        )
     )
     assert rec.classes == ("0", "open") and rec.data.shape == (40, 2)
-    with pytest.raises(ValueError, match="no file matches"):
-        load_file(FileSourceConfig(path=str(tmp_path), file_pattern=r"nothing_here"))
+    with pytest.raises(RecordingError, match="no file matches"):
+        load_file(FileSourceConfig(path=str(tmp_path), fs=100.0, file_pattern=r"nothing_here"))
 
 
 def test_table_with_time_label_and_channel_columns(tmp_path):
@@ -72,10 +77,10 @@ def test_table_with_time_label_and_channel_columns(tmp_path):
     assert rec.classes == ("fist", "rest")
     np.testing.assert_array_equal(rec.data[:3], [[0, 0], [1, -1], [2, -2]])
     bad = FileSourceConfig(path=str(path), fs=None, time_column="tme")
-    with pytest.raises(ValueError, match="no column 'tme'"):
+    with pytest.raises(RecordingError, match="no column 'tme'"):
         load_file(bad)
-    with pytest.raises(FileNotFoundError, match="not found"):
-        load_file(FileSourceConfig(path=str(tmp_path / "missing.csv")))
+    with pytest.raises(RecordingError, match="not found"):
+        load_file(FileSourceConfig(path=str(tmp_path / "missing.csv"), fs=100.0))
 
 
 def test_npz_layout(tmp_path):
