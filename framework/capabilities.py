@@ -22,6 +22,7 @@ __all__ = [
     "ForceTorqueSensing",
     "Kinematic",
     "LinkPoses",
+    "ProximitySensing",
     "SceneAware",
     "ToolPose",
     "capability_members",
@@ -104,6 +105,21 @@ class ForceTorqueSensing(Protocol):
         ...
 
 
+@runtime_checkable
+class ProximitySensing(Protocol):
+    """How close the robot's moving links are to the surfaces it knows, and how fast it may
+    approach them (its documented limit curve)."""
+
+    approach: Any
+    """The limit curve: ``speed(distance)`` (m/s), ``standoff`` and ``radius`` (m)."""
+
+    def clearance(self) -> list[dict[str, Any]]:
+        """Nearest points to each surface within ``approach.radius``: ``distance`` (m),
+        ``normal`` (unit, from the surface towards the robot), ``position``, ``link``,
+        ``other``."""
+        ...
+
+
 CAPABILITIES: dict[str, type] = {
     "kinematics": Kinematic,
     "contacts": ContactSensing,
@@ -112,6 +128,7 @@ CAPABILITIES: dict[str, type] = {
     "tool-pose": ToolPose,
     "link-poses": LinkPoses,
     "force-torque": ForceTorqueSensing,
+    "proximity": ProximitySensing,
 }
 """Capability names a planner's ``requires`` may use, and their protocols."""
 

@@ -20,9 +20,10 @@ import math
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from sparsectl.geometry import matrix_to_quat, quat_to_matrix
+from sparsectl.plugins.robots.bullet.proximity import ApproachLimit, Proximity
 from sparsectl.plugins.robots.bullet.robot import BulletRobot, BulletRobotConfig, finite_pose
 from sparsectl.plugins.robots.bullet.urdf import Coupling, Joint, Link, Model, Shape
 from sparsectl.types import Pose, RobotCommand
@@ -218,6 +219,14 @@ class AuboI5(BulletRobot["AuboI5.Config"]):
             le=200,
             description="Contact-force limit (N, seed 004: 10 N): gripper force cap and arm stop.",
         )
+        grip_force: float = Field(
+            8.0,
+            gt=0,
+            le=200,
+            description="Contact force each jaw holds (N), closed-loop on the measured jaw "
+            "contact force; at most force_limit (80% of it by default: the squeeze's "
+            "fluctuation stays under the limit).",
+        )
         stop_margin: float = Field(
             0.1,
             ge=0,
@@ -228,6 +237,11 @@ class AuboI5(BulletRobot["AuboI5.Config"]):
         stop_backoff: float = Field(
             0.005, ge=0, le=0.05, description="How far a protective stop backs the TCP off (m)."
         )
+        approach: ApproachLimit = Field(
+            default_factory=ApproachLimit,
+            description="How fast the tool may approach a known surface, by its distance "
+            "(the limit curve planners apply; derivation in docs/robots.md).",
+        )
         jaw_speed: float = Field(0.03, gt=0, le=0.2, description="Maximum speed of each jaw (m/s).")
         position_gain: float = Field(0.1, gt=0, le=2.0, description="PD motor position gain.")
         ik_iterations: int = Field(60, ge=1, le=1000, description="Max IK iterations per pose.")
@@ -236,10 +250,21 @@ class AuboI5(BulletRobot["AuboI5.Config"]):
             description="TCP position at reset relative to the base (m), gripper pointing down.",
         )
 
+        @model_validator(mode="after")
+        def _grip_within_limit(self) -> AuboI5.Config:
+            if self.grip_force > self.force_limit:
+                raise ValueError(
+                    f"grip_force {self.grip_force} N exceeds force_limit {self.force_limit} N"
+                )
+            return self
+
     hand_link = "tcp"
     # the protective stop's counters and the IK's errors, per reset (zero before the first)
     _force_stops: int = 0
-    _max_contact: float = 0.0
+    # the jaws' speed limit now, the grip loop's drive force and the jaw link ids (per reset)
+    _jaw_vmax: float
+    _grip_drive: float
+    _jaw_links: tuple[int, int]
     _halted: bool = False
 
     def __init__(self, config: Any = None, **context: Any) -> None:
@@ -284,8 +309,19 @@ class AuboI5(BulletRobot["AuboI5.Config"]):
             if self.sim.getJointInfo(self.body, j)[1].decode() == "ft_sensor"
         ][0]
         self.sim.enableJointForceTorqueSensor(self.body, self._ft_joint, True)
+        self._proximity = Proximity(
+            self.client_id,
+            self.body,
+            self._link_ids,
+            self.scene,
+            self.TOOL_LINKS,
+            holders=("jaw_left", "jaw_right"),
+        )
+        # the jaws' own approach: what they close on is a surface to them
+        self._jaw_proximity = Proximity(
+            self.client_id, self.body, self._link_ids, self.scene, ("jaw_left", "jaw_right")
+        )
         self._force_stops = 0
-        self._max_contact = 0.0
         self._halted = False
         self._ik_errors = []
         self._ik_rot_errors = []
@@ -307,18 +343,37 @@ class AuboI5(BulletRobot["AuboI5.Config"]):
     def set_joint_targets(self, q: np.ndarray) -> np.ndarray:
         out = super().set_joint_targets(q)
         # the jaws close at a bounded speed, so the impact stays near the squeeze force
+        self._drive_jaws()
+        self._halted = False
+        return out
+
+    def step(self, dt: float | None = None) -> None:
+        """Advance (see :meth:`BulletRobot.step`); closing jaws slow down by their clearance
+        (the ``approach`` curve, once per call: a tick), so they touch at ``contact_speed``."""
+        q = self.sim.getJointState(self.body, self._act_ids[6])[0]
+        vmax = self.config.jaw_speed
+        if self._targets[6] < q - 1e-6:  # closing
+            curve = self.config.approach
+            near = self._jaw_proximity.points(curve.radius)
+            if near:
+                vmax = min(vmax, curve.speed(min(c["distance"] for c in near)))
+        if vmax != self._jaw_vmax:
+            self._jaw_vmax = vmax
+            self._drive_jaws()
+        super().step(dt)
+
+    def _drive_jaws(self) -> None:
+        """The jaw motor at its target with the current drive force and speed limit."""
         self.sim.setJointMotorControl2(
             self.body,
             self._act_ids[6],
             self.sim.POSITION_CONTROL,
-            targetPosition=float(out[6]),
+            targetPosition=float(self._targets[6]),
             force=float(self._efforts[6]),
             positionGain=self.config.position_gain,
             velocityGain=1.0,
-            maxVelocity=self.config.jaw_speed,
+            maxVelocity=self._jaw_vmax,
         )
-        self._halted = False
-        return out
 
     def set_gripper(self, opening: float) -> None:
         """Command the jaw opening (m, 0-0.085; clipped)."""
@@ -360,15 +415,60 @@ class AuboI5(BulletRobot["AuboI5.Config"]):
         """Force/torque sensor reading (6,) at the flange: Fx, Fy, Fz (N), Mx, My, Mz (N m)."""
         return np.array(self.sim.getJointState(self.body, self._ft_joint)[2])
 
-    def _before_substep(self, dt: float) -> None:
-        peak, normal = 0.0, np.zeros(3)
-        for c in self.sim.getContactPoints(bodyA=self.body):
-            if c[2] != self.body and float(c[9]) > peak:
-                # contact normal points from the robot to the other body (PyBullet: B to A is -n)
-                peak, normal = float(c[9]), -np.array(c[7])
-        self._max_contact = max(self._max_contact, peak)
-        if peak > self.config.force_limit * (1 + self.config.stop_margin) and not self._halted:
-            self._protective_stop(normal)
+    TOOL_LINKS = ("wrist3_link", "gripper_body", "jaw_left", "jaw_right")
+    """The links whose clearance :meth:`clearance` reports: what moves with the tool."""
+
+    @property
+    def approach(self) -> ApproachLimit:
+        """The limit curve of the tool's approach speed (config ``approach``)."""
+        return self.config.approach
+
+    def clearance(self) -> list[dict[str, Any]]:
+        """The tool's and its held object's nearest points to each scene body within
+        ``approach.radius`` (see :meth:`Proximity.points`); an object between both jaws is
+        held, not a surface."""
+        return self._proximity.points(self.config.approach.radius)
+
+    def contact_limit(self) -> float:
+        return float(self.config.force_limit)
+
+    GRIP_GAIN = 0.2
+    """Integral gain of the grip force loop (N of drive per N of error per substep): the jaws'
+    squeeze follows their drive force within a few substeps, so 0.2 settles in about 20
+    substeps (80 ms) without overshoot."""
+
+    def _grip(self, contacts: dict[tuple[int, int], float]) -> None:
+        """Closed-loop grip: while a jaw touches something, the jaws' drive force integrates the
+        error between ``grip_force`` and the larger measured jaw contact force, between 0 and
+        ``grip_force`` (a held object's contacts flicker while it is carried: a drive allowed
+        above the target winds up during a flicker and then squeezes past the limit); free
+        jaws are driven at ``grip_force``."""
+        jaws = self._jaw_links
+        measured = max(
+            (sum(f for (link, _), f in contacts.items() if link == j) for j in jaws), default=0.0
+        )
+        cfg = self.config
+        if measured > 0:
+            drive = self._grip_drive + self.GRIP_GAIN * (cfg.grip_force - measured)
+            drive = min(cfg.grip_force, max(0.0, drive))
+        else:
+            drive = cfg.grip_force
+        if drive == self._grip_drive:
+            return
+        self._grip_drive = drive
+        self._efforts[6] = drive
+        self._servo_plan[3][0] = drive  # the coupled jaw's servo pushes as hard
+        self._drive_jaws()
+
+    def _after_substep(self, dt: float) -> None:
+        meter = self._meter
+        assert meter is not None
+        self._grip(meter.contacts)
+        if (
+            meter.peak > self.config.force_limit * (1 + self.config.stop_margin)
+            and not self._halted
+        ):
+            self._protective_stop(meter.peak_normal)
 
     def _protective_stop(self, normal: np.ndarray) -> None:
         """Stop the arm where it is and back the TCP off 5 mm along the contact normal."""
@@ -395,10 +495,13 @@ class AuboI5(BulletRobot["AuboI5.Config"]):
         self._force_stops += 1
 
     def reset(self, seed: int | None = None) -> None:
+        self._jaw_vmax = self.config.jaw_speed  # the base's reset already drives the jaws
         super().reset(seed)
-        # the jaws' drive force is the protective limit itself
-        self._efforts[6] = self.config.force_limit
-        self._set_followers([(a, b, r, self.config.force_limit) for a, b, r, _ in self._follow])
+        # the jaws are driven at the grip force; _grip() closes the loop on their contacts
+        self._efforts[6] = self.config.grip_force
+        self._grip_drive = self.config.grip_force
+        self._jaw_links = (self._link_ids["jaw_left"], self._link_ids["jaw_right"])
+        self._set_followers([(a, b, r, self.config.grip_force) for a, b, r, _ in self._follow])
         self.set_joint_targets(self.targets)
         self._commands = 0
 
@@ -408,7 +511,6 @@ class AuboI5(BulletRobot["AuboI5.Config"]):
         out.update(
             force_limit_n=self.config.force_limit,
             force_stops=int(self._force_stops),
-            max_contact_force_n=round(float(self._max_contact), 4),
             ik_solves=len(errs),
             ik_max_error_m=float(max(errs)) if errs else 0.0,
             ik_max_rotation_error_deg=float(max(self._ik_rot_errors or [0.0])),

@@ -38,6 +38,7 @@ from sparsectl.plugins.grasp.gestures.geometry import (
     MotionMapper,
     point_on_plane,
 )
+from sparsectl.plugins.grasp.roadmap.clearance import ClearanceGovernor
 from sparsectl.types import Event, RobotCommand
 
 __all__ = ["GestureMapping"]
@@ -56,7 +57,8 @@ class GestureMapping(GraspPlanner["GestureMapping.Config"]):
         """Contacts for the force limit, the end effector's pose (the robot's TCP, or the link
         ``ee_link`` names), and the robot's table unless ``table_z`` is given."""
         pose = "link-poses" if config.ee_link else "tool-pose"
-        return ("contacts", pose) + (("scene",) if config.table_z is None else ())
+        near = ("proximity",) if config.clearance == "robot" else ()
+        return ("contacts", pose, *near) + (("scene",) if config.table_z is None else ())
 
     class Config(PluginConfig):
         type: Literal["gesture-mapping"] = "gesture-mapping"
@@ -112,6 +114,12 @@ class GestureMapping(GraspPlanner["GestureMapping.Config"]):
             description="A tick without a new hand frame (a dropped frame, loop and stream "
             "drifting) points with the last one if it is this recent (s), so the dwell goes on.",
         )
+        clearance: Literal["robot", "off"] = Field(
+            "robot",
+            description="Speed that knows the distance: limit the tool's approach to every "
+            "surface the robot knows by the robot's limit curve and stop commands at its "
+            "stand-off (the robot's 'proximity' capability), or 'off' (force limit only).",
+        )
         backoff: float = Field(
             0.003,
             ge=0,
@@ -158,12 +166,17 @@ class GestureMapping(GraspPlanner["GestureMapping.Config"]):
         self._table_z = cfg.table_z
         self._recent_hand: HandFrameEvent | None = None
         self._floors: list[tuple[FloatArray, float]] = []
+        self._governor: ClearanceGovernor | None = None
+        self._rejected = 0
 
     def open(self) -> GestureMapping:
         super().open()
         self._setup()
         # the base's recorder property builds a NullRecorder on every access when standalone
         self._rec = self.recorder
+        robot = self._robot()
+        if self.config.clearance == "robot" and robot is not None:
+            self._governor = ClearanceGovernor(robot)
         return self
 
     # ------------------------------------------------------------------ robot adapter
@@ -332,6 +345,7 @@ class GestureMapping(GraspPlanner["GestureMapping.Config"]):
                 self._ref = (self.mapper.position.copy(), p_world)
             blocked = self._orient(self._blocked_normals())
             self._apply_floors(blocked)
+            before = (self.mapper.position.copy(), self.mapper.orientation.copy())
             self.mapper.step(
                 hand.palm_position,
                 hand.direction,
@@ -339,6 +353,7 @@ class GestureMapping(GraspPlanner["GestureMapping.Config"]):
                 dt,
                 blocked,
             )
+            self._govern(before, dt)
             # floors whose normal the mapper released (the hand moved back out) go too
             self._floors = [
                 (n, lv)
@@ -363,6 +378,19 @@ class GestureMapping(GraspPlanner["GestureMapping.Config"]):
             return self.last_command  # keep the last safe command
         self.last_command = cmd
         return cmd
+
+    def _govern(self, before: tuple[FloatArray, FloatArray], dt: float) -> None:
+        """A non-finite step never reaches the robot (counted; the command stays where it
+        was); a finite one is limited by the clearance to what the robot knows is there."""
+        mp = self.mapper
+        if not (np.all(np.isfinite(mp.position)) and np.all(np.isfinite(mp.orientation))):
+            self._rejected += 1
+            mp.position, mp.orientation = before
+            mp.anchor()  # the next finite hand sample starts a new increment
+            return
+        pose = self.ee_pose()
+        if self._governor is not None and pose is not None:
+            mp.position = self._governor.limit_step(before[0], mp.position, pose[0], dt)
 
     def _score_actual(self) -> None:
         # the robot's pose now results from the previous tick's command: compare it with the
@@ -431,7 +459,10 @@ class GestureMapping(GraspPlanner["GestureMapping.Config"]):
             "clipped_steps": self.mapper.clipped_steps,
             "force_limited_steps": self._force_blocks,
             "max_contact_force_n": self._max_force,
+            "rejected_commands": self._rejected,
         }
+        if self._governor is not None:
+            out.update(self._governor.metrics())
         for name, errs in (("command", self._err_cmd), ("arm", self._err_act)):
             if errs:
                 e = np.asarray(errs)

@@ -381,7 +381,9 @@ class GesturePickPlace(GestureMapping):
         if self._traj is not None:
             assert motion is not None
             if not paused:
-                self._clock += tick.dt
+                self._clock = motion.paced_clock(
+                    self._traj, self._clock, tick.dt, self._governor, self._tcp()[0]
+                )
             cmd = self._command(self._traj(self._clock))
             if self._clock < self._traj.duration + 0.3:
                 return cmd

@@ -159,6 +159,18 @@ class ArmMotion:
         t = self.robot.kinematics.forward(self.tool, self.full(q_arm))
         return self.base_rot @ t[:3, 3] + self.base_pos, self.base_rot @ t[:3, :3]
 
+    def paced_clock(
+        self, traj: Any, clock: float, dt: float, governor: Any, tool: np.ndarray
+    ) -> float:
+        """A trajectory's clock after a tick of ``dt``: slowed by ``governor`` (a
+        :class:`.clearance.ClearanceGovernor`, None: real time) so that the tool, now at
+        ``tool`` (world), approaches no surface faster than the robot's limit curve."""
+        if governor is None:
+            return clock + dt
+        here = self.tool_pose(traj(clock))[0]
+        ahead = self.tool_pose(traj(clock + dt))[0]
+        return clock + dt * governor.time_scale(tool, here, (ahead - here) / dt)
+
     def ik(
         self,
         position: np.ndarray,
@@ -295,6 +307,11 @@ class PRMPlanner(GraspPlanner["PRMPlanner.Config"]):
     consumes: ClassVar[tuple[type[Event], ...]] = ()
     requires: ClassVar[tuple[str, ...]] = ("robot", "kinematics", "scene")
 
+    @classmethod
+    def robot_capabilities(cls, config: Any) -> tuple[str, ...]:
+        """Kinematics and the scene; the robot's clearance unless ``clearance: off``."""
+        return ("kinematics", "scene") + (("proximity",) if config.clearance == "robot" else ())
+
     class Config(PluginConfig):
         type: Literal["prm"] = "prm"
         goal: tuple[float, float, float] | None = Field(
@@ -316,16 +333,26 @@ class PRMPlanner(GraspPlanner["PRMPlanner.Config"]):
         )
         tool_link: str = Field("tcp", description="The robot link moved to the goal.")
         settle_s: float = Field(1.0, ge=0, le=10, description="Time allowed to settle at the end.")
+        clearance: Literal["robot", "off"] = Field(
+            "robot",
+            description="Slow the path down near every surface the robot knows by the robot's "
+            "approach limit curve (its 'proximity' capability), or 'off'.",
+        )
         planning: PRMSettings = Field(default_factory=PRMSettings, description="Roadmap settings.")
 
     def open(self) -> Any:
         super().open()
         self._motion: ArmMotion | None = None
         self._traj: Any = None
-        self._t0 = 0.0
         self._status = "waiting for a goal"
         self._result: Any = None
         self._done = False
+        self._clock = 0.0
+        self._governor: Any = None
+        if self.config.clearance == "robot" and self.context.get("robot") is not None:
+            from sparsectl.plugins.grasp.roadmap.clearance import ClearanceGovernor
+
+            self._governor = ClearanceGovernor(self.context["robot"])
         return self
 
     def close(self) -> None:
@@ -374,7 +401,7 @@ class PRMPlanner(GraspPlanner["PRMPlanner.Config"]):
             self._result, self._traj = motion.plan_to(
                 goal, down_rotation(self.config.goal_yaw), current
             )
-            self._t0 = tick.t
+            self._clock = 0.0
             self._status = self._result.status
             self.recorder.text("log", f"plan: {self._result.summary()}")
             self._log_path()
@@ -382,8 +409,10 @@ class PRMPlanner(GraspPlanner["PRMPlanner.Config"]):
                 return None
         moving = self._motion
         assert moving is not None
-        tau = tick.t - self._t0
+        tau = self._clock
         q = moving.full(self._traj(tau), np.asarray(robot.targets))
+        tool = np.asarray(robot.link_pose(self.config.tool_link)[0])
+        self._clock = moving.paced_clock(self._traj, tau, tick.dt, self._governor, tool)
         if tau > self._traj.duration + self.config.settle_s:
             self._status = "arrived"
             self._done = True
@@ -422,4 +451,7 @@ class PRMPlanner(GraspPlanner["PRMPlanner.Config"]):
         traj = self.__dict__.get("_traj")
         if traj is not None:
             out["duration_s"] = round(traj.duration, 4)
+        governor = self.__dict__.get("_governor")
+        if governor is not None:
+            out.update(governor.metrics())
         return out

@@ -14,7 +14,7 @@ import numpy as np
 from sparsectl.geometry import quat_to_matrix
 from sparsectl.plugins.robots.bullet.scene import GraspMonitor, Scene
 
-__all__ = ["BodyContacts", "GraspWatch"]
+__all__ = ["BodyContacts", "ContactMeter", "GraspWatch"]
 
 
 class BodyContacts:
@@ -102,6 +102,81 @@ class BodyContacts:
             if key is not None:
                 counts[key] = counts.get(key, 0) + 1
         return counts
+
+
+class ContactMeter:
+    """The contact force of a robot against everything but itself, measured in every physics
+    substep (after ``stepSimulation``, from PyBullet's contact points of that step).
+
+    The force of a contact is the sum of the normal forces of all points between one robot link
+    and one other body: PyBullet splits a face-on touch into up to four points whose shares
+    depend on the solver, their sum is the force that link puts on that body. A jaw squeezing a
+    held object is one contact per jaw (the squeeze force), not twice the squeeze; a gripper
+    pressing the table with both jaws is two contacts. ``peak`` is the largest contact of the
+    substep; the meter keeps the run's maximum, the substeps above ``limit`` (their simulated
+    time) and the largest contact since the last :meth:`take_tick` (the Rerun series).
+    """
+
+    def __init__(self, client_id: int, body: int, limit: float, h: float) -> None:
+        self._cid = client_id
+        self._body = body
+        self.limit = float(limit)
+        self.h = float(h)
+        self.max_force = 0.0
+        self.substeps = 0
+        self.above = 0
+        self.peak = 0.0
+        """The largest contact of the last substep (N)."""
+        self.peak_normal = np.zeros(3)
+        """Unit normal of that contact's strongest point, from the robot into the other body."""
+        self.contacts: dict[tuple[int, int], float] = {}
+        """The last substep's contacts: (robot link index, other body id) -> force (N)."""
+        self._tick_max = 0.0
+
+    def measure(self) -> float:
+        """Read the contacts of the step just taken; returns its peak contact force (N)."""
+        import pybullet as pb
+
+        body = self._body
+        sums: dict[tuple[int, int], float] = {}
+        strongest: dict[tuple[int, int], tuple[float, Any]] = {}
+        for c in pb.getContactPoints(bodyA=body, physicsClientId=self._cid):
+            if c[2] == body:  # self-contacts are the robot's own business
+                continue
+            key, f = (c[3], c[2]), float(c[9])
+            sums[key] = sums.get(key, 0.0) + f
+            if f > strongest.get(key, (-1.0, None))[0]:
+                strongest[key] = (f, c[7])
+        peak = 0.0
+        if sums:
+            key = max(sums, key=lambda k: sums[k])
+            peak = sums[key]
+            self.peak_normal = -np.asarray(strongest[key][1], float)  # PyBullet's is B to A
+        self.peak = peak
+        self.contacts = sums
+        self.substeps += 1
+        if peak > self.limit:
+            self.above += 1
+        if peak > self.max_force:
+            self.max_force = peak
+        if peak > self._tick_max:
+            self._tick_max = peak
+        return peak
+
+    def take_tick(self) -> float:
+        """The largest contact since the previous call (N), for a per-tick series."""
+        out, self._tick_max = self._tick_max, 0.0
+        return out
+
+    def metrics(self) -> dict[str, Any]:
+        """The limit, the run's peak, the substeps above the limit and their time."""
+        return {
+            "contact_limit_n": self.limit,
+            "max_contact_force_n": round(self.max_force, 4),
+            "substeps_above_limit": int(self.above),
+            "time_above_limit_ms": round(self.above * self.h * 1e3, 4),
+            "metered_substeps": int(self.substeps),
+        }
 
 
 class GraspWatch:

@@ -8,6 +8,7 @@ is computed vectorised from the link quaternions of one batched PyBullet query.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -44,8 +45,11 @@ class RobotDrawing:
         act_ids: list[int],
         base_pose: Callable[[], tuple[np.ndarray, np.ndarray]],
         joint_names: tuple[str, ...],
+        contact_limit: float = math.inf,
     ) -> None:
         self.recorder = recorder
+        self.contact_limit = contact_limit
+        """Drawn next to the peak contact force of each tick (infinite: not drawn)."""
         self.model = model
         self.scene = scene
         self._cid = client_id
@@ -120,6 +124,11 @@ class RobotDrawing:
         self.recorder.log(
             "joints/target", rr.SeriesLines(names=[f"{n} target" for n in names]), static=True
         )
+        self.recorder.log(
+            "contact_force",
+            rr.SeriesLines(names=["peak contact force (N)", "limit (N)"]),
+            static=True,
+        )
         for label, spec in self.scene.specs.items():
             if spec.shape == "box":
                 assert spec.size is not None
@@ -140,9 +149,10 @@ class RobotDrawing:
                 )
         self.log_dynamic(targets)
 
-    def log_dynamic(self, targets: np.ndarray) -> None:
-        """This tick's link and shape poses, movable objects, joints (and ``targets``), and
-        contact arrows (cleared when there are none)."""
+    def log_dynamic(self, targets: np.ndarray, contact_peak: float = 0.0) -> None:
+        """This tick's link and shape poses, movable objects, joints (and ``targets``), the
+        peak contact force of its substeps against the limit, and contact arrows (cleared when
+        there are none)."""
         import pybullet as pb
         import rerun as rr
 
@@ -180,6 +190,12 @@ class RobotDrawing:
         joints = pb.getJointStates(body, self._act_ids, physicsClientId=cid)
         rec.row("joints/q", rr.Scalars, scalars=np.array([s[0] for s in joints]))
         rec.row("joints/target", rr.Scalars, scalars=targets)
+        if math.isfinite(self.contact_limit):
+            rec.row(
+                "contact_force", rr.Scalars, scalars=np.array([contact_peak, self.contact_limit])
+            )
+        else:  # no limit to draw: the second line stays empty
+            rec.row("contact_force", rr.Scalars, scalars=np.array([contact_peak]))
         pts = [c for c in pb.getContactPoints(bodyA=body, physicsClientId=cid) if c[2] != body]
         if pts:
             normals = -np.array([c[7] for c in pts])  # from the robot into the object

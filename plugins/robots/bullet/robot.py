@@ -15,6 +15,7 @@ Subclasses provide :meth:`BulletRobot.build_model` and may override :meth:`Bulle
 from __future__ import annotations
 
 import abc
+import math
 import os
 import shutil
 import sys
@@ -28,7 +29,7 @@ from pydantic import Field
 
 from sparsectl.geometry import quat_to_matrix
 from sparsectl.plugin import PluginConfig, Robot
-from sparsectl.plugins.robots.bullet.contacts import BodyContacts, GraspWatch
+from sparsectl.plugins.robots.bullet.contacts import BodyContacts, ContactMeter, GraspWatch
 from sparsectl.plugins.robots.bullet.drawing import RobotDrawing
 from sparsectl.plugins.robots.bullet.kinematics import Kinematics
 from sparsectl.plugins.robots.bullet.scene import GraspMonitor, Scene, SceneConfig
@@ -106,6 +107,7 @@ class BulletRobot(Robot[BulletConfigT]):
     _sim: Any = None
     _tmp: Path | None = None
     _monitor: GraspWatch | None = None
+    _meter: ContactMeter | None = None
 
     # Per loaded body (set by reset()): PyBullet ids, the PD and servo arrays, the collaborators.
     _body: int
@@ -256,6 +258,7 @@ class BulletRobot(Robot[BulletConfigT]):
         self._contacts = BodyContacts(
             self.client_id, self._body, self._link_names, self.scene, self.finger_groups
         )
+        self._meter = ContactMeter(self.client_id, self._body, self.contact_limit(), cfg.time_step)
         self._act_ids = [names[n] for n in self.joint_names]
         self._mov_ids = [names[n] for n in self.kinematics.movable_names]
         kin = self.kinematics
@@ -313,11 +316,18 @@ class BulletRobot(Robot[BulletConfigT]):
                 self._act_ids,
                 self.base_pose,
                 self.joint_names,
+                self._meter.limit,
             )
             self.drawing.log_static(self._targets)
 
     def _after_reset(self) -> None:
         """Hook for subclasses (wrist constraints, sensors)."""
+
+    def contact_limit(self) -> float:
+        """The largest contact force (N) this robot may put on anything but itself: the limit
+        its :class:`ContactMeter` counts the substeps above. Robots without a documented limit
+        measure against infinity (the peak is still reported)."""
+        return math.inf
 
     def _set_followers(self, follow: list[tuple[int, int, float, float]]) -> None:
         """The coupled joints: (leader id, follower id, ratio, follower force) each."""
@@ -430,7 +440,9 @@ class BulletRobot(Robot[BulletConfigT]):
         n = 1 if dt is None else max(1, int(round(dt / h)))
         pb, cid, _ = self._pb
         step_simulation = pb.stepSimulation
-        before = self._before_substep
+        before, after = self._before_substep, self._after_substep
+        meter = self._meter
+        assert meter is not None  # reset() made it
         for _ in range(n):
             if self._follow:
                 self._servo_followers()
@@ -438,13 +450,16 @@ class BulletRobot(Robot[BulletConfigT]):
             step_simulation(physicsClientId=cid)
             self._t += h
             self._steps += 1
+            # every substep: an impact lasts a step or two, a per-tick sample would miss it
+            meter.measure()
+            after(h)
         # the grasp monitor samples once per step() call (a control tick): its hold time and
         # slip need no finer resolution than the commands, and it reads two poses per sample
         if self._monitor is not None:
             self._monitor.update(n * h)
         self._ticks += 1
         if self.drawing is not None and self._ticks % cfg.record_every == 0:
-            self.drawing.log_dynamic(self._targets)
+            self.drawing.log_dynamic(self._targets, meter.take_tick())
 
     def _servo_followers(self) -> None:
         pb, cid, body = self._pb
@@ -463,7 +478,10 @@ class BulletRobot(Robot[BulletConfigT]):
         )
 
     def _before_substep(self, dt: float) -> None:
-        """Hook before each physics step (force limits, spring controllers)."""
+        """Hook before each physics step (spring controllers)."""
+
+    def _after_substep(self, dt: float) -> None:
+        """Hook after each physics step, its contacts measured (``self._meter``): force limits."""
 
     @property
     def time(self) -> float:
@@ -581,6 +599,8 @@ class BulletRobot(Robot[BulletConfigT]):
         }
         if self._sim is not None:
             out["contacts"] = self.state().contacts
+        if self._meter is not None:
+            out.update(self._meter.metrics())
         mon = self.grasp
         if mon is not None:
             out["grasp"] = mon.metrics()

@@ -10,6 +10,7 @@ import pytest
 from sparsectl import GestureEvent, HandFrameEvent, Pose, Tick
 from sparsectl.plugins.grasp.gestures.fsm import ModeFSM, Selection
 from sparsectl.plugins.grasp.gestures.mapping import GestureMapping
+from sparsectl.plugins.robots.bullet.proximity import ApproachLimit
 
 
 def run(fsm: ModeFSM, script: list[tuple[str, float, Any]], dt: float = 0.05) -> list[str]:
@@ -117,13 +118,32 @@ def test_g3_cancels_indication() -> None:
 
 
 class FakeArm:
-    """An end effector that follows commanded wrist poses exactly, one tick late."""
+    """An end effector that follows commanded wrist poses exactly, one tick late, above a
+    table plane it knows (its clearance is the height above it)."""
 
-    def __init__(self, lag: float = 0.0) -> None:
+    approach = ApproachLimit()
+
+    def __init__(self, lag: float = 0.0, table_z: float = 0.72) -> None:
         self.lag = lag  # first-order lag: the arm covers (1 - lag) of the way each tick
         self.pos = np.array([0.4, 0.0, 0.9])
         self.quat = np.array([1.0, 0, 0, 0])
         self.force = 0.0
+        self.table_z = table_z
+
+    def clearance(self) -> list[dict[str, Any]]:
+        d = float(self.pos[2] - self.table_z)
+        if d > self.approach.radius:
+            return []
+        where = self.pos.copy()
+        return [
+            {
+                "distance": d,
+                "normal": np.array([0, 0, 1.0]),
+                "position": where,
+                "link": "tool",
+                "other": "table",
+            }
+        ]
 
     def tcp_pose(self) -> Pose:
         return Pose(self.pos.copy(), self.quat.copy())
@@ -298,9 +318,10 @@ def test_contact_normals_of_either_sign_block_the_way_in() -> None:
 @pytest.mark.parametrize(
     "fields, needs",
     [
-        ({}, ("contacts", "tool-pose", "scene")),
-        ({"ee_link": "flange"}, ("contacts", "link-poses", "scene")),
-        ({"table_z": 0.7}, ("contacts", "tool-pose")),
+        ({}, ("contacts", "tool-pose", "proximity", "scene")),
+        ({"ee_link": "flange"}, ("contacts", "link-poses", "proximity", "scene")),
+        ({"table_z": 0.7}, ("contacts", "tool-pose", "proximity")),
+        ({"table_z": 0.7, "clearance": "off"}, ("contacts", "tool-pose")),
     ],
 )
 def test_the_config_declares_what_it_needs_of_the_robot(fields, needs):
@@ -325,6 +346,40 @@ def test_a_robot_without_contacts_or_a_tool_pose_is_refused_at_validation():
     with pytest.raises(ConfigError) as info:
         config.validate(doc, source="c.yaml", registry=reg)
     messages = sorted(p.message for p in info.value.problems)
-    assert len(messages) == 2, messages
+    assert len(messages) == 3, messages
     assert "needs a robot with contacts (contact_forces, contacts)" in messages[0]
-    assert "needs a robot with tool-pose (tcp_pose)" in messages[1]
+    assert "needs a robot with proximity (approach, clearance)" in messages[1]
+    assert "needs a robot with tool-pose (tcp_pose)" in messages[2]
+
+
+def test_a_non_finite_hand_sample_never_reaches_the_robot() -> None:
+    arm = FakeArm()
+    planner = GestureMapping({}, robot=arm).open()
+    still = [0.0, 0.2, 0.0]
+    frames = [("G2", still)] * 5 + [("G2", [np.nan, 0.2, 0.0])] + [("G2", still)] * 5
+    cmds = drive(planner, arm, frames)
+    assert planner.metrics()["rejected_commands"] == 1
+    for c in cmds:
+        assert np.all(np.isfinite(c.wrist.position)) and np.all(np.isfinite(c.wrist.orientation))
+    np.testing.assert_allclose(cmds[5].wrist.position, cmds[4].wrist.position)  # the arm holds
+    np.testing.assert_allclose(arm.pos, [0.4, 0.0, 0.9])
+
+
+def test_the_hand_cannot_drive_the_tool_into_a_known_table() -> None:
+    """The fist goes down 40 cm at 30 cm/s; the table is 18 cm below the tool: the command
+    slows by the curve and stops at the stand-off, then follows the hand back up at once."""
+    arm = FakeArm()
+    planner = GestureMapping({"limits": {"workspace_min": [-1, -1, 0.0]}}, robot=arm).open()
+    n = 80
+    down = [[0.0, 0.2 - 0.4 * (k + 1) / n, 0.0] for k in range(n)]
+    up = [[0.0, -0.2 + 0.001 * (k + 1), 0.0] for k in range(3)]
+    frames = [("G2", [0.0, 0.2, 0.0])] * 3 + [("G2", p) for p in down + up]
+    cmds = drive(planner, arm, frames)
+    z = np.array([c.wrist.position[2] for c in cmds[:-3]])
+    assert z.min() == pytest.approx(0.72 + arm.approach.standoff)
+    # the approach speed never exceeded the curve at the clearance before the step
+    for a, b in zip(z, z[1:], strict=False):
+        assert a - b <= arm.approach.speed(a - 0.72) / 60 + 1e-12
+    m = planner.metrics()
+    assert m["clearance_clamped_steps"] > 0 and m["clearance_limited_steps"] > 0
+    assert cmds[-1].wrist.position[2] == pytest.approx(z.min() + 0.003)  # 3 mm up: free

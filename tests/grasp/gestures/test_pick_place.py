@@ -147,6 +147,16 @@ def test_object_placed_at_the_target_upright(episode) -> None:  # type: ignore[n
     assert episode["obstacle_contacts"] == 0
 
 
+def test_no_contact_above_the_limit_in_any_substep(episode) -> None:  # type: ignore[no-untyped-def]
+    """The grip squeezes at its closed-loop 8 N, the placing stops the carton at the stand-off:
+    nothing the arm touches feels more than 10 N in any physics substep."""
+    robot, m = episode["robot"], episode["metrics"]
+    assert robot["max_contact_force_n"] <= 10.0 and robot["time_above_limit_ms"] == 0
+    assert robot["max_contact_force_n"] > 5.0  # the grip was measured
+    assert robot["force_stops"] == 0
+    assert m["clearance_limited_steps"] > 0  # the carried carton slowed down near the table
+
+
 def test_path_shares_and_the_pause(episode) -> None:  # type: ignore[no-untyped-def]
     m = episode["metrics"]
     assert 0.6 < m["autonomous_fraction"] < 1.0

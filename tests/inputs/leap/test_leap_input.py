@@ -445,9 +445,9 @@ def test_mapping_into_the_table_stops_at_the_force_limit(tmp_path: Path) -> None
     m = execute(config.validate(doc), tmp_path).metrics
     assert m["status"] == "ok", m.get("error")
     g, robot = m["grasp"], m["robot"]
-    assert g["force_limited_steps"] >= 1
     # the command stopped following the hand down (it would be 7 cm below the table top)
     assert g["tracking_command_max_m"] > 0.05
-    # without the latched block and the back-off the arm hammered the table (236 protective
-    # stops, 1.9 kN); now it stops once, at the first touch, and then rests off the surface
-    assert robot["force_stops"] <= 3
+    # before the clearance limit (issue 18) the first touch peaked at 804 N; now the tool slows
+    # by its distance to the table and stops off it: the 10 N limit holds in every substep
+    assert robot["max_contact_force_n"] <= 10.0 and robot["time_above_limit_ms"] == 0
+    assert robot["force_stops"] == 0

@@ -1,0 +1,106 @@
+"""Speed that knows the distance: the planners' side of the contact-force limit.
+
+A position-servoed arm commanded into a surface presses with its full torque, and a point that
+arrives fast hits hard. :class:`ClearanceGovernor` asks the robot how close its moving links
+(and what they hold) are to each surface it knows (the ``proximity`` capability: PyBullet's
+``getClosestPoints`` against the scene) and applies the robot's limit curve
+(``robot.approach``, an :class:`~sparsectl.plugins.robots.bullet.proximity.ApproachLimit`) to
+the part of the commanded motion that goes towards each surface:
+
+- a streamed tool command (``gesture-mapping``) is moved back so that its approach this tick
+  is at most ``speed(d) * dt`` and it stays ``standoff`` off the surface
+  (:meth:`ClearanceGovernor.limit_step`);
+- a timed trajectory (``prm``, ``gesture-pick-place``) is slowed down, its clock advancing by
+  the fraction of a tick that keeps the approach speed under the curve
+  (:meth:`ClearanceGovernor.time_scale`).
+
+The distance is the robot's now; the command leads the servoed arm, so each surface's
+distance is corrected by how far the command is ahead of the tool along its normal.
+Only the approach component is limited: the force of a touch comes from the speed and the
+commanded depth along the normal, and motion along or away from a surface stays free.
+"""
+
+from __future__ import annotations
+
+import math
+import typing
+from typing import Any
+
+import numpy as np
+
+from sparsectl.capabilities import ProximitySensing
+
+__all__ = ["ClearanceGovernor"]
+
+
+class ClearanceGovernor:
+    """Limits commands by the robot's clearance (see the module docstring); counts what it did."""
+
+    def __init__(self, robot: Any) -> None:
+        self.robot = typing.cast(ProximitySensing, robot)
+        self.limited = 0
+        """Commands whose approach was slowed."""
+        self.clamped = 0
+        """Commands moved back to the stand-off (they were closer, or inside a surface)."""
+        self.min_clearance = math.inf
+        """The smallest clearance seen (m)."""
+
+    def _surfaces(self) -> list[dict[str, Any]]:
+        pts = self.robot.clearance()
+        for c in pts:
+            self.min_clearance = min(self.min_clearance, float(c["distance"]))
+        return pts
+
+    def limit_step(
+        self, previous: np.ndarray, command: np.ndarray, tool: np.ndarray, dt: float
+    ) -> np.ndarray:
+        """The tool position to command instead of ``command`` (world, m).
+
+        ``previous`` is the last commanded tool position, ``tool`` where the tool is now, ``dt``
+        the tick (s). Towards each surface the step from ``previous`` is cut to the curve's
+        speed at the previous command's clearance, and the result is kept ``standoff`` off it.
+        """
+        curve = self.robot.approach
+        out = np.array(command, float)
+        limited = clamped = False
+        for c in self._surfaces():
+            n, d = np.asarray(c["normal"], float), float(c["distance"])
+            d_prev = d + float((previous - tool) @ n)  # the previous command's clearance
+            approach = -float((out - previous) @ n)
+            allowed = curve.speed(d_prev) * dt
+            if approach > allowed + 1e-12:
+                out = out + (approach - allowed) * n
+                limited = True
+            d_new = d + float((out - tool) @ n)
+            if d_new < curve.standoff - 1e-9:
+                out = out + (curve.standoff - d_new) * n
+                clamped = True
+        self.limited += int(limited)
+        self.clamped += int(clamped)
+        return out
+
+    def time_scale(self, tool: np.ndarray, planned: np.ndarray, velocity: np.ndarray) -> float:
+        """The fraction (0, 1] of real time a trajectory's clock may advance this tick so that
+        its tool ``velocity`` (m/s, world) approaches no surface faster than the curve allows;
+        ``planned`` is the trajectory's tool position now, ``tool`` the actual one."""
+        curve = self.robot.approach
+        scale = 1.0
+        for c in self._surfaces():
+            n, d = np.asarray(c["normal"], float), float(c["distance"])
+            approach = -float(velocity @ n)
+            if approach <= 0:
+                continue
+            d_cmd = d + float((planned - tool) @ n)
+            scale = min(scale, curve.speed(d_cmd) / approach)
+        if scale < 1.0:
+            self.limited += 1
+        return scale
+
+    def metrics(self) -> dict[str, Any]:
+        return {
+            "clearance_limited_steps": int(self.limited),
+            "clearance_clamped_steps": int(self.clamped),
+            "min_clearance_m": None
+            if not math.isfinite(self.min_clearance)
+            else round(self.min_clearance, 5),
+        }
