@@ -78,7 +78,8 @@ class GestureMapping(GraspPlanner["GestureMapping.Config"]):
         table_z: float | None = Field(
             None,
             description="Height of the table plane pointed at (m); None: the robot "
-            "scene's surface (the robot must have a scene).",
+            "scene's surface (the robot must have a scene; without a robot, the default "
+            "scene's 0.72 m).",
         )
         max_point_range: float = Field(
             3.0, gt=0, le=20, description="Farthest table point a finger ray may indicate (m)."
@@ -264,8 +265,14 @@ class GestureMapping(GraspPlanner["GestureMapping.Config"]):
                 self.mapper.position = self.mapper.position + gap * n
 
     def table_height(self) -> float:
-        if self._table_z is None:  # validation made sure the robot has a scene
-            self._table_z = float(typing.cast(SceneAware, self._robot()).scene.surface_z)
+        if self._table_z is None:
+            robot = self._robot()
+            if robot is None:  # built by hand without a robot: the default scene's table
+                from sparsectl.plugins.robots.bullet.scene import SceneConfig
+
+                self._table_z = float(SceneConfig().table_height)
+            else:  # validation made sure the robot has a scene
+                self._table_z = float(typing.cast(SceneAware, robot).scene.surface_z)
         return self._table_z
 
     # ------------------------------------------------------------------ the loop

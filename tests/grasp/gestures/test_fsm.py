@@ -383,3 +383,8 @@ def test_the_hand_cannot_drive_the_tool_into_a_known_table() -> None:
     m = planner.metrics()
     assert m["clearance_clamped_steps"] > 0 and m["clearance_limited_steps"] > 0
     assert cmds[-1].wrist.position[2] == pytest.approx(z.min() + 0.003)  # 3 mm up: free
+
+
+def test_without_a_robot_the_table_is_the_default_scenes():
+    assert GestureMapping().open().table_height() == 0.72
+    assert GestureMapping({"table_z": 0.8}).open().table_height() == 0.8
