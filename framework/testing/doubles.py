@@ -258,8 +258,9 @@ def doubles_registry(*extra: type[Plugin[Any]]) -> Any:
 def registry_with(*classes: type[Plugin[Any]]) -> Any:
     """A Registry of the installed plugins (the built-in robots and planners among them), the
     doubles, and ``classes`` as if they were installed too: a plugin under test meets the real
-    ones in a config. A class whose name an installed plugin already has is refused, as two
-    installed plugins of one name are."""
+    ones in a config. A class that is installed already (the same entry point) is taken once; a
+    different class with an installed plugin's name is refused, as two installed plugins of one
+    name are."""
     return _registry((*DOUBLES, *classes), installed=True)
 
 
@@ -282,6 +283,11 @@ def _registry(classes: tuple[type[Plugin[Any]], ...], installed: bool) -> Any:
         own: list[md.EntryPoint] = [
             _Loaded(e.name, e.value, e.group) for e in eps if e.group == group
         ]
-        return [*md.entry_points(group=group), *own] if installed else own
+        if not installed:
+            return own
+        there = list(md.entry_points(group=group))
+        # a class under test that is installed already (its package's own tests) is that entry
+        seen = {(e.name, e.value) for e in there}
+        return [*there, *(e for e in own if (e.name, e.value) not in seen)]
 
     return Registry(entry_points=entry_points)

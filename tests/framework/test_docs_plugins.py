@@ -1,4 +1,5 @@
-"""docs/plugins.md's worked example is built as a real package, installed and tested."""
+"""docs/plugins.md's worked examples are built as real packages, installed and tested: the
+kernel-PCA embedder, and the keys input, posture planner and toy gripper."""
 
 from __future__ import annotations
 
@@ -29,7 +30,8 @@ def extract(root: Path) -> list[Path]:
 def example(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, str]]:
     root = tmp_path_factory.mktemp("docs-example")
     files = extract(root)
-    assert {f.name for f in files} >= {"pyproject.toml", "embedder.py", "test_kpca.py"}
+    names = {f.name for f in files}
+    assert names >= {"pyproject.toml", "embedder.py", "test_kpca.py", "keys.py", "test_keys.py"}
     site = root / "site"
     pip = subprocess.run(
         [
@@ -43,6 +45,7 @@ def example(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, s
             "--target",
             str(site),
             str(root / "sparsectl-kpca"),
+            str(root / "sparsectl-keys"),
         ],
         capture_output=True,
         text=True,
@@ -103,3 +106,19 @@ def test_a_config_validates_with_the_example(example, tmp_path):
     assert re.search(r"kpca\.yaml:5 embedder\.kernel: .*'rbf', 'poly' or 'cosine'", out.stderr), (
         out.stderr
     )
+
+
+def test_the_input_planner_and_robot_example_passes_the_kit_and_runs(example):
+    """Each of the three passes every check, and the planner runs on the toy gripper and on the
+    built-in dlr-hit-hand (its own power posture) through sparsectl.testing.run_config."""
+    root, env = example
+    out = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests"],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=root / "sparsectl-keys",
+    )
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-2000:]
+    passed = int(re.search(r"(\d+) passed", out.stdout)[1])  # type: ignore[index]
+    assert passed >= 3 * 10 + 2  # every check for the three cases, and the two runs

@@ -151,3 +151,30 @@ def test_the_old_object_names_load_with_a_deprecation_warning() -> None:
     with pytest.warns(DeprecationWarning, match="'seed004_box' is now called 'carton'"), hand:
         # the label stays the name the config gave; the object is the carton
         assert hand.scene.specs["seed004_box"].size == load_catalogue()["carton"].size
+
+
+def test_joints_command_lists_what_a_planner_can_use(capsys) -> None:
+    import json
+
+    from sparsectl.cli import main
+    from sparsectl.plugins.robots.dlr_hit_hand import DlrHitHand
+
+    assert main(["robot", "joints", "dlr-hit-hand", "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    hand = DlrHitHand()
+    assert [j["name"] for j in info["joints"]] == list(hand.joint_names)
+    assert info["joints"][0] == {
+        "name": "thumb_opp",
+        "lower": 0.0,
+        "upper": hand.joint_limits[0, 1],
+    }
+    assert info["postures"] == hand.postures and set(info["postures"]) == {
+        "open",
+        "power",
+        "precision",
+    }
+    assert {"kinematics", "contacts", "scene"} <= set(info["capabilities"])
+    assert "tool-pose" not in info["capabilities"]  # the hand has no TCP; the aubo-i5 has
+    assert main(["robot", "joints", "aubo-i5"]) == 0
+    assert "capabilities: kinematics, contacts, scene, tool-pose" in capsys.readouterr().out
+    assert main(["robot", "joints", "no-such-robot"]) == 2
