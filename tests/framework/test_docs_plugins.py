@@ -78,18 +78,23 @@ def test_the_example_package_installs_and_registers(example):
     }
 
 
-def test_the_example_tests_pass_with_the_kit(example):
+def passed_tests(example: tuple[Path, dict[str, str]], package: str) -> int:
+    """Run an example package's own tests; how many passed (all of them must)."""
     root, env = example
     out = subprocess.run(
         [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests"],
         capture_output=True,
         text=True,
         env=env,
-        cwd=root / "sparsectl-kpca",
+        cwd=root / package,
     )
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-2000:]
-    passed = int(re.search(r"(\d+) passed", out.stdout)[1])  # type: ignore[index]
-    assert passed >= 2 * 10 + 1  # every check for both cases, and the circle test
+    return int(re.search(r"(\d+) passed", out.stdout)[1])  # type: ignore[index]
+
+
+def test_the_example_tests_pass_with_the_kit(example):
+    # every check for both cases, and the circle test
+    assert passed_tests(example, "sparsectl-kpca") >= 2 * 10 + 1
 
 
 def test_a_config_validates_with_the_example(example, tmp_path):
@@ -111,14 +116,5 @@ def test_a_config_validates_with_the_example(example, tmp_path):
 def test_the_input_planner_and_robot_example_passes_the_kit_and_runs(example):
     """Each of the three passes every check, and the planner runs on the toy gripper and on the
     built-in dlr-hit-hand (its own power posture) through sparsectl.testing.run_config."""
-    root, env = example
-    out = subprocess.run(
-        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests"],
-        capture_output=True,
-        text=True,
-        env=env,
-        cwd=root / "sparsectl-keys",
-    )
-    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-2000:]
-    passed = int(re.search(r"(\d+) passed", out.stdout)[1])  # type: ignore[index]
-    assert passed >= 3 * 10 + 2  # every check for the three cases, and the two runs
+    # every check for the three cases, and the two runs
+    assert passed_tests(example, "sparsectl-keys") >= 3 * 10 + 2
