@@ -27,11 +27,12 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
-from typing import Any, TypeVar
+from typing import Any, Literal, TypeVar
 
 __all__ = [
     "Cache",
     "CacheEntry",
+    "CacheMiss",
     "cache_root",
     "clear",
     "code_fingerprint",
@@ -169,6 +170,18 @@ def library_versions() -> dict[str, str]:
 
 
 @dataclass(frozen=True)
+class CacheMiss:
+    """Why :meth:`Cache.load` gave no model: ``disabled``, ``missing``, or ``unreadable`` (an
+    entry that is there but cannot be read: worth reporting)."""
+
+    reason: Literal["disabled", "missing", "unreadable"]
+    message: str
+
+    def __str__(self) -> str:
+        return self.message
+
+
+@dataclass(frozen=True)
 class CacheEntry:
     """One cached model: its file, sidecar facts and size."""
 
@@ -227,17 +240,18 @@ class Cache:
         """The file of entry ``key`` for a model called ``name``."""
         return self.folder / f"{name}-{key}{suffix}"
 
-    def load(self, path: Path, reader: Callable[[Path], T]) -> tuple[T | None, str | None]:
-        """``(model, None)`` from an entry, or ``(None, why)`` when there is none or it
+    def load(self, path: Path, reader: Callable[[Path], T]) -> tuple[T | None, CacheMiss | None]:
+        """``(model, None)`` from an entry, or ``(None, miss)`` when there is none or it
         cannot be trusted (the caller refits and stores over it)."""
         if not self.enabled:
-            return None, "cache disabled"
+            return None, CacheMiss("disabled", "cache disabled")
         if not path.exists():
-            return None, "not cached"
+            return None, CacheMiss("missing", "not cached")
         try:
             return reader(path), None
         except Exception as exc:  # noqa: BLE001 - any unreadable entry is refitted, not fatal
-            return None, f"unreadable cache entry {path.name}: {type(exc).__name__}: {exc}"
+            why = f"unreadable cache entry {path.name}: {type(exc).__name__}: {exc}"
+            return None, CacheMiss("unreadable", why)
 
     def store(self, path: Path, writer: Callable[[Path], None], **meta: Any) -> str | None:
         """Write an entry atomically (a reader never sees half a file); returns an error

@@ -227,13 +227,13 @@ class Pipeline:
         path = cache.path(embedder.name(), key)
         frames = int(np.count_nonzero(np.asarray(self.data.mask, bool)))  # always set
         self.fit_info = {"key": key, "frames": frames, "cached": False}
-        fitted, why = cache.load(path, lambda p: type(embedder).load(str(p), **context))
+        fitted, miss = cache.load(path, lambda p: type(embedder).load(str(p), **context))
         if fitted is not None:
             self.fit_info.update(cached=True, path=str(path))
             fitted.log_fitted(self.data)
             return fitted
-        if why and why.startswith("unreadable"):
-            self.fit_info["cache_error"] = why
+        if miss is not None and miss.reason == "unreadable":
+            self.fit_info["cache_error"] = miss.message
         rng_before = embedder.rng.bit_generator.state
         start = time.perf_counter()
         with stage(f"fitting {embedder.name()} on {frames} frames"):

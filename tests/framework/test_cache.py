@@ -151,6 +151,8 @@ def test_a_read_only_cache_reports_and_does_not_fail(tmp_path):
     (tmp_path / "file").write_text("not a folder")
     err = cache.store(cache.path("m", "k"), lambda p: p.write_bytes(b"1"))
     assert err and "Error" in err
-    assert cache.load(cache.path("m", "k"), Path.read_bytes) == (None, "not cached")
+    model, miss = cache.load(cache.path("m", "k"), Path.read_bytes)
+    assert model is None and miss is not None and miss.reason == "missing"
+    assert str(miss) == "not cached"
     with pytest.raises(ValueError, match="plain folder name"):
         Cache("../up")
