@@ -15,7 +15,11 @@ Goals: peak contact force <= 10 N in every substep and 0 ms above it; the tool e
 5 mm of the surface it was driven into; free-space RMS not worse than with the limit off (and
 than docs/leap.md's 2.7 mm, measured there on the noisy synthetic stream).
 
-    .venv/bin/python benchmarks/contact_safety.py --json [--quick]
+``hands``: each hand link's peak contact force against its robot's documented limit in the
+quickstart's two grasps (DLR/HIT hand) and the bionic-arm bottle run (reported, not a goal
+met yet: see docs/robots.md).
+
+    .venv/bin/python benchmarks/contact_safety.py --json [--quick] [--hands-only]
 """
 
 from __future__ import annotations
@@ -148,11 +152,63 @@ def servo_probe(speed: float, stop_above: float) -> dict[str, Any]:
     }
 
 
+def _links_against_limits(peaks: dict[str, float], limits: dict[str, float]) -> dict[str, Any]:
+    """Each link's peak (N), its limit, and the links above theirs."""
+    return {
+        "link_peaks_n": peaks,
+        "link_limits_n": {k: limits[k] for k in peaks if k in limits},
+        "links_above_limit": sorted(k for k, f in peaks.items() if f > limits.get(k, math.inf)),
+    }
+
+
+def hands() -> dict[str, Any]:
+    """The hands' contact forces per link against each robot's documented limits (docs/robots.md):
+    the DLR/HIT hand in the quickstart's two seed-000 grasps (per task: the robot resets between
+    them) and the bionic arm's bottle (configs/bionic_arm_grasp.yaml, the grasp refused at
+    planning time). Runs the shipped configs as ``sparsectl run`` does, without recordings."""
+    import tempfile
+    from pathlib import Path
+
+    from sparsectl import config
+    from sparsectl.pipeline import execute
+
+    configs = Path(__file__).resolve().parents[1] / "configs"
+    out: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        run = config.load(configs / "quickstart.yaml", ["record.rrd=false"])
+        m = execute(run, Path(tmp) / "quickstart").metrics
+        limits = m["robot"].get("link_contact_limits_n", {})
+        for task in m["grasp"]["tasks"]:
+            out[task["task"]] = {
+                "success": task["success"],
+                "substeps_above_limit": task.get("substeps_above_limit"),
+                "time_above_limit_ms": task.get("time_above_limit_ms"),
+                **_links_against_limits(task.get("link_contact_peaks_n", {}), limits),
+            }
+        run = config.load(configs / "bionic_arm_grasp.yaml", ["record.rrd=false"])
+        m = execute(run, Path(tmp) / "bionic").metrics
+        robot, grasp = m["robot"], m["grasp"]
+        out["bionic_arm_bottle"] = {
+            "success": robot.get("grasp", {}).get("success"),
+            "refused": grasp.get("refused"),
+            "substeps_above_limit": robot["substeps_above_limit"],
+            "time_above_limit_ms": robot["time_above_limit_ms"],
+            **_links_against_limits(
+                robot["link_contact_peaks_n"], robot.get("link_contact_limits_n", {})
+            ),
+        }
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="JSON only (the default output anyway)")
     ap.add_argument("--quick", action="store_true", help="one circle turn instead of two")
+    ap.add_argument("--hands-only", action="store_true", help="only the hands' part")
     args = ap.parse_args()
+    if args.hands_only:
+        print(json.dumps({"hands": hands()}, indent=2))
+        return
     table = {"table": True}
     box = {"objects": [{"name": "carton", "position": [0.10, 0.15]}]}
     out: dict[str, Any] = {
@@ -179,6 +235,7 @@ def main() -> None:
         "free_rms_not_worse": out["free_circle"]["clearance_robot"]["tracking_arm_rms_m"]
         <= out["free_circle"]["clearance_off"]["tracking_arm_rms_m"] + 1e-6,
     }
+    out["hands"] = hands()
     print(json.dumps(out, indent=2))
 
 

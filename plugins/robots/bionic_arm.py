@@ -227,6 +227,17 @@ class BionicArm(BulletRobot["BionicArm.Config"]):
     def build_model(self) -> Model:
         return bionic_model()
 
+    def link_contact_limits(self) -> dict[str, float]:
+        """Each phalanx's contact-force limit (N) from Table 1's 0.13 N m per finger: the force
+        that torque presses with at the phalanx's far end, the finger stretched (lever: the
+        lower phalanx, or lower plus upper, from the active joint). The palm, pushed by the
+        arm, has none of its own."""
+        out = {}
+        for finger, (lower, upper) in PHALANX.items():
+            out[f"{finger}_lower"] = FINGER_TORQUE / lower
+            out[f"{finger}_upper"] = FINGER_TORQUE / (lower + upper)
+        return out
+
     def _base_pose(self) -> tuple[np.ndarray, np.ndarray]:
         return np.array(self.config.base_position), np.array([0.0, 0.0, 0.0, 1.0])
 

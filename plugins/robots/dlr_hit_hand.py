@@ -457,6 +457,13 @@ class DlrHitHand(BulletRobot["DlrHitHand.Config"]):
         retarget_factor: float = Field(
             1.5, gt=0, le=5, description="Human fingertip offsets are scaled by this in retarget()."
         )
+        link_force_limit: float = Field(
+            10.0,
+            gt=0,
+            le=200,
+            description="Contact-force limit of every finger link (N): the DLR/HIT hand's "
+            "rated fingertip force (10 N, docs/robots.md).",
+        )
 
     hand_link = "palm"
     fixed_base = False
@@ -479,6 +486,17 @@ class DlrHitHand(BulletRobot["DlrHitHand.Config"]):
     def ik(self) -> FingertipIK:
         """The closed-form fingertip IK of this hand's geometry."""
         return FingertipIK(self.config.phalanx_scale)
+
+    def link_contact_limits(self) -> dict[str, float]:
+        """Every finger link at ``link_force_limit``; the palm, pressed by the wrist and by the
+        fingers' squeeze through the object, has none of its own (the meter's limit is
+        infinite)."""
+        limit = self.config.link_force_limit
+        return {
+            link.name: limit
+            for link in self.model.links
+            if any(link.name.startswith(f"{f}_") for f in FINGERS)
+        }
 
     def _after_reset(self) -> None:
         pos, orn = self._base_pose()

@@ -532,6 +532,58 @@ class GraspForceProblem:
         sol = clarabel.DefaultSolver(P, q, A, np.concatenate(b), cones, settings).solve()
         return float(sol.x[-1]), str(sol.status)
 
+    def torque_scale(self, wrench: Any, tau_e: Any = None) -> tuple[float, str]:
+        """The least factor ``s`` on the torque limits with which these contacts balance
+        ``wrench``: minimise ``s`` over forces inside the exact friction cones with
+        ``s tau_L <= J^T f + tau_e <= s tau_U`` (normal forces at most
+        :attr:`max_normal_force`); and clarabel's status.
+
+        ``s <= 1``: the grasp holds within the limits; ``s > 1``: it needs ``s`` times the rated
+        torques. With ``tau_e = 0`` the forces, and so ``s``, are linear in the wrench, so an
+        object of ``1 / s`` times the wrench's weight is the heaviest these contacts hold within
+        the limits. ``inf`` when no forces balance the wrench at any torque (friction alone
+        fails). Needs a Jacobian and finite limits with ``tau_L <= 0 <= tau_U``.
+        """
+        import clarabel
+        from scipy import sparse
+
+        w, te = self._check_wrench(wrench, tau_e)
+        if self.J is None or not self.n_torque_rows:
+            raise ValueError("torque_scale needs a jacobian and finite torque_limits")
+        if np.any(self.tau_lo[self._lo_rows] > 0) or np.any(self.tau_hi[self._hi_rows] < 0):
+            raise ValueError("torque_scale needs torque limits with lower <= 0 <= upper")
+        l, nv = self.l, 3 * self.l
+        # x = (f, s); minimise s. Rows: G f = -w; +-J^T f -+ s tau <= -+tau_e; f_n <= bound;
+        # the friction cones (s = b - A x in each cone, as in _build_socp).
+        q = np.zeros(nv + 1)
+        q[-1] = 1.0
+        JT = self.J.T
+        eq = np.hstack([self.G, np.zeros((6, 1))])
+        hi = np.hstack([JT[self._hi_rows], -self.tau_hi[self._hi_rows, None]])
+        lo = np.hstack([-JT[self._lo_rows], self.tau_lo[self._lo_rows, None]])
+        fn = np.eye(nv + 1)[2:nv:3]
+        ineq = np.vstack([hi, lo, fn, -np.eye(nv + 1)[-1:]])  # and s >= 0
+        rhs = np.concatenate(
+            [-te[self._hi_rows], te[self._lo_rows], np.full(l, self.max_normal_force), [0.0]]
+        )
+        C = np.zeros((nv, nv + 1))
+        for i in range(l):
+            C[3 * i, 3 * i + 2] = self.mu[i]
+            C[3 * i + 1, 3 * i] = 1.0
+            C[3 * i + 2, 3 * i + 1] = 1.0
+        A = sparse.csc_matrix(np.vstack([eq, ineq, -C]))
+        b = np.concatenate([-w, rhs, np.zeros(nv)])
+        cones = [clarabel.ZeroConeT(6), clarabel.NonnegativeConeT(ineq.shape[0])]
+        cones += [clarabel.SecondOrderConeT(3)] * l
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        P = sparse.csc_matrix((nv + 1, nv + 1))
+        sol = clarabel.DefaultSolver(P, q, A, b, cones, settings).solve()
+        status = str(sol.status)
+        if status in ("PrimalInfeasible", "AlmostPrimalInfeasible"):
+            return float("inf"), status
+        return float(sol.x[-1]), status
+
     def _decide_feasibility(self, res: GraspForceResult, w: FloatArray, te: FloatArray) -> None:
         """Turn a solver's uncertified outcome into ``infeasible`` when the contacts cannot
         balance the wrench, saying why in ``res.info``; otherwise leave the status as it is."""

@@ -35,7 +35,11 @@ from sparsectl.types import DecisionEvent, Event, FloatArray, RobotCommand
 
 __all__ = ["HybridMotionForcePlanner", "Phase", "friction_cone_strips"]
 
-Phase = Literal["reach", "ready", "close", "lift", "hold", "done"]
+Phase = Literal["reach", "ready", "close", "lift", "hold", "done", "refused"]
+
+MU_SEARCH_MAX = 3.0
+"""The largest friction coefficient a refused grasp's reason looks for (rubber on most
+household surfaces is below it)."""
 
 
 class _MeasuredContacts(ContactSensing, SceneAware, Protocol):
@@ -82,7 +86,11 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
     closing time runs out) -> ``lift`` (the grasp force optimisation of the object's weight
     gives the contact forces, applied through the finger stiffness model, while the motion QP
     raises the hand by ``lift_height``) -> ``hold`` for ``hold_time`` -> ``done`` (also on a
-    release decision).
+    release decision). A grasp whose contacts cannot hold the object's weight (x
+    ``force_margin``) within the robot's rated finger torques is ``refused`` when the close
+    ends, before anything is lifted: the hand opens again (then ``done``), and the run's log,
+    metrics (``refused``) and summary say what it would take (the torque, or the heaviest
+    object those contacts hold within the rating). It is never squeezed past the rating.
 
     The contact model for the force optimisation is the robot's measured contacts with the
     object when the config names it (``object_name``) and the robot's kinematics are used
@@ -223,6 +231,14 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
     """The object's position and quaternion (xyzw) at the latest measured contacts."""
     _force_statuses: dict[str, int]
     """Statuses of the re-solves in lift and hold."""
+    _open_hand: FloatArray | None
+    """The hand joints' targets when the close began: where a refused grasp opens to."""
+    _refusal: dict[str, Any] | None
+    """Why the grasp was refused at the close, and what would hold the object."""
+    _load_direction: FloatArray
+    """Gravity in the object frame of the grasp plan."""
+    _torque_scale: float | None
+    """The grasp plan's least factor on the rated torques that holds the load (<= 1: within)."""
 
     @classmethod
     def robot_capabilities(cls, config: Any) -> tuple[str, ...]:
@@ -243,6 +259,7 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
             "lift": self._step_lift,
             "hold": self._step_hold,
             "done": self._step_done,
+            "refused": self._step_refused,
         }
 
     def open(self) -> HybridMotionForcePlanner:
@@ -295,6 +312,9 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
         self._contact_source = ""
         self._object_pose = None
         self._force_statuses = {}
+        self._open_hand = None
+        self._refusal = None
+        self._torque_scale = None
         self._started = True
 
     # ------------------------------------------------------------------ helpers
@@ -402,8 +422,9 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
             qt = np.clip(qt, self._hand_lim[:, 0], self._hand_lim[:, 1])
         return np.asarray(qt, dtype=np.float64)
 
-    def _hold_targets(self, q: FloatArray) -> FloatArray:
-        """Finger targets that press with the optimised forces (stiffness model)."""
+    def _hold_targets(self, q: FloatArray) -> FloatArray | None:
+        """Finger targets that press with the optimised forces (stiffness model); None when
+        the contacts cannot hold the load within the rated torques (``_refusal`` says why)."""
         measured = self._measured_grasp(q)
         if measured is not None:
             prob, down = measured
@@ -412,15 +433,84 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
             prob, down = self._seed_grasp()
             self._contact_source = "seed grasp model"
         cfg = self.config
-        res = prob.solve(gravity_wrench(cfg.mass * cfg.force_margin, down))
+        self._load_direction = down
+        wrench = gravity_wrench(cfg.mass * cfg.force_margin, down)
+        res = prob.solve(wrench)
         self._forces = res
         self._log_forces(prob, res)
+        if prob.n_torque_rows:
+            self._torque_scale, _ = prob.torque_scale(wrench)
         if not res.ok or res.torques is None:
-            self.recorder.text("log", f"grasp force optimisation {res.status}", level="WARN")
-            # no usable forces: keep squeezing toward the closed posture
-            return np.asarray(self._close, dtype=np.float64)
+            self._refusal = self._refusal_reason(prob, res)
+            return None
         qc = self._q_contact if self._q_contact is not None else q[self._hand_idx]
         return self._pressing(qc, res.torques)
+
+    def _refusal_reason(self, prob: GraspForceProblem, res: GraspForceResult) -> dict[str, Any]:
+        """Why the planned contacts cannot hold the load, and what would: the torque the
+        fingers would need (the least factor ``s`` on the rating, :meth:`torque_scale`) and the
+        heaviest object the contacts hold within the rating (``mass / s``, forces being linear
+        in the load)."""
+        cfg = self.config
+        load = f"{cfg.mass:g} kg (x force_margin {cfg.force_margin:g})"
+        where = f"the {prob.l} contacts at the grasp ({self._contact_source})"
+        out: dict[str, Any] = {"status": res.status, "contacts": prob.l}
+        s = self._torque_scale
+        if s is None:  # no rated torques: only friction and geometry can fail
+            out["reason"] = (
+                f"grasp refused: no forces on {where} hold {load}: {res.info.get('why', '')}"
+            )
+            return out
+        rated = float(np.max(prob.tau_hi[np.isfinite(prob.tau_hi)]))
+        out.update(torque_scale=s, rated_torque_Nm=rated)
+        mu = self._friction_needed(prob)
+        out["mu_needed"] = None if mu is None else round(mu, 3)
+        grip = (
+            f"no friction up to mu {MU_SEARCH_MAX:g} holds it there"
+            if mu is None
+            else f"friction mu >= {mu:.2f} would hold it there within the rating"
+        )
+        if not np.isfinite(s):
+            out["reason"] = (
+                f"grasp refused: no finger torque holds {load} on {where} with mu "
+                f"{cfg.mu:g} (friction alone fails); {grip}"
+            )
+            return out
+        need = s * rated
+        most = cfg.mass / s
+        out.update(needed_torque_Nm=round(need, 4), max_mass_kg=round(most, 4))
+        out["reason"] = (
+            f"grasp refused: holding {load} on {where} needs {need:.3f} N m at a finger joint, "
+            f"the rating is {rated:.3f} N m; it would hold with {need:.3f} N m per finger, or "
+            f"an object of at most {most:.3f} kg on these contacts; {grip}"
+        )
+        return out
+
+    def _friction_needed(self, prob: GraspForceProblem) -> float | None:
+        """The least friction coefficient (to 0.01) with which ``prob``'s contacts hold the
+        load within the rated torques (bisection on :meth:`torque_scale`; feasibility only
+        grows with mu); None when not even ``MU_SEARCH_MAX`` does."""
+        cfg = self.config
+        wrench = gravity_wrench(cfg.mass * cfg.force_margin, self._load_direction)
+
+        def holds(mu: float) -> bool:
+            trial = GraspForceProblem(
+                prob.points,
+                prob.frames[:, :, 2],
+                mu,
+                tangents=prob.frames[:, :, 0],
+                jacobian=prob.J,
+                torque_limits=np.column_stack([prob.tau_lo, prob.tau_hi]),
+            )
+            return trial.torque_scale(wrench)[0] <= 1.0
+
+        lo, hi = cfg.mu, MU_SEARCH_MAX
+        if not holds(hi):
+            return None
+        while hi - lo > 0.01:
+            mid = 0.5 * (lo + hi)
+            lo, hi = (lo, mid) if holds(mid) else (mid, hi)
+        return hi
 
     def _update_forces(self, q: FloatArray) -> None:
         """Re-solve on the contacts as they are now; press with the forces when feasible.
@@ -515,6 +605,8 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
         cfg = self.config
         hand = self._hand_idx
         qt = self._arm.last_command(q)
+        if self._open_hand is None:
+            self._open_hand = qt[hand].copy()
         if cfg.preshape is not None and tick.t - self._phase_t < cfg.preshape_time:
             qt[hand] = np.asarray(cfg.preshape, dtype=np.float64)
             if self._hand_lim is not None:
@@ -536,7 +628,8 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
     def _grasp(self, tick: Tick, q: FloatArray) -> FloatArray:
         """The close has ended: press with the optimised forces, aim the lift, go to lift.
 
-        Returns the hand's targets for the lift and hold."""
+        Returns the hand's targets for the lift and hold, or, when the grasp is refused, the
+        open hand it began the close with."""
         assert tick.state is not None
         cfg = self.config
         self._touching = sum(1 for v in tick.state.contacts.values() if v > 0)
@@ -547,14 +640,23 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
                 level="WARN",
             )
         self._q_contact = q[self._hand_idx].copy()
-        self._hold_cmd = hold = self._hold_targets(q)
+        robot = self._robot
+        # the monitor records the object's outcome whether or not the grasp goes ahead
+        if cfg.object_name and isinstance(robot, _GraspMonitoring) and robot.grasp is None:
+            robot.monitor_grasp(cfg.object_name)
+        hold = self._hold_targets(q)
+        if hold is None:
+            assert self._refusal is not None and self._open_hand is not None
+            reason = self._refusal["reason"]
+            self.recorder.text("log", reason, level="WARN")
+            self.recorder.text("grasp/refused", reason, level="WARN")
+            self._goto("refused", tick.t)
+            return self._open_hand
+        self._hold_cmd = hold
         self._lift_target = self._arm.fk(q) + np.array([0.0, 0.0, cfg.lift_height])
         # lift with the palm axis held as grasped (correcting it now would turn the object in
         # the hand)
         self._arm.axis_hold = self._arm.axis_now(q)
-        robot = self._robot
-        if cfg.object_name and isinstance(robot, _GraspMonitoring) and robot.grasp is None:
-            robot.monitor_grasp(cfg.object_name)
         self._goto("lift", tick.t)
         return hold
 
@@ -598,6 +700,17 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
         self._release_on_decision(tick)
         return self._arm.command(qt)
 
+    def _step_refused(self, tick: Tick, q: FloatArray) -> RobotCommand:
+        """The grasp was refused: the arm holds, the hand opens; done once it has opened (or
+        after ``close_timeout``)."""
+        assert self._open_hand is not None
+        qt = self._arm.last_command(q)
+        qt[self._hand_idx] = self._open_hand
+        opened = float(np.max(np.abs(q[self._hand_idx] - self._open_hand), initial=0.0)) < 0.05
+        if opened or tick.t - self._phase_t >= self.config.close_timeout:
+            self._goto("done", tick.t)
+        return self._arm.command(qt)
+
     def _step_done(self, tick: Tick, q: FloatArray) -> None:
         return None
 
@@ -611,6 +724,8 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
             return None
         m = self.metrics()
         parts = [f"hybrid-motion-force: phase {m['phase']}, held {m['held_s']:.2f} s"]
+        if self._refusal is not None:
+            parts.append(self._refusal["reason"])
         if "force_status" in m:
             parts.append(f"forces {m['force_status']} ({m['force_contacts_from']})")
         outcome = m.get("grasp_outcome")
@@ -629,6 +744,10 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
             out["fingers_touching_at_close"] = int(self._touching)
         if self._force_statuses:
             out["force_status_updates"] = dict(self._force_statuses)
+        if self._torque_scale is not None:
+            out["torque_scale_at_grasp"] = round(self._torque_scale, 4)
+        if self._refusal is not None:
+            out["refused"] = dict(self._refusal)
         if self._last_feasible is not None:
             out["last_feasible_contact_forces_N"] = np.round(
                 self._last_feasible.forces_local, 5

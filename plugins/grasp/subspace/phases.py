@@ -36,6 +36,8 @@ class TaskRobot(ContactSensing, SceneAware, Protocol):
 
     def reset(self, seed: int | None = None) -> None: ...
 
+    def metrics(self) -> dict[str, Any]: ...
+
 
 class TaskRunner:
     """Runs ``tasks`` on ``robot``; ``on_start(task, reset)`` is called whenever a task starts
@@ -227,6 +229,12 @@ class TaskRunner:
             "slip_m": mon.get("slip_m"),
             "max_grip_force_n": round(self._forces_max, 3),
         }
+        # the robot's contact meter since its last reset (each task's, when tasks reset it):
+        # the peak of each link against its limit, read before the next task resets it
+        robot = self._robot.metrics()
+        for key in ("link_contact_peaks_n", "substeps_above_limit", "time_above_limit_ms"):
+            if key in robot:
+                result[key] = robot[key]
         self.results.append(result)
         if self._recorder.enabled:
             self._recorder.text(

@@ -113,14 +113,28 @@ class ContactMeter:
     depend on the solver, their sum is the force that link puts on that body. A jaw squeezing a
     held object is one contact per jaw (the squeeze force), not twice the squeeze; a gripper
     pressing the table with both jaws is two contacts. ``peak`` is the largest contact of the
-    substep; the meter keeps the run's maximum, the substeps above ``limit`` (their simulated
-    time) and the largest contact since the last :meth:`take_tick` (the Rerun series).
+    substep; the meter keeps the run's maximum, the substeps above the limit (their simulated
+    time), each link's largest contact, and the largest contact since the last
+    :meth:`take_tick` (the Rerun series). A link of ``link_limits`` (link index -> N) is held to
+    its own limit instead of ``limit`` (a finger's phalanges to the finger's rating).
     """
 
-    def __init__(self, client_id: int, body: int, limit: float, h: float) -> None:
+    def __init__(
+        self,
+        client_id: int,
+        body: int,
+        limit: float,
+        h: float,
+        link_limits: dict[int, float] | None = None,
+        link_names: dict[int, str] | None = None,
+    ) -> None:
         self._cid = client_id
         self._body = body
         self.limit = float(limit)
+        self.link_limits = dict(link_limits or {})
+        self._names = dict(link_names or {})
+        self.link_peaks: dict[int, float] = {}
+        """Each robot link's largest contact of the run (N), links that touched something."""
         self.h = float(h)
         self.max_force = 0.0
         self.substeps = 0
@@ -155,7 +169,15 @@ class ContactMeter:
         self.peak = peak
         self.contacts = sums
         self.substeps += 1
-        if peak > self.limit:
+        peaks, limits = self.link_peaks, self.link_limits
+        for (link, _), f in sums.items():
+            if f > peaks.get(link, 0.0):
+                peaks[link] = f
+        if limits:  # each contact against its link's own limit
+            over = any(f > limits.get(k[0], self.limit) for k, f in sums.items())
+        else:
+            over = peak > self.limit
+        if over:
             self.above += 1
         if peak > self.max_force:
             self.max_force = peak
@@ -169,14 +191,24 @@ class ContactMeter:
         return out
 
     def metrics(self) -> dict[str, Any]:
-        """The limit, the run's peak, the substeps above the limit and their time."""
-        return {
+        """The limit, the run's peak, the substeps above the limit and their time, and each
+        link's peak (``link_contact_peaks_n``) with its limit where it has its own."""
+        name = self._names.get
+        out: dict[str, Any] = {
             "contact_limit_n": self.limit,
             "max_contact_force_n": round(self.max_force, 4),
             "substeps_above_limit": int(self.above),
             "time_above_limit_ms": round(self.above * self.h * 1e3, 4),
             "metered_substeps": int(self.substeps),
+            "link_contact_peaks_n": {
+                name(k, str(k)): round(v, 4) for k, v in sorted(self.link_peaks.items())
+            },
         }
+        if self.link_limits:
+            out["link_contact_limits_n"] = {
+                name(k, str(k)): round(v, 4) for k, v in sorted(self.link_limits.items())
+            }
+        return out
 
 
 class GraspWatch:

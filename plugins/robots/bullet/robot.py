@@ -258,7 +258,14 @@ class BulletRobot(Robot[BulletConfigT]):
         self._contacts = BodyContacts(
             self.client_id, self._body, self._link_names, self.scene, self.finger_groups
         )
-        self._meter = ContactMeter(self.client_id, self._body, self.contact_limit(), cfg.time_step)
+        self._meter = ContactMeter(
+            self.client_id,
+            self._body,
+            self.contact_limit(),
+            cfg.time_step,
+            {self._link_ids[n]: f for n, f in self.link_contact_limits().items()},
+            self._link_names,
+        )
         self._act_ids = [names[n] for n in self.joint_names]
         self._mov_ids = [names[n] for n in self.kinematics.movable_names]
         kin = self.kinematics
@@ -328,6 +335,11 @@ class BulletRobot(Robot[BulletConfigT]):
         its :class:`ContactMeter` counts the substeps above. Robots without a documented limit
         measure against infinity (the peak is still reported)."""
         return math.inf
+
+    def link_contact_limits(self) -> dict[str, float]:
+        """Links held to a contact-force limit (N) of their own instead of
+        :meth:`contact_limit` (a finger's phalanges to what the finger is rated for)."""
+        return {}
 
     def _set_followers(self, follow: list[tuple[int, int, float, float]]) -> None:
         """The coupled joints: (leader id, follower id, ratio, follower force) each."""

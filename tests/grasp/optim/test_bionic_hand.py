@@ -89,9 +89,40 @@ def test_planner_points_the_bionic_palm_while_reaching():
         robot.close()
 
 
-def test_bionic_arm_run_grasps_lifts_and_holds_the_bottle(tmp_path):
-    """configs/bionic_arm_grasp.yaml with a scripted 'power' decision instead of the
-    sEMG decoder: the robot's grasp monitor must report the 0.5 kg bottle lifted and held."""
+def test_torque_scale_is_the_margin_to_the_rated_finger_torques(tripod):
+    """torque_scale s: the load times 1/s is the heaviest object the contacts hold within
+    the rating (feasible just below it, infeasible just above), and s is linear in the load."""
+    pts, nrm, J, lim = tripod
+    prob = GraspForceProblem(pts, nrm, 0.8, jacobian=J, torque_limits=lim)
+    s, status = prob.torque_scale(gravity_wrench(0.51))
+    assert status == "Solved" and s > 1  # the seed's object is too heavy (test above)
+    heaviest = 0.51 / s
+    assert prob.solve(gravity_wrench(0.99 * heaviest)).status == "optimal"
+    assert prob.solve(gravity_wrench(1.01 * heaviest)).status == "infeasible"
+    s2, _ = prob.torque_scale(gravity_wrench(0.255))
+    assert s2 == pytest.approx(s / 2, rel=1e-5)
+    # at the least scale the forces' torques reach s times the rating at some joint
+    scaled = GraspForceProblem(pts, nrm, 0.8, jacobian=J, torque_limits=lim * s * (1 + 1e-6))
+    res = scaled.solve(gravity_wrench(0.51))
+    assert res.ok and np.max(np.abs(res.torques) / lim[:, 1]) <= s * (1 + 1e-5)
+    with pytest.raises(ValueError, match="jacobian"):
+        GraspForceProblem(pts, nrm, 0.8).torque_scale(gravity_wrench(0.1))
+
+
+def test_torque_scale_is_infinite_when_no_force_balances_the_load():
+    """One finger pushing on the object's side: it cannot press without pushing the object
+    away, so no torque holds it (the decision is bounded by max_normal_force)."""
+    lim = np.array([[-0.13, 0.13]] * 3)
+    prob = GraspForceProblem(
+        [[0.02, 0.0, 0.0]], [[-1.0, 0.0, 0.0]], 0.8, jacobian=np.eye(3), torque_limits=lim
+    )
+    s, _ = prob.torque_scale(gravity_wrench(0.1))
+    assert s == float("inf")
+
+
+def _bionic_run(tmp_path, **grasp):
+    """configs/bionic_arm_grasp.yaml with a scripted 'power' decision instead of the sEMG
+    decoder (and ``grasp`` overrides); the run's metrics."""
     import json
     from pathlib import Path
 
@@ -110,20 +141,34 @@ def test_bionic_arm_run_grasps_lifts_and_holds_the_bottle(tmp_path):
     doc["input"] = {"type": "scripted-decisions", "script": [[1.5, "power"]]}
     doc["record"] = {"rrd": False}
     doc["loop"]["duration_s"] = 15.0
+    doc["grasp"].update(grasp)
     run = config.validate(doc, registry=reg)
     result = execute(run, tmp_path / "run", registry=reg)
     m = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert result.exit_code == 0, m.get("error")
+    return m
+
+
+def test_bionic_arm_bottle_is_refused_at_planning_time_with_what_would_hold_it(tmp_path):
+    """The 0.5 kg bottle cannot be held on the contacts the close makes within Table 1's
+    0.13 N m: the planner refuses when the close ends, says what torque (or how light an
+    object) would hold, opens the hand and lifts nothing (it used to squeeze it closed)."""
+    m = _bionic_run(tmp_path)
     g = m["grasp"]
     assert [t.split(" ")[1] for t in g["transitions"]] == [
         "reach->ready",
         "ready->close",
-        "close->lift",
-        "lift->hold",
-        "hold->done",
+        "close->refused",
+        "refused->done",  # the hand has opened again
     ]
     assert g["fingers_touching_at_close"] == 5
+    refused = g["refused"]
+    assert refused["rated_torque_Nm"] == pytest.approx(0.13)
+    assert refused["torque_scale"] > 1 and g["torque_scale_at_grasp"] > 1
+    assert refused["needed_torque_Nm"] == pytest.approx(0.13 * refused["torque_scale"], 1e-3)
+    assert refused["max_mass_kg"] == pytest.approx(0.5 / refused["torque_scale"], 1e-3)
+    assert refused["max_mass_kg"] < 0.5 and "grasp refused" in refused["reason"]
+    assert refused["mu_needed"] > 0.8  # more friction than the config's mu would hold it
+    assert "grasp refused" in m["summary"]["grasp"]
     outcome = m["robot"]["grasp"]
-    assert outcome["success"], outcome
-    assert outcome["max_lift_m"] > 0.06 and outcome["slip_m"] < 0.005
-    assert g["held_s"] >= 5.0
+    assert not outcome["success"] and outcome["max_lift_m"] < 0.01

@@ -409,6 +409,11 @@ class _TaskRobotDouble:
     def reset(self, seed=None):
         self.resets += 1
 
+    def metrics(self):
+        """What a robot's contact meter reports: the peak of each link since the reset."""
+        peaks = {c["link"]: c["force"] for c in self.touching}
+        return {"link_contact_peaks_n": peaks, "substeps_above_limit": 0, "time_above_limit_ms": 0}
+
 
 def test_the_task_runner_settles_through_flicker_then_lifts_and_holds():
     """Without a grasp monitor a task counts as held after hold_s; a tick without the grasp
@@ -457,4 +462,7 @@ def test_the_task_runner_settles_through_flicker_then_lifts_and_holds():
     assert result["time_to_grasp_s"] == pytest.approx(9 * dt)
     assert result["duration_s"] == pytest.approx(14 * dt)  # 3 * dt after the hold began
     assert result["max_grip_force_n"] == pytest.approx(1.2)
+    # the robot's per-link peaks of the task, read before the next task resets the robot
+    assert result["link_contact_peaks_n"] == {"thumb_distal": 0.6, "index_distal": 0.6}
+    assert result["substeps_above_limit"] == 0
     assert started == [("cup", False), ("cup-2", True)] and robot.resets == 1
