@@ -7,8 +7,14 @@
   and its speed ratio to the NumPy reference on the same messages, on the k = 8 graph of the
   N = 1000 roll (``kernel``) and of the N = 3000 roll (``kernel_n3000``).
 - ``to_pose`` barycentric: time per single query.
+- ``real``: BP-Isomap's fit time over our own Isomap's on real-style data (issue 22's goal:
+  at most 1.5x): the shared pillow recording as configs/dlr_hand_real_mocap.yaml reads it
+  (when ../shared/data is present) and a seeded synthetic glove study (7 people x 5 objects x
+  2 trials of joint angles at 25 Hz, with held sensor rows, i.e. exact duplicate frames); both
+  fits in one process, interleaved, --real-reps times, medians of wall and CPU time.
 
 usage: python benchmarks/embedders.py [--json] [--sizes 1000 3000] [--reps 1]
+       [--sections fits kernel to_pose real] [--real-reps 5]
 """
 
 from __future__ import annotations
@@ -208,6 +214,57 @@ def to_pose_speed(n: int = 1000, queries: int = 2000) -> dict:
     return out
 
 
+def real_data(reps: int = 5) -> dict:
+    """BP-Isomap / Isomap fit times on the pillow recording and a synthetic glove study."""
+    from pathlib import Path
+
+    from sparsectl.plugins.datasets.processing import MocapOptions, to_sequence
+    from sparsectl.plugins.datasets.synthetic import glove_trials
+    from sparsectl.plugins.embedders.isomap import BPIsomapEmbedder, IsomapEmbedder
+
+    sets = {}
+    root = Path(__file__).resolve().parents[1]
+    if (root.parent / "shared" / "data" / "hand_mocap_pillow_grasp").is_dir():
+        from sparsectl import config as cfg
+        from sparsectl.pipeline import slot_rng
+        from sparsectl.registry import registry
+
+        run = cfg.load(root / "configs" / "dlr_hand_real_mocap.yaml")
+        assert run.dataset is not None
+        ds = registry.get("dataset", run.dataset.type).from_config(
+            run.dataset, rng=slot_rng(run.seed, "dataset"), base_dir=root
+        )
+        sets["pillow"] = ds.load()
+    glove = glove_trials(np.random.default_rng(0), trials=2, rate_hz=25.0)
+    sets["glove"] = to_sequence(glove, MocapOptions(type="csv"))
+    out = {}
+    for name, seq in sets.items():
+        X = np.asarray(seq.poses)[np.asarray(seq.mask)]
+        rows: dict[str, list] = {"isomap": [], "bp-isomap": []}
+        for rep in range(reps + 1):  # the first round warms up (imports, caches)
+            for kind, cls in (("isomap", IsomapEmbedder), ("bp-isomap", BPIsomapEmbedder)):
+                est = cls(n_neighbors=8, bp_seed=0)
+                t, c = time.perf_counter(), time.process_time()
+                est.fit_sequence(seq)
+                if rep:
+                    rows[kind].append((time.perf_counter() - t, time.process_time() - c))
+        med = {k: np.median(np.array(v), axis=0) for k, v in rows.items()}
+        ratios = [b[0] / a[0] for a, b in zip(rows["isomap"], rows["bp-isomap"], strict=True)]
+        out[name] = {
+            "frames": int(X.shape[0]),
+            "unique_frames": int(np.unique(X, axis=0).shape[0]),
+            "segments": seq.n_segments,
+            "isomap_s_median": round(float(med["isomap"][0]), 4),
+            "bp_isomap_s_median": round(float(med["bp-isomap"][0]), 4),
+            "bp_over_isomap_median_of_ratios": round(float(np.median(ratios)), 3),
+            "bp_over_isomap_cpu": round(float(med["bp-isomap"][1] / med["isomap"][1]), 3),
+            "bp_sweeps": est.denoiser_.sweeps_,
+            "bp_removed": int(est.removed_edges_.shape[0]),
+            "graph_components_before_bridging": int(est.n_graph_components_),
+        }
+    return out
+
+
 def main() -> None:
     if len(sys.argv) > 1 and sys.argv[1] == "--child":
         child(sys.argv[2], int(sys.argv[3]))
@@ -216,9 +273,16 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--sizes", type=int, nargs="+", default=[1000, 3000])
     ap.add_argument("--reps", type=int, default=1)
+    ap.add_argument(
+        "--sections",
+        nargs="+",
+        default=["fits", "kernel", "to_pose", "real"],
+        choices=["fits", "kernel", "to_pose", "real"],
+    )
+    ap.add_argument("--real-reps", type=int, default=5)
     a = ap.parse_args()
     fits = []
-    for n in a.sizes:
+    for n in a.sizes if "fits" in a.sections else []:
         row: dict = {"n": n}
         for kind in ("sklearn-isomap", "bp-isomap"):
             runs = [run_child(kind, n) for _ in range(a.reps)]
@@ -237,13 +301,16 @@ def main() -> None:
         fits.append(row)
     import os
 
-    report = {
-        "machine": {"cpus": os.cpu_count(), "load_avg_1min": os.getloadavg()[0]},
-        "fits": fits,
-        "kernel": kernel_throughput(1000),
-        "kernel_n3000": kernel_throughput(3000),
-        "to_pose": to_pose_speed(),
-    }
+    report: dict = {"machine": {"cpus": os.cpu_count(), "load_avg_1min": os.getloadavg()[0]}}
+    if fits:
+        report["fits"] = fits
+    if "kernel" in a.sections:
+        report["kernel"] = kernel_throughput(1000)
+        report["kernel_n3000"] = kernel_throughput(3000)
+    if "to_pose" in a.sections:
+        report["to_pose"] = to_pose_speed()
+    if "real" in a.sections:
+        report["real"] = real_data(a.real_reps)
     print(json.dumps(report, indent=1 if a.json else None))
 
 

@@ -19,6 +19,12 @@ embedder is fitted once per kind, the user's generator is seeded per trial.
     .venv/bin/python benchmarks/sparse_control.py --seeds 2 --embedders bp-isomap --json
     .venv/bin/python benchmarks/sparse_control.py --embedders bp-isomap \
         --user '{"target_width": 0.006}' --json                     # a more precise person
+    .venv/bin/python benchmarks/sparse_control.py --config configs/dlr_hand_real_mocap.yaml
+
+``--config RUN.yaml`` takes the dataset, embedder (with its ``to_pose_method``), robot (with
+its scene), the simulated user's and the grasp planner's settings (tasks, knuckles) from a run
+config instead (``--robot`` and ``--user`` still override); ``--embedders``/``--mappings`` do
+not apply then.
 """
 
 from __future__ import annotations
@@ -75,14 +81,21 @@ def trial(
     max_s: float = 40.0,
     user_cfg: dict[str, Any] | None = None,
     robot_cfg: dict[str, Any] | None = None,
+    grasp_cfg: dict[str, Any] | None = None,
+    robot_base: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """One simulated user doing both tasks; the loop of the pipeline, without a recording."""
+    """One simulated user doing the tasks; the loop of the pipeline, without a recording.
+
+    ``robot_base`` (default: the quickstart's robot and scene) and ``grasp_cfg`` (default: the
+    subspace planner's defaults, both tasks) come from ``--config``.
+    """
     from sparsectl import build
     from sparsectl.plugin import Tick
 
+    base = robot_base if robot_base is not None else {"scene": SCENE, **ROBOT}
     robot = build(
         "robots",
-        {"type": "dlr-hit-hand", "scene": SCENE, **ROBOT, **(robot_cfg or {})},
+        {"type": "dlr-hit-hand", **base, **(robot_cfg or {})},
         rng=np.random.default_rng(seed),
     )
     robot.open()
@@ -95,7 +108,7 @@ def trial(
     )
     planner = build(
         "grasp",
-        {"type": "subspace"},
+        {"type": "subspace", **(grasp_cfg or {})},
         embedder=emb,
         data=data,
         robot=robot,
@@ -132,7 +145,13 @@ def trial(
         robot.close()
 
 
-def smoothness(emb: Any, data: Any, n: int = 120, interpolate: str = "joints") -> dict[str, float]:
+def smoothness(
+    emb: Any,
+    data: Any,
+    n: int = 120,
+    interpolate: str = "joints",
+    grasp_cfg: dict[str, Any] | None = None,
+) -> dict[str, float]:
     """Joint-space jumps per unit of cursor movement over an n x n grid inside the hull.
 
     The joint targets are the subspace planner's own (``joint_targets_for``, before its
@@ -146,7 +165,7 @@ def smoothness(emb: Any, data: Any, n: int = 120, interpolate: str = "joints") -
     robot.open()
     planner = build(
         "grasp",
-        {"type": "subspace", "tasks": [], "interpolate": interpolate},
+        {"type": "subspace", **(grasp_cfg or {}), "tasks": [], "interpolate": interpolate},
         embedder=emb,
         data=data,
         robot=robot,
@@ -222,6 +241,83 @@ def summarise(trials: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def _section(section: Any) -> dict[str, Any]:
+    """A validated plugin section as the dict ``build`` takes (without its type)."""
+    return {} if section is None else section.model_dump(exclude={"type"})
+
+
+def config_run(args: argparse.Namespace) -> int:
+    """``--config``: the run config's own data, embedder, robot, user and tasks."""
+    from pathlib import Path
+
+    from sparsectl import build
+    from sparsectl import config as cfg
+    from sparsectl.pipeline import slot_rng
+
+    run = cfg.load(args.config)
+    if run.dataset is None or run.embedder is None:
+        raise SystemExit(f"{args.config}: needs a dataset and an embedder section")
+    base_dir = Path(run.base_dir) if run.base_dir else None
+    ds = build(
+        "datasets",
+        {"type": run.dataset.type, **_section(run.dataset)},
+        rng=slot_rng(run.seed, "dataset"),
+        base_dir=base_dir,
+    )
+    with ds:
+        data = ds.load()
+    emb = build(
+        "embedders",
+        {"type": run.embedder.type, **_section(run.embedder)},
+        rng=slot_rng(run.seed, "embedder"),
+    )
+    t0 = time.perf_counter()
+    emb.fit_sequence(data)
+    fit_s = time.perf_counter() - t0
+    robot_base = _section(run.robot)
+    grasp_cfg = _section(run.grasp)
+    user_cfg = {**_section(run.input), **args.user}
+    trials = [
+        trial(
+            emb,
+            data,
+            seed,
+            max_s=run.loop.duration_s,
+            user_cfg=user_cfg,
+            robot_cfg=args.robot,
+            grasp_cfg=grasp_cfg,
+            robot_base=robot_base,
+        )
+        for seed in range(args.seeds)
+    ]
+    key = f"{run.name}: {run.embedder.type}/{emb.to_pose_method}"
+    summary = summarise(trials)
+    tasks = {k: v for k, v in summary.items() if isinstance(v, dict) and "success_rate" in v}
+    results = {
+        "config": args.config,
+        "seeds": args.seeds,
+        "frames": int(np.count_nonzero(data.mask)),
+        "runs": {
+            key: {
+                "fit_s": round(fit_s, 3),
+                **summary,
+                "smoothness": smoothness(emb, data, args.grid, grasp_cfg=grasp_cfg),
+                "per_user": [{r["task"]: r["outcome"] for r in t["tasks"]} for t in trials],
+            }
+        },
+        "goals": {
+            "success_ge_95pct": all((v["success_rate"] or 0) >= 0.95 for v in tasks.values())
+        },
+    }
+    if args.json:
+        print(json.dumps(results, indent=2))
+    else:
+        s = ", ".join(f"{k} {v['success_rate']:.0%} {v['outcomes']}" for k, v in tasks.items())
+        r = results["runs"][key]
+        print(f"{key}: {s}  p99 jump {r['smoothness']['jump_p99_rad_per_extent']}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", type=int, default=10, help="simulated users per combination")
@@ -242,7 +338,12 @@ def main(argv: list[str] | None = None) -> int:
         "physics), e.g. '{\"time_step\": 0.0041666}' for PyBullet's 240 Hz",
     )
     ap.add_argument("--json", action="store_true", help="print JSON (else a table)")
+    ap.add_argument(
+        "--config", metavar="RUN.yaml", help="dataset, embedder, robot, user and tasks from here"
+    )
     args = ap.parse_args(argv)
+    if args.config:
+        return config_run(args)
     data = load_data()
     results: dict[str, Any] = {
         "user": args.user,

@@ -44,7 +44,10 @@ grasp:
       object: water_bottle
       target: most-closed
       wrist:
-        grasp_point: [0.14, 0.013, -0.062]
+        # 190 mm along the hand: this recording's fingers close only half way, so they hold the
+        # bottle where it sits far along them (8 of 10 simulated users; 0 of 10 at 140 mm:
+        # benchmarks/sparse_control.py --config this file, docs/sparse-control.md)
+        grasp_point: [0.19, 0.013, -0.062]
         rpy: [1.5707963, 0.0, 0.0]
         approach: [0.0, 0.0, 0.2]
         approach_s: 1.2

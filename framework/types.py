@@ -160,6 +160,10 @@ class PoseSequence:
     labels : (N,) str array of motion labels ('' where unknown).
     feature_names : D names, one per column.
     meta : free-form facts about the source (file, rate, marker names, ...).
+    segments : (N,) int ids of the recording segments (trials, files) the frames belong to;
+        each segment is one contiguous run of frames. Consecutive frames of different segments
+        are not temporally adjacent: no temporal edge, window or line joins them. None: one
+        segment (all zeros).
     """
 
     poses: FloatArray
@@ -168,6 +172,7 @@ class PoseSequence:
     labels: NDArray[np.str_] | None = None
     feature_names: tuple[str, ...] = ()
     meta: dict[str, Any] = field(default_factory=dict)
+    segments: NDArray[np.int64] | None = None
 
     kind: ClassVar[str] = "pose-sequence"
 
@@ -183,6 +188,13 @@ class PoseSequence:
         labels = np.full(n, "", dtype=object) if self.labels is None else np.asarray(self.labels)
         if mask.shape != (n,) or labels.shape != (n,):
             raise ValueError("PoseSequence.mask and labels must have one entry per frame")
+        segments = np.zeros(n, np.int64) if self.segments is None else np.asarray(self.segments)
+        if segments.shape != (n,) or (n and segments.dtype.kind not in "iu"):
+            raise ValueError("PoseSequence.segments must be one integer id per frame")
+        segments = segments.astype(np.int64)
+        if n and len(np.unique(segments)) != int(np.count_nonzero(np.diff(segments))) + 1:
+            raise ValueError("PoseSequence.segments: each segment must be one contiguous run")
+        object.__setattr__(self, "segments", segments)
         object.__setattr__(self, "poses", poses)
         object.__setattr__(self, "times", times)
         object.__setattr__(self, "mask", mask)
@@ -190,6 +202,12 @@ class PoseSequence:
 
     def __len__(self) -> int:
         return int(self.poses.shape[0])
+
+    @property
+    def n_segments(self) -> int:
+        """How many segments (trials, files) the frames come from."""
+        assert self.segments is not None
+        return int(np.count_nonzero(np.diff(self.segments))) + 1 if len(self) else 0
 
     def content_hash(self) -> str:
         """A hash of the numbers and labels (what the fit cache keys on)."""
@@ -203,4 +221,8 @@ class PoseSequence:
         if self.labels is not None:
             h.update("\x00".join(self.labels.tolist()).encode())
         h.update("\x00".join(self.feature_names).encode())
+        if self.n_segments > 1:  # one segment hashes as before segments existed
+            assert self.segments is not None
+            h.update(b"segments")
+            h.update(np.ascontiguousarray(self.segments).tobytes())
         return h.hexdigest()

@@ -41,17 +41,24 @@ def register(subparsers: Any) -> None:
 
 
 def summarize(data: MarkerData) -> dict[str, Any]:
-    """Frames, rate, duration, and per-marker missing fraction and longest gap."""
+    """Frames, rate, duration, segments; per marker the missing fraction and longest gap;
+    per joint (joint-angle data) its range and non-finite cells; per file what it holds."""
     from sparsectl.plugins.datasets.processing import longest_gap
 
     valid = data.valid
-    gaps = {n: longest_gap(valid[:, m]) for m, n in enumerate(data.names)}
+    bounds = data.segment_bounds()
+    # a gap never runs across a segment boundary
+    gaps = {
+        n: max((longest_gap(valid[a:b, m]) for a, b in bounds), default=0)
+        for m, n in enumerate(data.names)
+    }
     out: dict[str, Any] = {
         "source": data.source,
         "format": data.meta.get("format", ""),
         "frames": data.n_frames,
         "rate_hz": data.rate_hz,
         "duration_s": round(data.duration_s, 6),
+        "segments": len(bounds),
         "markers": list(data.names),
         "missing_fraction": {
             n: round(float(1.0 - valid[:, m].mean()), 6) for m, n in enumerate(data.names)
@@ -61,9 +68,31 @@ def summarize(data: MarkerData) -> dict[str, Any]:
         "frames_with_missing": round(float((~valid).any(axis=1).mean()), 6) if valid.size else 0.0,
         "max_missing_at_once": int((~valid).sum(axis=1).max()) if valid.size else 0,
     }
+    q = data.frame_arrays.get("joint_angles")
+    if q is not None and np.asarray(q).ndim == 2:
+        q = np.asarray(q, dtype=np.float64)
+        names = tuple(data.meta.get("joint_names", ())) or tuple(f"q{j}" for j in range(q.shape[1]))
+        ok = np.isfinite(q)
+        # column ranges over the finite cells (+-inf for a column without any, not shown)
+        lo = np.where(ok, q, np.inf).min(axis=0)
+        hi = np.where(ok, q, -np.inf).max(axis=0)
+        out["joints"] = {
+            n: {
+                "min": round(float(lo[j]), 6) if ok[:, j].any() else None,
+                "max": round(float(hi[j]), 6) if ok[:, j].any() else None,
+                "nonfinite": int((~ok[:, j]).sum()),
+            }
+            for j, n in enumerate(names)
+        }
+        out["frames_with_nonfinite_joint"] = round(float((~ok).any(axis=1).mean()), 6)
+    files = data.meta.get("files")
+    if files:
+        out["files"] = files
+    elif data.meta.get("nonfinite"):
+        out["files"] = [{"file": data.source, "nonfinite": dict(data.meta["nonfinite"])}]
     assert data.labels is not None
-    names, counts = np.unique(data.labels, return_counts=True)
-    labels = {str(k): int(c) for k, c in zip(names, counts, strict=True) if k}
+    names_, counts = np.unique(data.labels, return_counts=True)
+    labels = {str(k): int(c) for k, c in zip(names_, counts, strict=True) if k}
     if labels:
         out["labels"] = labels
     return out
@@ -82,7 +111,11 @@ def _load_yaml(path: Path) -> dict[str, Any]:
 
 
 def _dataset_from_config(path: Path) -> Any:
-    """Build the dataset plugin a YAML describes (seeded exactly as `sparsectl run` does)."""
+    """Build the dataset plugin a YAML describes (seeded exactly as `sparsectl run` does).
+
+    Relative file paths start at the config's ``base_dir`` (relative to the YAML's folder), by
+    default the working directory, as in ``sparsectl run``.
+    """
     from sparsectl.registry import registry
 
     doc = _load_yaml(path)
@@ -97,7 +130,11 @@ def _dataset_from_config(path: Path) -> Any:
         if run_cfg.dataset is None:
             raise UserError(f"{path}: the config has no dataset section")
         cls = registry.get("dataset", run_cfg.dataset.type)
-        return cls.from_config(run_cfg.dataset, rng=slot_rng(run_cfg.seed, "dataset"))
+        return cls.from_config(
+            run_cfg.dataset,
+            rng=slot_rng(run_cfg.seed, "dataset"),
+            base_dir=Path(run_cfg.base_dir) if run_cfg.base_dir else None,
+        )
     if "type" not in doc:
         raise UserError(f"{path}: neither a run config (no 'dataset:') nor a dataset ('type:')")
     from pydantic import ValidationError
@@ -109,13 +146,15 @@ def _dataset_from_config(path: Path) -> Any:
         cls = registry.get("dataset", str(doc["type"]))
     except PluginError as exc:
         raise UserError(f"{path}: {exc}") from None
+    base = doc.pop("base_dir", None)
+    base_dir = path.resolve().parent / str(base) if base is not None else Path.cwd().resolve()
     try:
         config = cls.Config.model_validate(doc)
     except ValidationError as exc:
         err = exc.errors()[0]
         where = ".".join(str(x) for x in err["loc"])
         raise UserError(f"{path}: {where}: {err['msg']}") from None
-    return cls.from_config(config, rng=slot_rng(0, "dataset"))
+    return cls.from_config(config, rng=slot_rng(0, "dataset"), base_dir=base_dir)
 
 
 def _raw(dataset: Any) -> MarkerData:
@@ -148,6 +187,7 @@ def run(args: argparse.Namespace) -> int:
             "dims": int(seq.poses.shape[1]),
             "valid_fraction": round(float(np.mean(seq.mask)), 6) if len(seq) else 0.0,
             "rate_hz": float(seq.meta.get("rate_hz", data.rate_hz)),
+            "segments": seq.n_segments,
         }
     else:
         data = read_any(src)
@@ -165,22 +205,50 @@ def run(args: argparse.Namespace) -> int:
 
 
 def format_summary(s: dict[str, Any]) -> str:
-    """The human-readable table of a summary."""
+    """The human-readable table of a summary: markers and/or joints, whichever the data has."""
     lines = [
         f"source    {s['source']}",
-        f"frames    {s['frames']}",
+        f"frames    {s['frames']}" + (f" in {s['segments']} segments" if s["segments"] > 1 else ""),
         f"rate      {s['rate_hz']:g} Hz",
         f"duration  {s['duration_s']:.3f} s",
-        f"markers   {len(s['markers'])}",
-        f"frames with a marker missing: {100 * s['frames_with_missing']:.2f} %  "
-        f"(at most {s['max_missing_at_once']} at once)",
-        "",
-        f"{'marker':<22}{'missing %':>10}{'longest gap':>13}",
     ]
-    for name in s["markers"]:
-        gap = s["longest_gap_frames"][name]
-        gap_txt = f"{gap} fr / {s['longest_gap_s'][name]:.2f} s" if gap else "-"
-        lines.append(f"{name:<22}{100 * s['missing_fraction'][name]:>10.2f}{gap_txt:>19}")
+    if s["markers"]:
+        lines += [
+            f"markers   {len(s['markers'])}",
+            f"frames with a marker missing: {100 * s['frames_with_missing']:.2f} %  "
+            f"(at most {s['max_missing_at_once']} at once)",
+            "",
+            f"{'marker':<22}{'missing %':>10}{'longest gap':>13}",
+        ]
+        for name in s["markers"]:
+            gap = s["longest_gap_frames"][name]
+            gap_txt = f"{gap} fr / {s['longest_gap_s'][name]:.2f} s" if gap else "-"
+            lines.append(f"{name:<22}{100 * s['missing_fraction'][name]:>10.2f}{gap_txt:>19}")
+    if "joints" in s:
+        lines += [
+            f"joints    {len(s['joints'])}",
+            f"frames with a non-finite joint: {100 * s['frames_with_nonfinite_joint']:.2f} %",
+            "",
+            f"{'joint':<22}{'min (rad)':>11}{'max (rad)':>11}{'range (deg)':>13}{'non-finite':>12}",
+        ]
+        for name, j in s["joints"].items():
+            if j["min"] is None:
+                lines.append(f"{name:<22}{'-':>11}{'-':>11}{'-':>13}{j['nonfinite']:>12}")
+                continue
+            deg = np.degrees(j["max"] - j["min"])
+            lines.append(
+                f"{name:<22}{j['min']:>11.3f}{j['max']:>11.3f}{deg:>13.1f}{j['nonfinite']:>12}"
+            )
+    if not s["markers"] and "joints" not in s:
+        lines.append("channels  none (no marker or joint columns)")
+    bad = [f for f in s.get("files", []) if f.get("nonfinite")]
+    if bad:
+        lines += ["", "non-finite cells (masked):"]
+        for f in bad:
+            cells = ", ".join(f"{c} {n}" for c, n in f["nonfinite"].items())
+            lines.append(f"  {f['file']}: {cells}")
+    if len(s.get("files", [])) > 1:
+        lines.append(f"files     {len(s['files'])}")
     if "labels" in s:
         lines += ["", "labels    " + ", ".join(f"{k} ({v})" for k, v in s["labels"].items())]
     if "sequence" in s:
@@ -188,7 +256,8 @@ def format_summary(s: dict[str, Any]) -> str:
         lines += [
             "",
             f"dataset   {s['dataset']} -> feature {q['feature']}: {q['frames']} x {q['dims']}, "
-            f"{100 * q['valid_fraction']:.1f} % valid, {q['rate_hz']:g} Hz",
+            f"{100 * q['valid_fraction']:.1f} % valid, {q['rate_hz']:g} Hz, "
+            f"{q['segments']} segment(s)",
         ]
     if "plot" in s:
         lines.append(f"plot      {s['plot']}")

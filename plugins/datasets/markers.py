@@ -34,7 +34,8 @@ class MarkerData:
 
     Attributes
     ----------
-    times : (N,) seconds, increasing.
+    times : (N,) seconds, increasing within each segment (each segment keeps its own clock:
+        a trial's or file's times may restart).
     positions : (N, M, 3) metres; NaN where the marker is missing.
     names : M marker names.
     rate_hz : nominal sampling rate.
@@ -42,6 +43,8 @@ class MarkerData:
     labels : (N,) str motion labels ('' where unknown).
     frame_arrays : per-frame side arrays (first axis N) carried through selection/resampling.
     meta : anything else known about the source.
+    segments : (N,) int segment (trial, file) ids, one contiguous run per segment; None: one.
+        ``meta["segment_info"]`` may map a segment id to facts about it (file, trial values).
     """
 
     times: FloatArray
@@ -52,6 +55,7 @@ class MarkerData:
     labels: NDArray[np.str_] | None = None
     frame_arrays: dict[str, np.ndarray] = field(default_factory=dict)
     meta: dict[str, Any] = field(default_factory=dict)
+    segments: NDArray[np.int64] | None = None
 
     def __post_init__(self) -> None:
         pos = np.asarray(self.positions, dtype=np.float64)
@@ -71,6 +75,10 @@ class MarkerData:
         for key, arr in self.frame_arrays.items():
             if np.asarray(arr).shape[:1] != (n,):
                 raise ValueError(f"{self.source}: frame array {key!r} does not have {n} rows")
+        seg = np.zeros(n, np.int64) if self.segments is None else np.asarray(self.segments)
+        if seg.shape != (n,):
+            raise ValueError(f"{self.source}: segments must have one entry per frame")
+        object.__setattr__(self, "segments", seg.astype(np.int64))
         object.__setattr__(self, "positions", pos)
         object.__setattr__(self, "times", times)
         object.__setattr__(self, "labels", labels.astype(str))
@@ -87,7 +95,19 @@ class MarkerData:
 
     @property
     def duration_s(self) -> float:
-        return float(self.times[-1] - self.times[0]) if self.n_frames > 1 else 0.0
+        """Recorded time: the sum of every segment's duration."""
+        return float(sum(self.times[b - 1] - self.times[a] for a, b in self.segment_bounds()))
+
+    def segment_bounds(self) -> list[tuple[int, int]]:
+        """(start, stop) frame indices of each segment, in order."""
+        assert self.segments is not None
+        cut = np.flatnonzero(np.diff(self.segments)) + 1
+        edges = [0, *cut.tolist(), self.n_frames]
+        return [(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
+
+    def split(self) -> list[MarkerData]:
+        """One MarkerData per segment (for steps that must not cross a segment boundary)."""
+        return [self.take(np.arange(a, b)) for a, b in self.segment_bounds()]
 
     def index(self, name: str) -> int:
         return self.names.index(name)
@@ -116,7 +136,76 @@ class MarkerData:
             positions=self.positions[frames],
             labels=self.labels[frames],
             frame_arrays={k: np.asarray(v)[frames] for k, v in self.frame_arrays.items()},
+            segments=np.asarray(self.segments)[frames],
         )
+
+
+def concat(parts: list[MarkerData], source: str | None = None) -> MarkerData:
+    """Frames of several MarkerData one after another (same markers, rate and side arrays).
+
+    Segment ids are kept as they are when they already differ between parts; parts whose ids
+    collide (e.g. two files that each start at segment 0) are renumbered so that every part's
+    segments stay their own.
+    """
+    if not parts:
+        raise ValueError("concat needs at least one part")
+    first = parts[0]
+    src = source if source is not None else first.source
+    for p in parts[1:]:
+        if p.names != first.names:
+            raise UserError(
+                f"{p.source}: its markers ({', '.join(p.names) or 'none'}) differ from "
+                f"{first.source}'s ({', '.join(first.names) or 'none'})"
+            )
+        if abs(p.rate_hz - first.rate_hz) > 1e-9 * first.rate_hz:
+            raise UserError(
+                f"{p.source}: rate {p.rate_hz:g} Hz differs from {first.source}'s "
+                f"{first.rate_hz:g} Hz (set resample_hz to bring the files to one rate)"
+            )
+        if tuple(p.meta.get("joint_names", ())) != tuple(first.meta.get("joint_names", ())):
+            raise UserError(
+                f"{p.source}: its joints ({', '.join(p.meta.get('joint_names', ())) or 'none'}) "
+                f"differ from {first.source}'s "
+                f"({', '.join(first.meta.get('joint_names', ())) or 'none'})"
+            )
+        if set(p.frame_arrays) != set(first.frame_arrays):
+            raise UserError(
+                f"{p.source}: its per-frame arrays ({', '.join(sorted(p.frame_arrays))}) differ "
+                f"from {first.source}'s ({', '.join(sorted(first.frame_arrays))})"
+            )
+        for k, arr in p.frame_arrays.items():
+            if np.shape(arr)[1:] != np.shape(first.frame_arrays[k])[1:]:
+                raise UserError(
+                    f"{p.source}: its {k!r} is {np.shape(arr)[1:]} per frame, "
+                    f"{first.source}'s {np.shape(first.frame_arrays[k])[1:]}"
+                )
+    segs: list[np.ndarray] = []
+    info: dict[int, dict[str, Any]] = {}
+    nxt = 0
+    for p in parts:
+        s = np.asarray(p.segments)
+        shift = nxt - int(s.min()) if s.size and s.min() < nxt else 0
+        for old, facts in p.meta.get("segment_info", {}).items():
+            info[int(old) + shift] = facts
+        if s.size:
+            s = s + shift
+            nxt = int(s.max()) + 1
+        segs.append(s)
+    assert all(p.labels is not None for p in parts)
+    return MarkerData(
+        times=np.concatenate([p.times for p in parts]),
+        positions=np.concatenate([p.positions for p in parts]),
+        names=first.names,
+        rate_hz=first.rate_hz,
+        source=src,
+        labels=np.concatenate([np.asarray(p.labels, dtype=str) for p in parts]),
+        frame_arrays={
+            k: np.concatenate([np.asarray(p.frame_arrays[k]) for p in parts])
+            for k in first.frame_arrays
+        },
+        meta={**first.meta, "segment_info": info},
+        segments=np.concatenate(segs) if segs else None,
+    )
 
 
 # --------------------------------------------------------------------------- marker maps

@@ -9,6 +9,7 @@ is bridged at the source rate, where its length in frames is what the user confi
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
@@ -23,6 +24,7 @@ from sparsectl.plugins.datasets.markers import (
     MarkerData,
     MarkerMap,
     builtin_map,
+    concat,
     hand_frame,
 )
 from sparsectl.types import PoseSequence
@@ -73,11 +75,12 @@ class MocapOptions(PluginConfig):
         "YAML file holding a map, an inline map, or null to pick the built-in map whose "
         "markers the data has.",
     )
-    feature: FeatureName = Field(
-        default="fingertips",
+    feature: FeatureName | None = Field(
+        default=None,
         description="Pose feature: 'markers' (3 per marker), 'fingertips' (tips in the hand "
         "frame, seed 000), 'central-moments' (seed 001), 'windowed' (w frames of "
-        "window_of), 'joint-angles' (only where the source has them).",
+        "window_of), 'joint-angles' (only where the source has them); null: 'joint-angles' "
+        "for data with joint angles and no markers, else 'fingertips'.",
     )
     fingertip_digits: list[Literal["thumb", "index", "middle", "ring", "little"]] = Field(
         default_factory=lambda: ["thumb", "index", "middle", "ring"],  # type: ignore[arg-type]
@@ -122,6 +125,12 @@ class MocapOptions(PluginConfig):
     resample_hz: float | None = Field(
         default=None, gt=0, le=10000, description="Resample to this rate (Hz); null keeps it."
     )
+    every: int = Field(
+        default=1,
+        ge=1,
+        le=10000,
+        description="Keep every N-th frame of each segment (after resampling; 1 keeps all).",
+    )
     expected_rate_hz: float | None = Field(
         default=None,
         gt=0,
@@ -135,11 +144,25 @@ class MocapOptions(PluginConfig):
         description="Per-frame labels from time ranges (override labels from the file).",
     )
 
-    def resolved_map(self, data: MarkerData) -> MarkerMap:
-        """The marker map to use for this data (an error lists what the file has)."""
+    def resolved_feature(self, data: MarkerData) -> str:
+        """The feature to compute: the configured one, or the default that fits the data."""
+        if self.feature is not None:
+            return self.feature
+        if data.positions.shape[1] == 0 and "joint_angles" in data.frame_arrays:
+            return "joint-angles"
+        return "fingertips"
+
+    def resolved_map(self, data: MarkerData, base_dir: str | Path | None = None) -> MarkerMap:
+        """The marker map to use for this data (an error lists what the file has).
+
+        A map file's relative path starts at ``base_dir`` (the run's) when given.
+        """
         m = self.marker_map
         if isinstance(m, str) and m.lower().endswith((".yaml", ".yml")):
-            return load_map_file(m)
+            path = Path(m).expanduser()
+            if not path.is_absolute() and base_dir is not None:
+                path = Path(base_dir) / path
+            return load_map_file(str(path))
         if isinstance(m, str):
             return builtin_map(m)
         if isinstance(m, MarkerMap):
@@ -157,8 +180,6 @@ class MocapOptions(PluginConfig):
 
 def load_map_file(path: str) -> MarkerMap:
     """A marker map from a YAML file (the same keys as an inline map)."""
-    from pathlib import Path
-
     import yaml
     from pydantic import ValidationError
 
@@ -211,16 +232,18 @@ def longest_gap(valid: BoolArray) -> int:
 def interpolate_gaps(data: MarkerData, max_gap: int) -> MarkerData:
     """Linearly bridge interior gaps of at most ``max_gap`` frames, per marker.
 
-    Gaps at the start or the end, and longer gaps, stay missing (nothing to interpolate
-    between, or too long to trust a straight line).
+    Gaps at the start or the end of a segment, and longer gaps, stay missing (nothing to
+    interpolate between, or too long to trust a straight line): no line crosses a segment
+    boundary.
     """
     pos = data.positions.copy()
     valid = data.valid
     t = data.times
+    seg = np.asarray(data.segments)
     filled = 0
     for m in range(pos.shape[1]):
         for a, b in gaps(valid[:, m]):
-            if a == 0 or b == len(t) or b - a > max_gap:
+            if a == 0 or b == len(t) or b - a > max_gap or seg[a - 1] != seg[b]:
                 continue
             w = ((t[a:b] - t[a - 1]) / (t[b] - t[a - 1]))[:, None]
             pos[a:b, m] = (1 - w) * pos[a - 1, m] + w * pos[b, m]
@@ -267,11 +290,17 @@ def fill_default(data: MarkerData, how: str, frame: HandFrameSpec | None = None)
 
 
 def resample(data: MarkerData, rate_hz: float) -> MarkerData:
-    """Linear resampling to ``rate_hz`` on [t0, t_end].
+    """Linear resampling to ``rate_hz`` on [t0, t_end] of every segment (its own clock).
 
     A new sample is missing when either original neighbour is missing; labels and string side
-    arrays take the previous original frame's value.
+    arrays take the previous original frame's value. Nothing is interpolated across segments.
     """
+    if len(data.segment_bounds()) > 1:
+        return concat([_resample_one(part, rate_hz) for part in data.split()])
+    return _resample_one(data, rate_hz)
+
+
+def _resample_one(data: MarkerData, rate_hz: float) -> MarkerData:
     if data.n_frames < 2:
         return replace(data, rate_hz=rate_hz)
     t = data.times
@@ -307,6 +336,20 @@ def resample(data: MarkerData, rate_hz: float) -> MarkerData:
         labels=data.labels[lo],
         frame_arrays=frames,
         meta=meta,
+        segments=np.asarray(data.segments)[lo],
+    )
+
+
+def keep_every(data: MarkerData, every: int) -> MarkerData:
+    """Every ``every``-th frame of each segment, counted from the segment's first frame."""
+    if every == 1:
+        return data
+    parts = [np.arange(a, b, every) for a, b in data.segment_bounds()]
+    out = data.take(np.concatenate(parts) if parts else np.zeros(0, np.intp))
+    return replace(
+        out,
+        rate_hz=data.rate_hz / every,
+        meta={**data.meta, "every": every, "rate_before_every_hz": data.rate_hz},
     )
 
 
@@ -332,27 +375,30 @@ def check_rate(data: MarkerData, expected: float | None) -> None:
         )
 
 
-def _uses_joints_only(options: MocapOptions) -> bool:
-    return options.feature == "joint-angles" or (
-        options.feature == "windowed" and options.window_of == "joint-angles"
+def _uses_joints_only(feature: str, options: MocapOptions) -> bool:
+    return feature == "joint-angles" or (
+        feature == "windowed" and options.window_of == "joint-angles"
     )
 
 
-def prepare(data: MarkerData, options: MocapOptions) -> tuple[MarkerData, MarkerMap | None]:
-    """Markers of the map -> time ranges -> dropout policy -> resampling -> labels.
+def prepare(
+    data: MarkerData, options: MocapOptions, base_dir: str | Path | None = None
+) -> tuple[MarkerData, MarkerMap | None]:
+    """Markers of the map -> time ranges -> dropout policy -> resampling -> every -> labels.
 
     Data without markers (a joint-angle CSV) has no map; only joint-angle features apply.
+    Every step works within segments (each keeps its own clock).
     """
     check_rate(data, options.expected_rate_hz)
     mmap: MarkerMap | None = None
     if data.positions.shape[1] == 0:
-        if not _uses_joints_only(options):
+        if not _uses_joints_only(options.resolved_feature(data), options):
             raise UserError(
                 f"{data.source}: the data has no marker columns; use feature: joint-angles "
                 "(with joint_columns) or name the marker columns"
             )
     else:
-        mmap = options.resolved_map(data)
+        mmap = options.resolved_map(data, base_dir)
         data.require(mmap.required(), what=f"marker map {mmap.name!r}")
         data = data.select_markers(mmap.required())
     data = select_time(data, options.time_ranges)
@@ -362,6 +408,7 @@ def prepare(data: MarkerData, options: MocapOptions) -> tuple[MarkerData, Marker
         data = fill_default(data, options.fill_default, mmap.frame if mmap else None)
     if options.resample_hz is not None:
         data = resample(data, options.resample_hz)
+    data = keep_every(data, options.every)
     data = apply_labels(data, options.labels)
     if options.dropout == "drop-frames":
         data = data.take(np.asarray(data.valid.all(axis=1), dtype=bool))
@@ -374,7 +421,7 @@ def compute_feature(
     data: MarkerData, mmap: MarkerMap | None, options: MocapOptions, which: str | None = None
 ) -> tuple[np.ndarray, BoolArray, tuple[str, ...]]:
     """The configured feature of prepared data: (N', D) values, (N',) validity, names."""
-    which = which or options.feature
+    which = which or options.resolved_feature(data)
     if mmap is None and which not in ("joint-angles", "windowed"):
         raise UserError(f"{data.source}: feature {which!r} needs markers")
     if which == "markers":
@@ -403,7 +450,7 @@ def compute_feature(
         if q is None:
             raise UserError(
                 f"{data.source}: feature 'joint-angles' needs joint angles in the data "
-                "(only synthetic-hand and npz files with 'joint_angles' have them)"
+                "(synthetic-hand, a CSV's joint_columns, or an npz 'joint_angles' array)"
             )
         names = tuple(str(n) for n in data.meta.get("joint_names", ()))
         q = np.asarray(q, dtype=np.float64)
@@ -416,7 +463,10 @@ def compute_feature(
         if options.window > 1 and len(values):
             # a window must cover consecutive frames: after drop-frames or time_ranges a jump
             # in time inside it would glue unrelated poses together
-            step = np.diff(data.times) < 1.5 / data.rate_hz
+            # (and never across a segment boundary, where the clock may restart)
+            seg = np.asarray(data.segments)
+            dt = np.diff(data.times)
+            step = (dt > 0) & (dt < 1.5 / data.rate_hz) & (seg[1:] == seg[:-1])
             from numpy.lib.stride_tricks import sliding_window_view
 
             valid = valid & sliding_window_view(step, options.window - 1).all(axis=1)
@@ -424,15 +474,50 @@ def compute_feature(
     raise UserError(f"unknown feature {which!r}")  # pragma: no cover - Literal guards it
 
 
-def to_sequence(data: MarkerData, options: MocapOptions) -> PoseSequence:
+SEGMENT_GAP_STEPS = 10
+"""A sequence's times increase across segments: each segment after the first is shifted to
+start this many frame steps after the previous one ends (each keeps its own clock in
+``meta["segment_time"]``), so a time-gap test (a step over 3 median steps) also sees it."""
+
+
+def sequence_times(data: MarkerData) -> NDArray[np.float64]:
+    """Strictly increasing times over all segments (later segments shifted, see above)."""
+    times = np.array(data.times, dtype=np.float64)
+    gap = SEGMENT_GAP_STEPS / data.rate_hz
+    for k, (a, b) in enumerate(data.segment_bounds()):
+        if k:
+            times[a:b] += max(0.0, times[a - 1] + gap - float(data.times[a]))
+    return times
+
+
+def segment_table(data: MarkerData, valid: BoolArray) -> list[dict[str, Any]]:
+    """Per segment: id, first frame, frames, valid frames and the facts known about it."""
+    info = data.meta.get("segment_info", {})
+    return [
+        {
+            "id": int(data.segments[a]),  # type: ignore[index]
+            "start": a,
+            "frames": b - a,
+            "valid": int(np.count_nonzero(valid[a:b])),
+            **info.get(int(data.segments[a]), {}),  # type: ignore[index]
+        }
+        for a, b in data.segment_bounds()
+    ]
+
+
+def to_sequence(
+    data: MarkerData, options: MocapOptions, base_dir: str | Path | None = None
+) -> PoseSequence:
     """Prepare the data and compute the feature: the PoseSequence an embedder fits."""
-    data, mmap = prepare(data, options)
+    data, mmap = prepare(data, options, base_dir)
     values, valid, names = compute_feature(data, mmap, options)
     n = len(values)
     # windowed features start at frame i and cover i..i+w-1: keep frame i's time and label
-    times = data.times[:n]
+    full = data
+    data = data.take(np.arange(n))
+    times = sequence_times(data)
     assert data.labels is not None
-    labels = data.labels[:n]
+    labels = data.labels
     # values stay NaN where a marker they need was missing: a consumer that ignores the mask
     # fails loudly instead of fitting made-up numbers
     meta: dict[str, Any] = {
@@ -441,13 +526,22 @@ def to_sequence(data: MarkerData, options: MocapOptions) -> PoseSequence:
         "rate_hz": data.rate_hz,
         "marker_names": data.names,
         "marker_map": mmap.name if mmap is not None else None,
-        "feature": options.feature,
+        "feature": options.resolved_feature(data),
         "dropout": options.dropout,
-        "markers": data.positions,
-        "marker_valid": data.valid,
+        "segments": segment_table(data, valid),
+        "segment_time": data.times,
+        "markers": full.positions,
+        "marker_valid": full.valid,
     }
     for key, arr in data.frame_arrays.items():
         meta[key] = np.asarray(arr)[:n]
+    meta.pop("segment_info", None)  # now in meta["segments"]
     return PoseSequence(
-        poses=values, times=times, mask=valid, labels=labels, feature_names=names, meta=meta
+        poses=values,
+        times=times,
+        mask=valid,
+        labels=labels,
+        feature_names=names,
+        meta=meta,
+        segments=data.segments,
     )

@@ -48,17 +48,77 @@ def mark_missing(positions: FloatArray) -> FloatArray:
 
 
 def _rate_from_times(times: FloatArray) -> float:
+    """The rate of the median positive time step (a restart between segments is no step)."""
     dt = np.diff(times)
-    return float(1.0 / np.median(dt)) if len(dt) and np.median(dt) > 0 else 0.0
+    dt = dt[dt > 0]
+    return float(1.0 / np.median(dt)) if len(dt) else 0.0
 
 
-def _check_times(times: FloatArray, source: str) -> None:
-    if len(times) > 1 and not np.all(np.diff(times) > 0):
-        i = int(np.flatnonzero(np.diff(times) <= 0)[0])
+def time_segments(times: FloatArray, source: str, restarts: str = "segment") -> np.ndarray:
+    """(N,) segment ids from a time column: a new segment starts where time goes back.
+
+    ``restarts="segment"``: a time that is smaller than the previous one starts a new segment
+    (trials recorded one after another, each from its own zero); ``"error"``: it is an error.
+    Equal consecutive times and non-finite times are always errors (one line naming the row).
+    """
+    t = np.asarray(times, dtype=np.float64)
+    bad = np.flatnonzero(~np.isfinite(t))
+    if bad.size:
+        raise UserError(f"{source}: time is not a finite number at frame {int(bad[0]) + 1}")
+    dt = np.diff(t)
+    back = dt < 0 if restarts == "segment" else np.zeros(dt.shape, bool)
+    stuck = (dt <= 0) & ~back
+    if stuck.any():
+        i = int(np.flatnonzero(stuck)[0])
+        hint = " (time_restarts: segment makes each restart a new segment)" if dt[i] < 0 else ""
         raise UserError(
-            f"{source}: time does not increase at frame {i + 1} "
-            f"({times[i]:g} -> {times[i + 1]:g} s)"
+            f"{source}: time does not increase at frame {i + 1} ({t[i]:g} -> {t[i + 1]:g} s){hint}"
         )
+    return np.concatenate([[0], np.cumsum(back)]).astype(np.int64)
+
+
+def _check_rate(times: FloatArray, rate: float, source: str, what: str) -> float:
+    """The rate measured from the times; a mismatch with ``rate`` (when given) is an error."""
+    measured = _rate_from_times(times)
+    if rate and len(times) > 2 and abs(measured - rate) > 0.005 * rate:
+        raise UserError(f"{source}: rate mismatch: {what.format(rate=rate, measured=measured)}")
+    return rate or measured
+
+
+def nonfinite_cells(
+    values: FloatArray,
+    columns: list[str],
+    source: str,
+    policy: str,
+    *,
+    infinite_only: bool = False,
+    row_name: str = "row",
+    first_row: int = 1,
+) -> dict[str, int]:
+    """Count the non-finite cells of an (N, C) table per column, or raise under ``error``.
+
+    ``infinite_only``: only +-inf counts (marker columns, where NaN/empty marks an occluded
+    marker, the dropout policy's business). The error names the file, the row (numbered from
+    ``first_row``) and the column of the first bad cell; under ``mask`` the caller turns the
+    cells into NaN, which makes their frames invalid.
+    """
+    v = np.asarray(values, dtype=np.float64).reshape(len(values), -1)
+    bad = np.isinf(v) if infinite_only else ~np.isfinite(v)
+    if not bad.any():
+        return {}
+    if policy == "error":
+        r, c = (int(x[0]) for x in np.nonzero(bad))
+        what = "empty or NaN" if np.isnan(v[r, c]) else f"{v[r, c]:g}"
+        raise UserError(
+            f"{source}: {row_name} {r + first_row}, column {columns[c]!r}: {what} "
+            f"({int(bad.sum())} non-finite cell(s); nonfinite: mask masks their frames)"
+        )
+    counts = bad.sum(axis=0)
+    return {columns[c]: int(counts[c]) for c in np.flatnonzero(counts)}
+
+
+def _marker_columns(names: tuple[str, ...] | list[str]) -> list[str]:
+    return [f"{n}.{a}" for n in names for a in "xyz"]
 
 
 def _labels_from_events(
@@ -102,10 +162,12 @@ def _c3d_header_frames(path: Path) -> int | None:
     return int(last) - int(first) + 1 if last >= first else None
 
 
-def read_c3d(path: str | Path) -> MarkerData:
+def read_c3d(path: str | Path, *, nonfinite: str = "error") -> MarkerData:
     """Read the 3-D points of a C3D file with ezc3d (units from POINT:UNITS, usually mm).
 
     Labels come from the EVENT group when present (each event's label holds until the next).
+    An infinite coordinate is an error, or with ``nonfinite="mask"`` a missing sample (counted
+    in ``meta["nonfinite"]``).
     """
     p = _existing(path)
     import ezc3d
@@ -137,7 +199,16 @@ def read_c3d(path: str | Path) -> MarkerData:
         raise UserError(f"{p}: C3D file has no valid point rate ({rate:g} Hz)")
     unit_values = list(params.get("UNITS", {}).get("value", []) or ["mm"])
     scale = _unit_scale(str(unit_values[0]) or "mm", str(p))
-    positions = mark_missing(np.transpose(pts[:3], (2, 1, 0))) * scale
+    raw = np.transpose(pts[:3], (2, 1, 0))
+    bad = nonfinite_cells(
+        raw.reshape(n, -1),
+        _marker_columns(names),
+        str(p),
+        nonfinite,
+        infinite_only=True,
+        row_name="frame",
+    )
+    positions = mark_missing(raw) * scale
     # times start at 0 s like a Qualisys TSV's Time column; the file's first frame number is
     # kept in meta
     first = int(c3d["header"]["points"]["first_frame"])
@@ -160,7 +231,12 @@ def read_c3d(path: str | Path) -> MarkerData:
         rate_hz=rate,
         source=str(p),
         labels=file_labels,
-        meta={"format": "c3d", "units": str(unit_values[0]), "first_frame": first},
+        meta={
+            "format": "c3d",
+            "units": str(unit_values[0]),
+            "first_frame": first,
+            "nonfinite": bad,
+        },
     )
 
 
@@ -194,12 +270,16 @@ def write_c3d(data: MarkerData, path: str | Path) -> None:
 # --------------------------------------------------------------------------- Qualisys TSV
 
 
-def read_qualisys_tsv(path: str | Path) -> MarkerData:
+def read_qualisys_tsv(
+    path: str | Path, *, time_restarts: str = "segment", nonfinite: str = "error"
+) -> MarkerData:
     """Read a Qualisys Track Manager 3-D TSV export (header lines, then one frame per row).
 
     Header keys used: NO_OF_FRAMES, NO_OF_MARKERS, FREQUENCY, MARKER_NAMES. Data rows are
     ``Frame Time X Y Z ...`` (newer exports, with a column-title row) or just ``X Y Z ...``
-    (older ones); values in mm, empty or 0 for missing.
+    (older ones); values in mm, empty or 0 for missing. A Time column that goes back starts
+    a new segment (``time_restarts``, see :func:`time_segments`); an infinite value is an error
+    or, with ``nonfinite="mask"``, a missing sample.
     """
     p = _existing(path)
     try:
@@ -285,19 +365,28 @@ def read_qualisys_tsv(path: str | Path) -> MarkerData:
             f"{p}: corrupt Qualisys TSV file: a value is not a number ({exc})"
         ) from None
     table = arr
+    segments = None
     if has_frame_col:
         times = arr[:, 1]
         coords = arr[:, 2:]
-        _check_times(times, str(p))
-        measured = _rate_from_times(times)
-        if len(times) > 2 and abs(measured - rate) > 0.005 * rate:
-            raise UserError(
-                f"{p}: rate mismatch: FREQUENCY says {rate:g} Hz but the Time column is at "
-                f"{measured:g} Hz"
-            )
+        segments = time_segments(times, str(p), time_restarts)
+        _check_rate(
+            times,
+            rate,
+            str(p),
+            "FREQUENCY says {rate:g} Hz but the Time column is at {measured:g} Hz",
+        )
     else:
         times = np.arange(len(table)) / rate
         coords = arr
+    bad = nonfinite_cells(
+        coords,
+        _marker_columns(names),
+        str(p),
+        nonfinite,
+        infinite_only=True,
+        row_name="data row",
+    )
     positions = mark_missing(coords.reshape(len(table), n_markers, 3)) * 1e-3
     return MarkerData(
         times=times,
@@ -306,7 +395,8 @@ def read_qualisys_tsv(path: str | Path) -> MarkerData:
         rate_hz=rate,
         source=str(p),
         labels=_labels_from_events(times - times[0], events, rate),
-        meta={"format": "qualisys-tsv", "units": "mm"},
+        meta={"format": "qualisys-tsv", "units": "mm", "nonfinite": bad},
+        segments=segments,
     )
 
 
@@ -359,7 +449,10 @@ def read_csv(
     units: str = "m",
     joint_columns: list[str] | None = None,
     label_column: str | None = None,
+    segment_columns: list[str] | None = None,
     delimiter: str = ",",
+    time_restarts: str = "segment",
+    nonfinite: str = "error",
 ) -> MarkerData:
     """Read marker and/or joint columns of a CSV with a header row.
 
@@ -367,11 +460,18 @@ def read_csv(
     ----------
     markers : marker name -> its [x, y, z] column names; None: find ``<name>.x``,
         ``<name>_x`` or ``<name> X`` column triples automatically.
-    time_column : seconds per row; without it the rows are 1/rate_hz apart.
+    time_column : seconds per row; without it the rows are 1/rate_hz apart. A time that goes
+        back starts a new segment (``time_restarts="segment"``) or is an error (``"error"``).
     rate_hz : the rate; with a time column too, they must agree (else a rate mismatch).
     units : length unit of the marker columns (m, cm, mm).
     joint_columns : columns holding joint angles (rad), kept as the ``joint_angles`` array.
     label_column : a column of per-row motion labels.
+    segment_columns : columns naming the trial (e.g. person, object, trial): a new segment
+        starts wherever one of their values changes; ``meta["segment_info"]`` keeps the values.
+    nonfinite : empty, NaN or infinite joint cells (and infinite marker cells) are an error
+        naming row and column (``"error"``) or mask their frames (``"mask"``), counted per
+        column in ``meta["nonfinite"]``. Empty or NaN marker cells are occlusions (the dropout
+        policy's business), as in every motion-capture format.
     """
     import csv
 
@@ -432,17 +532,25 @@ def read_csv(
     for m, cols in enumerate(markers.values()):
         for a, c in enumerate(cols):
             positions[:, m, a] = numbers(need(c, f"marker {list(markers)[m]!r}"))
+    bad = nonfinite_cells(
+        positions.reshape(n, -1),
+        [c for cols in markers.values() for c in cols],
+        str(p),
+        nonfinite,
+        infinite_only=True,
+        first_row=2,
+    )
     positions = mark_missing(positions) * scale if markers else positions
+    segments = np.zeros(n, np.int64)
     if time_column is not None:
         times = numbers(need(time_column, "time"))
-        _check_times(times, str(p))
-        measured = _rate_from_times(times)
-        if rate_hz is not None and n > 2 and abs(measured - rate_hz) > 0.005 * rate_hz:
-            raise UserError(
-                f"{p}: rate mismatch: the config says {rate_hz:g} Hz but column "
-                f"{time_column!r} is at {measured:g} Hz"
-            )
-        rate = rate_hz or measured
+        segments = time_segments(times, str(p), time_restarts)
+        what = (
+            "the config says {rate:g} Hz but column "
+            + repr(time_column).replace("{", "{{").replace("}", "}}")
+            + " is at {measured:g} Hz"
+        )
+        rate = _check_rate(times, rate_hz or 0.0, str(p), what)
     else:
         if rate_hz is None:
             raise UserError(f"{p}: give time_column or rate_hz for a CSV file")
@@ -451,14 +559,26 @@ def read_csv(
     frame_arrays: dict[str, np.ndarray] = {}
     meta: dict[str, Any] = {"format": "csv", "units": units}
     if joint_columns:
-        frame_arrays["joint_angles"] = np.stack(
-            [numbers(need(c, "joint")) for c in joint_columns], axis=1
-        )
+        q = np.stack([numbers(need(c, "joint")) for c in joint_columns], axis=1)
+        bad.update(nonfinite_cells(q, list(joint_columns), str(p), nonfinite, first_row=2))
+        frame_arrays["joint_angles"] = np.where(np.isfinite(q), q, np.nan)
         meta["joint_names"] = tuple(joint_columns)
+    meta["nonfinite"] = bad
     labels = None
     if label_column is not None:
         j = need(label_column, "label")
         labels = np.array([r[j].strip() for r in body], dtype=str)
+    if segment_columns:
+        idx = [need(c, "segment") for c in segment_columns]
+        keys = [tuple(r[j].strip() for j in idx) for r in body]
+        change = np.array([keys[k] != keys[k - 1] for k in range(1, n)], dtype=bool)
+        # a trial change or a time restart starts a segment
+        starts = np.r_[False, change] | np.r_[False, np.diff(segments) != 0]
+        segments = np.cumsum(starts).astype(np.int64)
+        first = np.flatnonzero(np.r_[True, starts[1:]])
+        meta["segment_info"] = {
+            int(segments[k]): dict(zip(segment_columns, keys[k], strict=True)) for k in first
+        }
     return MarkerData(
         times=times,
         positions=positions,
@@ -468,17 +588,40 @@ def read_csv(
         labels=labels,
         frame_arrays=frame_arrays,
         meta=meta,
+        segments=segments,
     )
+
+
+def write_joint_csv(data: MarkerData, path: str | Path) -> None:
+    """Write joint-angle data as a CSV like a glove study's: the segment facts (e.g. person,
+    object, trial), ``time`` (each segment's own clock), ``label``, one column per joint."""
+    q = np.asarray(data.frame_arrays["joint_angles"], dtype=np.float64)
+    names = list(data.meta.get("joint_names", [f"q{j}" for j in range(q.shape[1])]))
+    info = data.meta.get("segment_info", {})
+    keys = list(dict.fromkeys(k for facts in info.values() for k in facts))
+    seg = np.asarray(data.segments)
+    assert data.labels is not None
+    lines = [",".join([*keys, "time", "label", *names])]
+    for i in range(data.n_frames):
+        facts = info.get(int(seg[i]), {})
+        vals = ["" if not np.isfinite(v) else repr(float(v)) for v in q[i]]
+        row = [str(facts.get(k, "")) for k in keys]
+        lines.append(",".join([*row, f"{data.times[i]:.6f}", str(data.labels[i]), *vals]))
+    Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
 # --------------------------------------------------------------------------- NPZ
 
 
-def read_npz(path: str | Path) -> MarkerData:
+def read_npz(
+    path: str | Path, *, time_restarts: str = "segment", nonfinite: str = "error"
+) -> MarkerData:
     """Read an ``.npz`` written by :func:`write_npz` (or by hand with the same keys).
 
     Keys: ``positions`` (N, M, 3), ``names`` (M,), ``times`` (N,) and/or ``rate_hz``; optional
-    ``units`` (default m), ``labels`` (N,), ``joint_angles`` (N, J) with ``joint_names``.
+    ``units`` (default m), ``labels`` (N,), ``segments`` (N,) trial ids, ``joint_angles``
+    (N, J) with ``joint_names``. ``time_restarts`` and ``nonfinite`` as for :func:`read_csv`
+    (rows are numbered from 0 here, as numpy indexes them).
     """
     import zipfile
 
@@ -503,25 +646,44 @@ def read_npz(path: str | Path) -> MarkerData:
         times = np.asarray(arrays["times"], dtype=np.float64)
         if times.shape != (n,):
             raise UserError(f"{p}: 'times' has {times.shape[0]} entries for {n} frames")
-        _check_times(times, str(p))
-        measured = _rate_from_times(times)
-        if rate is not None and n > 2 and abs(measured - rate) > 0.005 * rate:
-            raise UserError(
-                f"{p}: rate mismatch: rate_hz is {rate:g} Hz but 'times' are at {measured:g} Hz"
-            )
-        rate = rate or measured
+        segments = time_segments(times, str(p), time_restarts)
+        rate = _check_rate(
+            times, rate or 0.0, str(p), "rate_hz is {rate:g} Hz but 'times' are at {measured:g} Hz"
+        )
     elif rate is not None:
         times = np.arange(n) / rate
+        segments = np.zeros(n, np.int64)
     else:
         raise UserError(f"{p}: .npz needs 'times' or 'rate_hz'")
+    if "segments" in arrays:  # explicit trial ids (a time restart still starts a segment too)
+        ids = np.asarray(arrays["segments"])
+        if ids.shape != (n,) or ids.dtype.kind not in "iu":
+            raise UserError(f"{p}: 'segments' must be {n} integer ids, got {ids.shape} {ids.dtype}")
+        starts = np.r_[False, np.diff(ids) != 0] | np.r_[False, np.diff(segments) != 0]
+        segments = np.cumsum(starts).astype(np.int64)
     units = str(arrays["units"]) if "units" in arrays else "m"
+    bad = nonfinite_cells(
+        pos.reshape(n, -1),
+        _marker_columns(names),
+        str(p),
+        nonfinite,
+        infinite_only=True,
+        first_row=0,
+    )
     positions = mark_missing(pos) * _unit_scale(units, str(p))
     frame_arrays: dict[str, np.ndarray] = {}
     meta: dict[str, Any] = {"format": "npz", "units": units}
     if "joint_angles" in arrays:
-        frame_arrays["joint_angles"] = np.asarray(arrays["joint_angles"], dtype=np.float64)
-        if "joint_names" in arrays:
-            meta["joint_names"] = tuple(str(s) for s in arrays["joint_names"].tolist())
+        q = np.asarray(arrays["joint_angles"], dtype=np.float64)
+        jn = [str(s) for s in arrays["joint_names"].tolist()] if "joint_names" in arrays else []
+        if q.ndim != 2 or q.shape[0] != n:
+            raise UserError(f"{p}: 'joint_angles' must be ({n}, joints), got {q.shape}")
+        cols = jn if len(jn) == q.shape[1] else [f"joint_angles[{j}]" for j in range(q.shape[1])]
+        bad.update(nonfinite_cells(q, cols, str(p), nonfinite, first_row=0))
+        frame_arrays["joint_angles"] = np.where(np.isfinite(q), q, np.nan)
+        if jn:
+            meta["joint_names"] = tuple(jn)
+    meta["nonfinite"] = bad
     if "meta" in arrays:
         meta.update(json.loads(str(arrays["meta"])))
     labels = np.asarray(arrays["labels"]).astype(str) if "labels" in arrays else None
@@ -535,6 +697,7 @@ def read_npz(path: str | Path) -> MarkerData:
             labels=labels,
             frame_arrays=frame_arrays,
             meta=meta,
+            segments=segments,
         )
     except ValueError as exc:
         raise UserError(str(exc)) from None
@@ -549,6 +712,7 @@ def write_npz(data: MarkerData, path: str | Path) -> None:
         "rate_hz": np.float64(data.rate_hz),
         "units": np.array("m"),
         "labels": np.asarray(data.labels, dtype=str),
+        "segments": np.asarray(data.segments, dtype=np.int64),
     }
     if "joint_angles" in data.frame_arrays:
         arrays["joint_angles"] = np.asarray(data.frame_arrays["joint_angles"])

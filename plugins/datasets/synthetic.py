@@ -36,7 +36,7 @@ from pydantic import Field, field_validator
 
 from sparsectl.plugin import Dataset
 from sparsectl.plugins.datasets import hand_model as hm
-from sparsectl.plugins.datasets.markers import MarkerData
+from sparsectl.plugins.datasets.markers import MarkerData, concat
 from sparsectl.plugins.datasets.processing import MocapOptions, to_sequence
 from sparsectl.types import PoseSequence
 
@@ -471,6 +471,73 @@ def generate(
     return data
 
 
+GLOVE_OBJECTS = ("power", "precision-index", "precision-middle", "tap-index", "tap-thumb")
+"""The five "objects" of :func:`glove_trials`: one grasp or motion of the model per object."""
+
+
+def glove_trials(
+    rng: np.random.Generator,
+    *,
+    people: int = 7,
+    objects: tuple[str, ...] = GLOVE_OBJECTS,
+    trials: int = 3,
+    rate_hz: float = 50.0,
+    person_sd_rad: float = 0.05,
+    resolution_rad: float = float(np.radians(0.5)),
+    repeat_p: float = 0.2,
+) -> MarkerData:
+    """A data-glove study: joint angles of several people grasping several objects, trials
+    recorded one after another, each trial's clock starting at 0.
+
+    Each trial plays the object's motion on the hand model (``generate``, no markers kept) at a
+    random tempo (0.8-1.25); a person is the model with a per-person offset of every hand joint
+    (``person_sd_rad``: calibration and anatomy); the sensor quantises to ``resolution_rad``
+    (a glove's encoder step) and repeats its previous row with probability ``repeat_p`` (a
+    sensor slower than the stream), so the data has the exact duplicate frames of a real glove.
+    Returns MarkerData without markers: ``joint_angles`` (N, 24) with ``joint_names``, labels
+    = the object, one segment per trial, ``meta["segment_info"]`` = person, object, trial.
+    """
+    parts: list[MarkerData] = []
+    info: dict[int, dict[str, Any]] = {}
+    for person in range(people):
+        offset = rng.normal(0.0, person_sd_rad, len(hm.JOINT_NAMES))
+        offset[hm.N_HAND_JOINTS :] = 0.0
+        for obj in objects:
+            for trial in range(trials):
+                tempo = float(rng.uniform(0.8, 1.25))
+                d = generate(
+                    [obj],
+                    rng=rng,
+                    rate_hz=rate_hz,
+                    dropout_rate_hz=0.0,
+                    variety_rad=0.0,
+                    tempo=tempo,
+                    noise_m=0.0,
+                )
+                q = hm.clip_to_limits(d.frame_arrays["joint_angles"] + offset)
+                q = np.round(q / resolution_rad) * resolution_rad
+                hold = rng.random(len(q)) < repeat_p
+                hold[0] = False
+                src = np.maximum.accumulate(np.where(hold, 0, np.arange(len(q))))
+                seg = len(parts)
+                info[seg] = {"person": f"p{person + 1}", "object": obj, "trial": trial + 1}
+                parts.append(
+                    MarkerData(
+                        times=np.arange(len(q)) / rate_hz,
+                        positions=np.zeros((len(q), 0, 3)),
+                        names=(),
+                        rate_hz=rate_hz,
+                        source="glove-trials",
+                        labels=np.full(len(q), obj),
+                        frame_arrays={"joint_angles": q[src]},
+                        meta={"joint_names": tuple(hm.JOINT_NAMES)},
+                        segments=np.full(len(q), seg, np.int64),
+                    )
+                )
+    out = concat(parts)
+    return replace(out, meta={**out.meta, "segment_info": info})
+
+
 def _dropout(
     q: FloatArray,
     r_hand: FloatArray,
@@ -640,7 +707,7 @@ class SyntheticHand(Dataset["SyntheticHand.Config"]):
         self.recorder.text(
             "log",
             f"synthetic-hand {self.config.preset}: {len(seq)} frames x {seq.poses.shape[1]} "
-            f"({self.config.feature}), {100 * self._last['valid_fraction']:.1f} % valid",
+            f"({seq.meta['feature']}), {100 * self._last['valid_fraction']:.1f} % valid",
         )
         return seq
 

@@ -42,6 +42,7 @@ __all__ = [
     "arpack_start",
     "check_poses",
     "classical_mds",
+    "temporal_runs",
 ]
 
 
@@ -149,6 +150,33 @@ def classical_mds(
     return Y, w, V
 
 
+def temporal_runs(times: Any, segments: Any = None, gap: float = 3.0) -> np.ndarray:
+    """(N,) ids of the runs of temporally adjacent frames: a new run starts at a segment
+    boundary or where the time step exceeds ``gap`` x the median step (frames masked out or
+    time ranges left out in between). Without times every frame belongs to one run."""
+    if times is None:
+        n = 0 if segments is None else len(segments)
+        seg = np.zeros(n, np.int64) if segments is None else np.asarray(segments)
+        return np.concatenate([[0], np.cumsum(np.diff(seg) != 0)]).astype(np.int64)
+    t = np.asarray(times, dtype=np.float64).reshape(-1)
+    n = t.shape[0]
+    if not np.isfinite(t).all():
+        raise ValueError("times must be finite")
+    seg = np.zeros(n, np.int64) if segments is None else np.asarray(segments).reshape(-1)
+    if seg.shape != (n,):
+        raise ValueError(f"segments has {seg.shape[0]} entries, times {n}")
+    if n < 2:
+        return np.zeros(n, dtype=np.int64)
+    dt = np.diff(t)
+    cross = seg[1:] != seg[:-1]
+    if (dt[~cross] < 0).any():
+        raise ValueError("times must be non-decreasing within a segment (frames in temporal order)")
+    pos = dt[(dt > 0) & ~cross]
+    med = float(np.median(pos)) if pos.size else 0.0
+    breaks = cross | ((dt > gap * med) if med > 0 else np.zeros_like(cross))
+    return np.concatenate([[0], np.cumsum(breaks)]).astype(np.int64)
+
+
 def _median_nn_spacing(P: FloatArray) -> float:
     """Median distance from each point to its nearest other point (a natural length unit)."""
     from scipy.spatial import cKDTree
@@ -200,7 +228,7 @@ class BaseEmbedder(Embedder[MappingConfigT]):
             )
             raise ValueError(f"invalid {self.name()} parameters: {errs}") from None
 
-    def fit(self, X: Any, times: Any = None, graph: Any = None) -> Self:
+    def fit(self, X: Any, times: Any = None, graph: Any = None, segments: Any = None) -> Self:
         """Learn the 2D control space from poses.
 
         Parameters
@@ -210,6 +238,8 @@ class BaseEmbedder(Embedder[MappingConfigT]):
             longer than 3 median steps separates motion segments). Ignored by the others.
         graph : optional (N, N) scipy sparse matrix of neighbourhood distances, used instead of
             the k-nearest-neighbour graph by the graph-based embedders (symmetrised).
+        segments : optional (N,) ids of the recording segments (trials) of the frames
+            (``PoseSequence.segments``): no temporal window or edge joins two segments.
 
         Returns
         -------
@@ -221,7 +251,15 @@ class BaseEmbedder(Embedder[MappingConfigT]):
             raise ValueError(f"{self.name()} does not use a neighbourhood graph; pass graph=None")
         self.n_features_in_ = Xc.shape[1]
         self._clear_cache()
-        self._fit(Xc, times, graph, cfg)
+        if segments is not None:
+            seg = np.asarray(segments).reshape(-1)
+            if seg.shape != (Xc.shape[0],):
+                raise ValueError(f"segments has {seg.shape[0]} entries, X has {Xc.shape[0]} rows")
+        self._fit_segments = segments  # read by the temporal embedders during _fit
+        try:
+            self._fit(Xc, times, graph, cfg)
+        finally:
+            del self._fit_segments
         emb = np.asarray(self.embedding_, dtype=np.float64)
         if emb.shape != (Xc.shape[0], 2) or not np.isfinite(emb).all():
             # a solver failure must never come out as a silent NaN embedding
@@ -236,7 +274,8 @@ class BaseEmbedder(Embedder[MappingConfigT]):
     def fit_sequence(self, data: PoseSequence) -> Self:
         """Fit on the valid frames of a dataset; ``n_masked_`` counts the frames left out."""
         mask = np.asarray(data.mask, bool)
-        self.fit(data.poses[mask], times=data.times[mask])
+        segments = None if data.segments is None else np.asarray(data.segments)[mask]
+        self.fit(data.poses[mask], times=data.times[mask], segments=segments)
         self.n_masked_ = int((~mask).sum())
         return self
 
@@ -248,7 +287,12 @@ class BaseEmbedder(Embedder[MappingConfigT]):
         from sparsectl.plugins.embedders.command import log_embedding
 
         mask = np.asarray(data.mask, bool)
-        log_embedding(self.recorder, self.embedding_, np.asarray(data.labels)[mask])
+        log_embedding(
+            self.recorder,
+            self.embedding_,
+            np.asarray(data.labels)[mask],
+            runs=temporal_runs(data.times[mask], np.asarray(data.segments)[mask]),
+        )
         masked = getattr(self, "n_masked_", int((~mask).sum()))
         self.recorder.text("log", f"{self.name()}: {masked} masked frames excluded")
 
@@ -515,10 +559,20 @@ class BaseEmbedder(Embedder[MappingConfigT]):
 
     # ---------------------------------------------------------------- metrics
 
-    def metrics(self) -> dict[str, Any]:
-        """Embedding-quality figures on the training data (seed 000's Table II and more)."""
+    def metrics(self, quality: bool = True) -> dict[str, Any]:
+        """Embedding-quality figures on the training data (seed 000's Table II and more).
+
+        ``quality=False`` leaves out the neighbourhood figures (O(N^2) in time for the
+        trustworthiness and continuity) and keeps the facts of the fit (graph, BP).
+        """
         if not hasattr(self, "embedding_"):
             return {"fitted": False}
+        if not quality:
+            return {
+                "fitted": True,
+                "n_samples": int(self.embedding_.shape[0]),
+                **self._extra_metrics(),
+            }
 
         def build() -> dict[str, Any]:
             from sparsectl.plugins.embedders.metrics import embedding_report

@@ -24,6 +24,7 @@ __all__ = [
     "graph_edges",
     "edges_to_graph",
     "connect_components",
+    "bridge_report",
 ]
 
 _EPS_LEN = 1e-9  # relative length given to zero-length edges
@@ -91,15 +92,17 @@ def edges_to_graph(edges: np.ndarray, weights: FloatArray, n: int) -> Any:
 
 
 def connect_components(G: Any, X: FloatArray) -> tuple[Any, np.ndarray, int]:
-    """Join a graph's connected components by their shortest Euclidean links.
+    """Join a graph's connected components by a minimum spanning forest over them.
 
-    Repeatedly links the component of vertex 0 to the nearest vertex outside it (the shortest
-    bridge, as a person would draw it) until the graph is connected.
+    Every pair of components is linked by its closest pair of points (Euclidean); Kruskal's
+    algorithm keeps the shortest of these links that join components not yet joined, so C
+    components get C - 1 bridges of the least total length (single linkage, the standard
+    repair of a disconnected neighbourhood graph). Ties break by vertex index.
 
     Returns
     -------
     G : the connected graph
-    added : (A, 2) the bridge edges that were added
+    added : (C - 1, 2) the bridge edges that were added (i < j), shortest first
     n_components : how many components the input graph had
     """
     from scipy.sparse import csr_matrix
@@ -107,24 +110,56 @@ def connect_components(G: Any, X: FloatArray) -> tuple[Any, np.ndarray, int]:
     from scipy.spatial import cKDTree
 
     n_comp, labels = connected_components(G, directed=False)
-    added: list[tuple[int, int]] = []
     if n_comp == 1:
         return G, np.zeros((0, 2), dtype=np.int64), 1
-    G = G.tolil()
-    while True:
-        n_cur, labels = connected_components(G.tocsr(), directed=False)
-        if n_cur == 1:
+    # the closest pair between component c and every other component (each pair found twice)
+    cand: list[tuple[float, int, int, int, int]] = []
+    for c in range(n_comp):
+        inside = np.flatnonzero(labels == c)
+        outside = np.flatnonzero(labels != c)
+        d, j = cKDTree(X[inside]).query(X[outside], k=1)
+        other = labels[outside]
+        order = np.lexsort((outside, d, other))  # per other component: nearest, lowest index
+        first = order[np.r_[True, other[order][1:] != other[order][:-1]]]
+        for f in first.tolist():
+            i, m = int(inside[j[f]]), int(outside[f])
+            cand.append((float(d[f]), min(i, m), max(i, m), c, int(other[f])))
+    cand.sort()
+    parent = list(range(n_comp))
+
+    def root(a: int) -> int:
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    added: list[tuple[int, int]] = []
+    lengths: list[float] = []
+    for dist, i, m, ca, cb in cand:
+        ra, rb = root(ca), root(cb)
+        if ra == rb:
+            continue
+        parent[ra] = rb
+        added.append((i, m))
+        lengths.append(dist)
+        if len(added) == n_comp - 1:
             break
-        inside = np.flatnonzero(labels == labels[0])
-        outside = np.flatnonzero(labels != labels[0])
-        d, j = cKDTree(X[outside]).query(X[inside], k=1)
-        a = int(np.argmin(d))
-        i, m = int(inside[a]), int(outside[j[a]])
-        length = max(float(d[a]), _EPS_LEN)
-        G[i, m] = length
-        G[m, i] = length
-        added.append((min(i, m), max(i, m)))
-    return csr_matrix(G.tocsr()), np.array(added, dtype=np.int64).reshape(-1, 2), int(n_comp)
+    e = np.array(added, dtype=np.int64).reshape(-1, 2)
+    scale = float(G.data.max()) if G.nnz else 1.0
+    w = np.maximum(np.array(lengths), _EPS_LEN * max(scale, 1e-300))
+    B = csr_matrix((np.r_[w, w], (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), G.shape)
+    return (G + B).tocsr(), e, int(n_comp)
+
+
+def bridge_report(lengths: FloatArray, n_components: int) -> str:
+    """One line on the bridging: how many components, bridges and how long they are."""
+    if n_components <= 1:
+        return "graph connected (1 component, no bridges)"
+    return (
+        f"graph had {n_components} components; added {len(lengths)} bridge edge(s) "
+        f"(minimum spanning forest over the components), length {np.min(lengths):.2f}-"
+        f"{np.max(lengths):.2f} (median {np.median(lengths):.2f}) x the median graph edge"
+    )
 
 
 class GraphConfig(MappingConfig):
@@ -182,6 +217,13 @@ class GraphConfig(MappingConfig):
     )
     bp_max_sweeps: int = Field(
         30, ge=1, le=10000, description="At most this many sweeps over all messages per round."
+    )
+    bp_patience: int = Field(
+        3,
+        ge=0,
+        le=10000,
+        description="Stop a round's sweeps once every edge's removal decision (belief mode above "
+        "tau) held for this many sweeps; 0: only convergence (bp_tol) or bp_max_sweeps.",
     )
     bp_rounds: int = Field(
         5,
@@ -256,15 +298,17 @@ class GraphEmbedder(BaseEmbedder[GraphConfigT]):
                     "BP denoising removed every edge of the neighbourhood graph; raise bp_tau "
                     "or n_neighbors"
                 )
+        median_edge = float(np.median(G.data)) if G.nnz else 0.0
         G, bridges, ncomp = connect_components(G, F)
         self.bridge_edges_ = bridges
         self.n_graph_components_ = ncomp
         self.graph_edges_, self.graph_weights_ = graph_edges(G)
+        # bridge lengths in units of the median edge of the graph before bridging
+        lengths = np.linalg.norm(F[bridges[:, 0]] - F[bridges[:, 1]], axis=1)
+        self.bridge_lengths_ = lengths / median_edge if median_edge > 0 else lengths
         if ncomp > 1:
             self.recorder.text(
-                "log",
-                f"{self.name()}: graph had {ncomp} components; joined by {len(bridges)} "
-                "shortest bridge edge(s)",
+                "log", f"{self.name()}: {bridge_report(self.bridge_lengths_, ncomp)}"
             )
         return G
 
@@ -290,6 +334,9 @@ class GraphEmbedder(BaseEmbedder[GraphConfigT]):
             "bridge_edges": typing.cast(list[Any], self.bridge_edges_.tolist()),
             "graph_components_before_bridging": int(self.n_graph_components_),
         }
+        lengths = getattr(self, "bridge_lengths_", None)  # absent in models saved before it was
+        if lengths is not None:
+            out["bridge_lengths_over_median_edge"] = [round(float(v), 6) for v in lengths]
         report = getattr(self, "bp_report_", None)  # absent in models saved before it was
         if report is not None:
             out["bp"] = report

@@ -87,6 +87,13 @@ class BPConfig(BaseModel):
     damping: float = Field(0.0, ge=0.0, lt=1.0, description="Message damping.")
     tol: float = Field(1e-4, gt=0.0, description="Convergence tolerance on message entries.")
     max_sweeps: int = Field(30, ge=1, le=10000, description="Sweeps per round at most.")
+    patience: int = Field(
+        3,
+        ge=0,
+        le=10000,
+        description="Stop a round once every edge's removal decision held for this many "
+        "sweeps (0: only convergence or max_sweeps stop it).",
+    )
     rounds: int = Field(5, ge=1, le=20, description="Denoising rounds at most.")
     backend: Literal["cython", "numpy"] = Field("cython", description="Implementation.")
     seed: int | None = Field(None, ge=0, description="Seed of the random schedule.")
@@ -122,25 +129,20 @@ def build_mrf(X: FloatArray, edges: np.ndarray) -> MRF:
     e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
     m = e.shape[0]
     y = np.linalg.norm(X[e[:, 0]] - X[e[:, 1]], axis=1)
-    # vertex -> incident edges
-    inc = sp.csr_matrix(
-        (np.ones(2 * m), (np.concatenate([e[:, 0], e[:, 1]]), np.tile(np.arange(m), 2))),
-        shape=(n, m),
-    )
-    pa, pb, pv = [], [], []
-    for vert in range(n):
-        es = inc.indices[inc.indptr[vert] : inc.indptr[vert + 1]]
-        if es.size < 2:
-            continue
-        es = np.sort(es)
-        r, c = np.triu_indices(es.size, k=1)
-        pa.append(es[r])
-        pb.append(es[c])
-        pv.append(np.full(r.size, vert, dtype=np.int64))
-    empty = np.zeros(0, dtype=np.int64)
-    a = np.concatenate(pa) if pa else empty
-    b = np.concatenate(pb) if pb else empty
-    v = np.concatenate(pv) if pv else empty
+    # incidence slots sorted by (vertex, edge); every pair of slots of one vertex is an MRF
+    # edge, in the order (vertex, first edge, second edge)
+    slot_v = np.concatenate([e[:, 0], e[:, 1]])
+    slot_e = np.tile(np.arange(m, dtype=np.int64), 2)
+    order = np.lexsort((slot_e, slot_v))
+    slot_v, slot_e = slot_v[order], slot_e[order]
+    deg = np.bincount(slot_v, minlength=n)
+    start = np.concatenate([[0], np.cumsum(deg)[:-1]])
+    pos = np.arange(slot_v.size) - start[slot_v]
+    partners = deg[slot_v] - 1 - pos  # later slots of the same vertex
+    first = np.repeat(np.arange(slot_v.size), partners)
+    ends = np.cumsum(partners)
+    second = first + 1 + (np.arange(first.size) - np.repeat(ends - partners, partners))
+    a, b, v = slot_e[first], slot_e[second], slot_v[first]
     # the other endpoints: i of edge a, m of edge b
     ia = np.where(e[a, 0] == v, e[a, 1], e[a, 0])
     mb = np.where(e[b, 0] == v, e[b, 1], e[b, 0])
@@ -317,6 +319,8 @@ class BPDenoiser:
                 tol=cfg.tol,
                 max_sweeps=cfg.max_sweeps,
                 rng=order_rng,
+                patience=cfg.patience,
+                threshold=tau * (1.0 + TAU_MARGIN),
             )
             beliefs[idx] = b
             sweeps.append(n_sw)

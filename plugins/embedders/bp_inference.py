@@ -301,11 +301,18 @@ def infer_beliefs(
     tol: float,
     max_sweeps: int,
     rng: np.random.Generator,
+    patience: int = 0,
+    threshold: float = np.inf,
 ) -> tuple[FloatArray, int, bool]:
     """Beliefs (M, L) over ``grid`` for every graph edge, the sweeps run and convergence.
 
     ``schedule`` "random" draws a fresh order of all directed messages from ``rng`` for each
     sweep (asynchronous updates); "synchronous" updates every message from the previous sweep.
+    Sweeps stop when no message entry changed by ``tol`` (converged), after ``max_sweeps``, or,
+    with ``patience`` > 0, once the removal decision of every edge (belief mode above
+    ``threshold``) has stayed the same for ``patience`` consecutive sweeps: loopy BP on real
+    graphs keeps some messages (and modes far below the threshold) changing by ~1e-3 long after
+    every decision is settled (docs/embedders.md, "Stopping rule").
     """
     L = grid.size
     psi = backend.build_psi(mrf, grid, sigma, slope, ratio=ratio)
@@ -314,6 +321,8 @@ def infer_beliefs(
     S = np.empty((mrf.in_ptr.size - 1, L))
     done = False
     n_sw = 0
+    flagged: np.ndarray | None = None
+    stable = 0
     for i in range(max_sweeps):
         n_sw += 1
         if schedule == "random":
@@ -325,5 +334,14 @@ def infer_beliefs(
         if delta < tol:
             done = True
             break
+        if patience > 0:
+            # the belief of an edge is its incoming product S up to a positive factor: the
+            # asynchronous sweep keeps S current, the synchronous one is formed here
+            prod = S if schedule == "random" else incoming_product(phi, m, mrf)
+            now = grid[np.argmax(prod, axis=1)] > threshold
+            stable = stable + 1 if flagged is not None and np.array_equal(now, flagged) else 0
+            flagged = now
+            if stable >= patience:
+                break
     del psi
     return beliefs_from_messages(logphi, m, mrf), n_sw, done

@@ -25,34 +25,26 @@ import numpy as np
 from pydantic import Field
 
 from sparsectl.plugin import config_init
-from sparsectl.plugins.embedders._base import classical_mds
+from sparsectl.plugins.embedders._base import classical_mds, temporal_runs
 from sparsectl.plugins.embedders._graph import GraphConfig, GraphConfigT, GraphEmbedder, knn_graph
 from sparsectl.types import FloatArray
 
 __all__ = ["IsomapEmbedder", "WindowedIsomapEmbedder", "STIsomapEmbedder", "BPIsomapEmbedder"]
 
 
-def segments_from_times(times: Any, n: int, gap: float = 3.0) -> np.ndarray:
-    """(N,) segment ids: a new segment starts where the time step exceeds ``gap`` x the median.
+def segments_from_times(times: Any, n: int, gap: float = 3.0, segments: Any = None) -> np.ndarray:
+    """(N,) segment ids: a new segment starts at a recording segment boundary (``segments``,
+    e.g. ``PoseSequence.segments``) or where the time step exceeds ``gap`` x the median.
 
-    Without times every frame belongs to one sequence.
+    Without times or segments every frame belongs to one sequence.
     """
-    if times is None:
+    if times is not None and np.asarray(times).reshape(-1).shape[0] != n:
+        raise ValueError(
+            f"times has {np.asarray(times).reshape(-1).shape[0]} entries, X has {n} rows"
+        )
+    if times is None and segments is None:
         return np.zeros(n, dtype=np.int64)
-    t = np.asarray(times, dtype=np.float64).reshape(-1)
-    if t.shape[0] != n:
-        raise ValueError(f"times has {t.shape[0]} entries, X has {n} rows")
-    if not np.isfinite(t).all():
-        raise ValueError("times must be finite")
-    dt = np.diff(t)
-    if (dt < 0).any():
-        raise ValueError("times must be non-decreasing (frames in temporal order)")
-    if dt.size == 0:
-        return np.zeros(n, dtype=np.int64)
-    pos = dt[dt > 0]
-    med = float(np.median(pos)) if pos.size else 0.0
-    breaks = dt > gap * med if med > 0 else np.zeros_like(dt, dtype=bool)
-    return np.concatenate([[0], np.cumsum(breaks)]).astype(np.int64)
+    return temporal_runs(times, segments, gap)
 
 
 def window_features(X: FloatArray, w: int, segments: np.ndarray) -> FloatArray:
@@ -153,14 +145,17 @@ WindowedConfigT = TypeVar("WindowedConfigT", bound=_WindowedConfig)
 class WindowedIsomapEmbedder(IsomapEmbedder[WindowedConfigT]):
     """Isomap on temporally windowed poses (seed 001): x~_i = (x_i, ..., x_{i+w-1}).
 
-    ``times`` (optional) split the data into segments at gaps; windows never cross a segment end.
+    ``times`` (optional) split the data into segments at gaps, and ``segments`` (optional, the
+    recording's trials) at their boundaries; windows never cross a segment end.
     """
 
     class Config(_WindowedConfig):
         type: Literal["windowed-isomap"] = "windowed-isomap"
 
     def _features(self, X: FloatArray, times: Any) -> FloatArray:
-        self.segments_ = segments_from_times(times, X.shape[0])
+        self.segments_ = segments_from_times(
+            times, X.shape[0], segments=getattr(self, "_fit_segments", None)
+        )
         return window_features(X, int(self.window), self.segments_)
 
     def _pose_features(self, P: FloatArray) -> FloatArray:
