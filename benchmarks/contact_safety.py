@@ -9,15 +9,17 @@ The operator's fist (a noise-free hand in mapping, G2, 60 Hz) drives the tool:
   sideways at 8 cm/s 20 cm towards a carton standing 15 cm to the side (the jaws meet its face
   after about 11 cm), then held;
 - ``free_circle``: seed 004's 40 mm circle of 4 s period, twice, far from everything, with the
-  clearance limit on and off (the RMS of the tool against the scaled hand path).
+  clearance limit on and off (the RMS of the tool against the scaled hand path);
+- ``box_pushed``: the still tool, a carton pushed sideways into it through a 200 N/m spring whose
+  far end moves at 1 cm/s, with the F/T admittance on and off (stiff position control).
 
 Goals: peak contact force <= 10 N in every substep and 0 ms above it; the tool ends within
 5 mm of the surface it was driven into; free-space RMS not worse than with the limit off (and
 than docs/leap.md's 2.7 mm, measured there on the noisy synthetic stream).
 
 ``hands``: each hand link's peak contact force against its robot's documented limit in the
-quickstart's two grasps (DLR/HIT hand) and the bionic-arm bottle run (reported, not a goal
-met yet: see docs/robots.md).
+quickstart's two grasps (DLR/HIT hand, with the wrist's clearance governor's counts) and the
+bionic-arm bottle run (reported, not a goal met yet: see docs/robots.md).
 
     .venv/bin/python benchmarks/contact_safety.py --json [--quick] [--hands-only]
 """
@@ -129,7 +131,7 @@ def servo_probe(speed: float, stop_above: float) -> dict[str, Any]:
     from sparsectl.types import Pose, RobotCommand
 
     down = matrix_to_quat(AuboI5.DOWN)
-    with AuboI5() as arm:
+    with AuboI5({"admittance": {"enabled": False}}) as arm:  # the stiff servo's own stiffness
         arm.set_gripper(0.0)
         arm.step(1.0)
         p = arm.tcp_pose().position.copy()
@@ -149,6 +151,45 @@ def servo_probe(speed: float, stop_above: float) -> dict[str, Any]:
         "speed_m_s": speed,
         "command_stops_above_m": stop_above,
         "max_contact_force_n": m["max_contact_force_n"],
+    }
+
+
+def box_pushed(compliant: bool, seconds: float = 12.0) -> dict[str, Any]:
+    """The closed gripper held 5 cm over the table; a carton 10 cm to its side pushed towards it
+    through a 200 N/m spring whose far end moves at 1 cm/s (touch after about 5 s)."""
+    from sparsectl.geometry import matrix_to_quat
+    from sparsectl.plugins.robots.aubo_i5 import AuboI5
+    from sparsectl.types import Pose, RobotCommand
+
+    down = matrix_to_quat(AuboI5.DOWN)
+    scene = {"objects": [{"name": "carton", "position": [0.10, 0.25]}]}
+    with AuboI5({"admittance": {"enabled": compliant}, "scene": scene}) as arm:
+        arm.set_gripper(0.0)
+        arm.step(1.0)
+        tool = np.array([0.10, 0.15, 0.72 + 0.05])
+        start = arm.tcp_pose().position.copy()
+        for k in range(120):
+            arm.apply(RobotCommand(wrist=Pose(start + (tool - start) * (k + 1) / 120, down)))
+            arm.step(1 / RATE)
+        arm.step(1.0)
+        box = arm.scene.bodies["carton"]
+        hand = arm.sim.getBasePositionAndOrientation(box)[0][1]
+        h = arm.config.time_step
+        for _ in range(int(seconds * RATE)):
+            arm.apply(RobotCommand(wrist=Pose(tool, down)))
+            for _ in range(int(round(1 / (RATE * h)))):
+                hand -= 0.01 * h
+                pos = arm.sim.getBasePositionAndOrientation(box)[0]
+                push = max(0.0, 200.0 * (pos[1] - hand))
+                arm.sim.applyExternalForce(box, -1, [0, -push, 0], pos, arm.sim.WORLD_FRAME)
+                arm.step()
+        m = arm.metrics()
+        gave_way = float(tool[1] - arm.tcp_pose().position[1])
+    return {
+        "max_contact_force_n": m["max_contact_force_n"],
+        "time_above_limit_ms": m["time_above_limit_ms"],
+        "force_stops": m["force_stops"],
+        "tool_gave_way_m": round(gave_way, 4),
     }
 
 
@@ -178,6 +219,10 @@ def hands() -> dict[str, Any]:
         run = config.load(configs / "quickstart.yaml", ["record.rrd=false"])
         m = execute(run, Path(tmp) / "quickstart").metrics
         limits = m["robot"].get("link_contact_limits_n", {})
+        out["wrist_clearance"] = {
+            k: m["grasp"].get(k)
+            for k in ("clearance_limited_steps", "clearance_clamped_steps", "min_clearance_m")
+        }
         for task in m["grasp"]["tasks"]:
             out[task["task"]] = {
                 "success": task["success"],
@@ -221,6 +266,7 @@ def main() -> None:
         "clearance_robot": drive(circle(turns), table),
         "clearance_off": drive(circle(turns), table, clearance="off"),
     }
+    out["box_pushed"] = {"admittance": box_pushed(True), "stiff": box_pushed(False)}
     out["derivation"] = [
         servo_probe(v, above) for v in (0.005, 0.08) for above in (0.002, 0.0, -0.002)
     ]
@@ -234,6 +280,8 @@ def main() -> None:
         ),
         "free_rms_not_worse": out["free_circle"]["clearance_robot"]["tracking_arm_rms_m"]
         <= out["free_circle"]["clearance_off"]["tracking_arm_rms_m"] + 1e-6,
+        "pushed_box_at_most_10_n": out["box_pushed"]["admittance"]["max_contact_force_n"] <= 10.0
+        and out["box_pushed"]["admittance"]["force_stops"] == 0,
     }
     out["hands"] = hands()
     print(json.dumps(out, indent=2))

@@ -10,8 +10,10 @@ At q = 0 the arm stands straight up.
 The gripper is a parallel jaw with 0-85 mm opening (two prismatic fingers, the second coupled to
 the first), behind a 6-axis force/torque sensor (PyBullet's joint force/torque sensor on the fixed
 joint between the wrist flange and the gripper). Seed 004 set the maximum contact pressure to
-10 N "to play a protective role": here the gripper's drive force is capped at that limit, and the
-arm stops (holds its position) as soon as any contact on the arm or gripper exceeds it.
+10 N "to play a protective role": here the gripper's grip is closed-loop under that limit, in
+contact the commanded pose yields along the F/T sensor's force (:class:`Admittance`), and, the
+last line, the arm stops (holds its position) as soon as any contact on the arm or gripper
+exceeds it.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import math
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from sparsectl.geometry import matrix_to_quat, quat_to_matrix
 from sparsectl.plugins.robots.bullet.proximity import ApproachLimit, Proximity
@@ -200,6 +202,47 @@ def arm_model(name: str = "aubo_i5") -> Model:
     return Model(name, "base", links, joints, [Coupling("gripper", "gripper_mimic", 1.0)])
 
 
+class Admittance(BaseModel):
+    """Compliance in contact: the commanded TCP position yields along the external force the
+    wrist's F/T sensor measures, ``damping * dy/dt = F_ext - stiffness * y`` (``y``: the
+    yield added to every commanded TCP position, world).
+
+    It acts while the tool touches something it does not hold (a contact of a tool link with a
+    body not between both jaws); free, the yield springs back at the same law with no force.
+    ``F_ext`` is the sensor's reading less the tool's own weight, with a ``deadband`` (the
+    tool's inertia and a carried object's weight are not a push). Derivation of the defaults in
+    docs/robots.md ("Compliance")."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    enabled: bool = Field(True, description="Yield to the F/T sensor in contact (False: stiff).")
+    damping: float = Field(
+        1000.0,
+        gt=0,
+        le=1e6,
+        description="N s/m: a push of F moves the command at F / damping (10 N: 1 cm/s). "
+        "Lower yields faster but the loop through the stiff contact rings (400 went above "
+        "10 N in docs/robots.md's push test, 800-1500 did not).",
+    )
+    stiffness: float = Field(
+        200.0,
+        ge=0,
+        le=1e5,
+        description="N/m: the force the tool keeps on a surface the command goes into (per m "
+        "of the command's depth), and the spring that returns the yield when free.",
+    )
+    deadband: float = Field(
+        1.5,
+        ge=0,
+        le=50,
+        description="External force (N) below which nothing yields: the tool's inertia in fast "
+        "free motion and the sensor's noise.",
+    )
+    max_yield: float = Field(
+        0.1, gt=0, le=0.5, description="The yield's largest distance from the command (m)."
+    )
+
+
 class AuboI5(BulletRobot["AuboI5.Config"]):
     """The AUBO-i5-style arm with gripper, F/T sensor and contact-force limit.
 
@@ -242,6 +285,11 @@ class AuboI5(BulletRobot["AuboI5.Config"]):
             description="How fast the tool may approach a known surface, by its distance "
             "(the limit curve planners apply; derivation in docs/robots.md).",
         )
+        admittance: Admittance = Field(
+            default_factory=Admittance,
+            description="Compliance in contact on the F/T sensor (the protective stop stays the "
+            "last line).",
+        )
         jaw_speed: float = Field(0.03, gt=0, le=0.2, description="Maximum speed of each jaw (m/s).")
         position_gain: float = Field(0.1, gt=0, le=2.0, description="PD motor position gain.")
         ik_iterations: int = Field(60, ge=1, le=1000, description="Max IK iterations per pose.")
@@ -266,6 +314,12 @@ class AuboI5(BulletRobot["AuboI5.Config"]):
     _grip_drive: float
     _jaw_links: tuple[int, int]
     _halted: bool = False
+    # the admittance's yield (world, m), the TCP position last commanded (world; None: none
+    # since the reset), the tool's weight (N) and its link ids (per reset)
+    _yield: np.ndarray
+    _commanded: np.ndarray | None = None
+    _tool_weight: float
+    _tool_ids: frozenset[int]
 
     def __init__(self, config: Any = None, **context: Any) -> None:
         super().__init__(config, **context)
@@ -323,6 +377,13 @@ class AuboI5(BulletRobot["AuboI5.Config"]):
         )
         self._force_stops = 0
         self._halted = False
+        self._yield = np.zeros(3)
+        self._commanded = None
+        tool = {"gripper_body", "jaw_left", "jaw_right", "tcp"}  # what hangs on the sensor
+        self._tool_weight = self.config.gravity * sum(
+            link.mass for link in self.model.links if link.name in tool
+        )
+        self._tool_ids = frozenset(self._link_ids[n] for n in self.TOOL_LINKS)
         self._ik_errors = []
         self._ik_rot_errors = []
 
@@ -331,7 +392,9 @@ class AuboI5(BulletRobot["AuboI5.Config"]):
     def _on_apply(self, command: RobotCommand) -> None:
         q = self.targets
         if command.wrist is not None:
-            q[:6] = self.solve_ik(command.wrist)[:6]
+            self._commanded = np.asarray(command.wrist.position, float)
+            yielded = Pose(command.wrist.position + self._yield, command.wrist.orientation)
+            q[:6] = self.solve_ik(yielded)[:6]
         if command.gripper is not None:
             g = float(command.gripper)
             if not math.isfinite(g):
@@ -460,10 +523,65 @@ class AuboI5(BulletRobot["AuboI5.Config"]):
         self._servo_plan[3][0] = drive  # the coupled jaw's servo pushes as hard
         self._drive_jaws()
 
+    def external_force(self) -> np.ndarray:
+        """The force (N, world) the tool feels from outside: the F/T reading turned into the
+        world and less the tool's weight (at rest it is 0; a push of F on the tool reads F)."""
+        _, rot = self.link_pose("gripper_body")
+        return np.array([0.0, 0.0, self._tool_weight]) - rot @ self.wrench()[:3]
+
+    def _admit(self, contacts: dict[tuple[int, int], float], h: float) -> None:
+        """One substep of the admittance (see :class:`Admittance`): the yield moves by the
+        law, and the arm's joint targets follow it through the Jacobian (the next wrist
+        command solves its IK with it)."""
+        cfg = self.config.admittance
+        held = {b for (link, b) in contacts if link == self._jaw_links[0]} & {
+            b for (link, b) in contacts if link == self._jaw_links[1]
+        }
+        touching = any(link in self._tool_ids and b not in held for link, b in contacts)
+        force = np.zeros(3)
+        if touching:
+            f = self.external_force()
+            mag = float(np.linalg.norm(f))
+            if mag > cfg.deadband:
+                force = f * (1.0 - cfg.deadband / mag)
+        elif not self._yield.any():
+            return
+        step = h * (force - cfg.stiffness * self._yield) / cfg.damping
+        new = self._clip_yield(self._yield + step)
+        if not touching and float(np.linalg.norm(new)) < 1e-7:
+            new = np.zeros(3)
+        moved = new - self._yield
+        self._yield = new
+        if self._halted or not moved.any():
+            return
+        q = self.targets
+        jac = self.kinematics.jacobian("tcp", q)[:3, :6]
+        local = self.base_pose()[1].T @ moved
+        q[:6] += jac.T @ np.linalg.solve(jac @ jac.T + 1e-9 * np.eye(3), local)
+        held_q = self.kinematics.clip(q)
+        self._targets = held_q
+        self.sim.setJointMotorControlArray(
+            self.body,
+            self._act_ids[:6],
+            self.sim.POSITION_CONTROL,
+            targetPositions=held_q[:6].tolist(),
+            forces=self._efforts[:6].tolist(),
+            positionGains=[self.config.position_gain] * 6,
+            velocityGains=[1.0] * 6,
+        )
+
+    def _clip_yield(self, y: np.ndarray) -> np.ndarray:
+        """``y`` shortened to the admittance's ``max_yield``."""
+        norm = float(np.linalg.norm(y))
+        limit = self.config.admittance.max_yield
+        return y * (limit / norm) if norm > limit else y
+
     def _after_substep(self, dt: float) -> None:
         meter = self._meter
         assert meter is not None
         self._grip(meter.contacts)
+        if self.config.admittance.enabled:
+            self._admit(meter.contacts, dt)
         if (
             meter.peak > self.config.force_limit * (1 + self.config.stop_margin)
             and not self._halted
@@ -471,8 +589,13 @@ class AuboI5(BulletRobot["AuboI5.Config"]):
             self._protective_stop(meter.peak_normal)
 
     def _protective_stop(self, normal: np.ndarray) -> None:
-        """Stop the arm where it is and back the TCP off 5 mm along the contact normal."""
+        """Stop the arm where it is and back the TCP off 5 mm along the contact normal. With
+        the admittance on, the yield takes the commanded TCP there too: the next commands start
+        from the backed-off pose instead of pressing in again."""
         q = self.joint_positions()
+        if self.config.admittance.enabled and self._commanded is not None:
+            backed = self.tcp_pose().position - normal * self.config.stop_backoff
+            self._yield = self._clip_yield(backed - self._commanded)
         jac = self.kinematics.jacobian("tcp", q)[:3, :6]
         base_rot = self.base_pose()[1]
         away = base_rot.T @ (-normal * self.config.stop_backoff)
@@ -511,6 +634,7 @@ class AuboI5(BulletRobot["AuboI5.Config"]):
         out.update(
             force_limit_n=self.config.force_limit,
             force_stops=int(self._force_stops),
+            admittance_yield_m=round(float(np.linalg.norm(self._yield)), 6),
             ik_solves=len(errs),
             ik_max_error_m=float(max(errs)) if errs else 0.0,
             ik_max_rotation_error_deg=float(max(self._ik_rot_errors or [0.0])),

@@ -29,6 +29,7 @@ import numpy as np
 from pydantic import Field
 
 from sparsectl.geometry import axis_angle_matrix, quat_from_rpy, quat_to_matrix
+from sparsectl.plugins.robots.bullet.proximity import ApproachLimit, Proximity
 from sparsectl.plugins.robots.bullet.robot import BulletRobot, BulletRobotConfig, finite_pose
 from sparsectl.plugins.robots.bullet.urdf import Coupling, Joint, Link, Model, Shape
 from sparsectl.types import Pose, RobotCommand
@@ -464,9 +465,15 @@ class DlrHitHand(BulletRobot["DlrHitHand.Config"]):
             description="Contact-force limit of every finger link (N): the DLR/HIT hand's "
             "rated fingertip force (10 N, docs/robots.md).",
         )
+        approach: ApproachLimit = Field(
+            default_factory=ApproachLimit,
+            description="How fast the hand may approach a known surface, by its distance (the "
+            "limit curve the planners apply to the wrist and the fingertips; docs/robots.md).",
+        )
 
     hand_link = "palm"
     fixed_base = False
+    _proximity: Proximity  # the palm's and phalanges' clearance (per reset)
     finger_groups = {f: (f"{f}_",) for f in FINGERS}
     POSTURES: typing.ClassVar[dict[str, dict[str, float]]] = _POSTURES
 
@@ -498,7 +505,21 @@ class DlrHitHand(BulletRobot["DlrHitHand.Config"]):
             if any(link.name.startswith(f"{f}_") for f in FINGERS)
         }
 
+    @property
+    def approach(self) -> ApproachLimit:
+        """The limit curve of the hand's approach speed (config ``approach``)."""
+        return self.config.approach
+
+    def clearance(self) -> list[dict[str, Any]]:
+        """The palm's and every phalanx's nearest points to each scene body within
+        ``approach.radius`` (see :meth:`Proximity.points`)."""
+        return self._proximity.points(self.config.approach.radius)
+
     def _after_reset(self) -> None:
+        # what moves with the wrist and the fingers: the palm and every phalanx (not the
+        # shapeless knuckle and tip frames)
+        solid = tuple(link.name for link in self.model.links if link.shapes)
+        self._proximity = Proximity(self.client_id, self.body, self._link_ids, self.scene, solid)
         pos, orn = self._base_pose()
         self._wrist = self.sim.createConstraint(
             self.body,

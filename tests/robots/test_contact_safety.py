@@ -134,3 +134,39 @@ def test_a_bad_force_limit_is_a_one_line_config_error(robot: dict, message: str)
     problems = info.value.problems
     assert len(problems) == 1, problems
     assert message in str(problems[0]) and "\n" not in problems[0].message
+
+
+@pytest.mark.parametrize("compliant", [True, False])
+def test_a_box_pushed_into_the_tool_is_yielded_to(compliant: bool) -> None:
+    """A carton pushed sideways into the still tool through a 200 N/m spring whose far end moves
+    at 1 cm/s (a person pushing it): with the admittance the commanded pose yields along the F/T
+    sensor's force and the contact stays under 10 N in every substep, no protective stop; stiff,
+    the push builds past the limit and only the protective stop answers."""
+    scene = {"objects": [{"name": "carton", "position": [0.10, 0.25]}]}
+    with AuboI5({"admittance": {"enabled": compliant}, "scene": scene}) as arm:
+        arm.set_gripper(0.0)
+        arm.step(1.0)
+        tool = np.array([0.10, 0.15, TABLE_Z + 0.05])
+        start = arm.tcp_pose().position.copy()
+        for k in range(120):
+            arm.apply(RobotCommand(wrist=Pose(start + (tool - start) * (k + 1) / 120, DOWN)))
+            arm.step(1 / 60)
+        arm.step(1.0)
+        assert arm.metrics()["max_contact_force_n"] == 0.0
+        box = arm.scene.bodies["carton"]
+        hand = arm.sim.getBasePositionAndOrientation(box)[0][1]
+        for _ in range(12 * 60):  # 12 s: the spring's end goes 7 cm past the first touch
+            arm.apply(RobotCommand(wrist=Pose(tool, DOWN)))
+            for _ in range(4):
+                hand -= 0.01 / 240
+                pos = arm.sim.getBasePositionAndOrientation(box)[0]
+                push = max(0.0, 200.0 * (pos[1] - hand))
+                arm.sim.applyExternalForce(box, -1, [0, -push, 0], pos, arm.sim.WORLD_FRAME)
+                arm.step()
+        m = arm.metrics()
+        moved = tool[1] - arm.tcp_pose().position[1]
+    if compliant:
+        assert m["max_contact_force_n"] <= 10.0 and m["time_above_limit_ms"] == 0, m
+        assert m["force_stops"] == 0 and moved > 0.01  # it gave way along the push
+    else:
+        assert m["max_contact_force_n"] > 10.0 and m["force_stops"] > 0, m

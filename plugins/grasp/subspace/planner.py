@@ -36,6 +36,7 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from sparsectl.plugin import GraspPlanner, PluginConfig, Tick
+from sparsectl.plugins.grasp.roadmap.clearance import ClearanceGovernor
 from sparsectl.plugins.grasp.subspace.drawing import ControlSpaceDrawing
 from sparsectl.plugins.grasp.subspace.extras import FittedEmbedding, RobotExtras
 from sparsectl.plugins.grasp.subspace.fingers import FingerTargets, JointFilter
@@ -118,6 +119,12 @@ class SubspacePlanner(GraspPlanner["SubspacePlanner.Config"]):
             "flexion targets of the task's fingers go this much (rad) beyond the user's pose, "
             "as prosthetic hands' automatic grip control does; 0 turns it off.",
         )
+        clearance: Literal["robot", "off"] = Field(
+            "robot",
+            description="Speed that knows the distance: on its way to the grasp pose the wrist "
+            "approaches every surface the hand knows no faster than the hand's limit curve and "
+            "stops at its stand-off (the robot's 'proximity' capability), or 'off'.",
+        )
         reset_between_tasks: bool = Field(
             True, description="Reset the robot and its scene before every task but the first."
         )
@@ -140,9 +147,12 @@ class SubspacePlanner(GraspPlanner["SubspacePlanner.Config"]):
 
     @classmethod
     def robot_capabilities(cls, config: Any) -> tuple[str, ...]:
-        """Tasks need the robot's contacts (the grasp condition) and its scene (the objects);
-        fingers only (``tasks: []``) needs neither."""
-        return ("contacts", "scene") if config.tasks else ()
+        """Tasks need the robot's contacts (the grasp condition), its scene (the objects) and,
+        with ``clearance: robot``, its proximity (the wrist's approach); fingers only
+        (``tasks: []``) needs none."""
+        if not config.tasks:
+            return ()
+        return ("contacts", "scene") + (("proximity",) if config.clearance == "robot" else ())
 
     # True once open() has built the collaborators that metrics(), summary() and done() read
     _ready = False
@@ -164,7 +174,9 @@ class SubspacePlanner(GraspPlanner["SubspacePlanner.Config"]):
         self.filter = JointFilter(
             cfg.smoothing_s, cfg.max_joint_speed, lambda: np.asarray(robot.state().q, float)
         )
-        self.wrist = WristMotion(robot, extras, self.fingers.target_joints)
+        governed = cfg.tasks and cfg.clearance == "robot"
+        self.governor = ClearanceGovernor(robot) if governed else None
+        self.wrist = WristMotion(robot, extras, self.fingers.target_joints, self.governor)
         self.runner = TaskRunner(
             cfg.tasks,
             robot,
@@ -222,7 +234,7 @@ class SubspacePlanner(GraspPlanner["SubspacePlanner.Config"]):
         if z_new is not None:
             self._latency.append(time.perf_counter() - t0)
         runner.advance(tick)
-        wrist = self.wrist.pose(runner.task, runner.phase, tick.t - runner.phase_t0)
+        wrist = self.wrist.command(runner.task, runner.phase, tick.t - runner.phase_t0, tick.dt)
         tick.info["grasp"] = runner.status()
         self.drawing.tick(tick.index, runner.phase, self._z, self.filter.command)
         if q is None and wrist is None:
@@ -249,6 +261,8 @@ class SubspacePlanner(GraspPlanner["SubspacePlanner.Config"]):
             "mode": self.config.mode,
             "restarts": self.runner.restarts,
         }
+        if self.governor is not None:
+            out.update(self.governor.metrics())
         if lat.size:
             out["event_to_targets_ms"] = {
                 "p50": round(float(np.percentile(lat, 50)), 5),

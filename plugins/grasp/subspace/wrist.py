@@ -4,24 +4,37 @@ The user controls only the fingers; the task places the wrist. When a task start
 :class:`WristMotion` plans its :class:`WristPath` from where the wrist is: a minimum-jerk transit
 up to ``clearance`` above the grasp pose, across and down to the approach pose, a straight
 approach to the grasp pose, and, once grasped, a wait of ``grip_s`` and a lift.
+
+On its way to the grasp pose (transit and approach) the command is governed by the hand's
+clearance (a :class:`~sparsectl.plugins.grasp.roadmap.clearance.ClearanceGovernor` on the robot's
+``proximity``): towards every surface the hand knows, the wrist approaches no faster than the
+hand's limit curve allows and stops ``standoff`` off it, so the wrist never presses the palm or
+a finger into the object it comes to grasp; the fingers close the last gap. From the grasp
+phase on (the fingers touch the object on purpose, then the hand carries it) the plan is
+commanded as it is.
 """
 
 from __future__ import annotations
 
 import math
+import typing
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from sparsectl.capabilities import SceneAware
+from sparsectl.capabilities import Kinematic, SceneAware
 from sparsectl.geometry import quat_from_rpy, quat_to_matrix
+from sparsectl.plugins.grasp.roadmap.clearance import ClearanceGovernor
 from sparsectl.plugins.grasp.subspace.extras import RobotExtras
 from sparsectl.plugins.grasp.subspace.tasks import FINGER_NAMES, Task, enclosure_point
 from sparsectl.types import FloatArray, Pose
 
 __all__ = ["WristMotion", "WristPath", "min_jerk", "slerp"]
+
+GOVERNED = ("transit", "approach")
+"""The phases whose wrist commands the clearance governs: the way to the grasp pose."""
 
 
 def min_jerk(s: float) -> float:
@@ -87,7 +100,8 @@ class WristMotion:
     """Plans each task's :class:`WristPath` when it starts and gives the pose along it.
 
     ``target_joints(task)``: the task's target pose retargeted (None without data), which the
-    grasp points 'pinch' and 'enclosure' are computed from.
+    grasp points 'pinch' and 'enclosure' are computed from. ``governor``: the clearance limit
+    of :meth:`command` (None: the plan is commanded as it is).
     """
 
     def __init__(
@@ -95,18 +109,22 @@ class WristMotion:
         robot: SceneAware,
         extras: RobotExtras,
         target_joints: Callable[[Task], FloatArray | None],
+        governor: ClearanceGovernor | None = None,
     ) -> None:
         self._robot = robot
         self._extras = extras
         self._target_joints = target_joints
+        self._governor = governor
         self._points: dict[str, FloatArray] = {}  # task name -> its computed grasp point
         self.path: WristPath | None = None  # the running task's
+        self._last: FloatArray | None = None  # the wrist position last commanded
 
     def start(self, task: Task) -> None:
         """Plan ``task``'s path from where the wrist is now (none for a robot without a
         commanded wrist: fingers only)."""
         start = self._extras.wrist_target()
         self.path = None if start is None else self._plan(task, start)
+        self._last = None if start is None else np.asarray(start.position, float)
 
     def pose(self, task: Task | None, phase: str, el: float) -> Pose | None:
         """The wrist pose ``el`` seconds into ``phase`` of ``task`` (None: no wrist to move,
@@ -114,6 +132,20 @@ class WristMotion:
         if self.path is None or task is None:
             return None
         return self.path.pose(task, phase, el)
+
+    def command(self, task: Task | None, phase: str, el: float, dt: float) -> Pose | None:
+        """The wrist pose to command now: :meth:`pose`, limited in the :data:`GOVERNED` phases
+        by the hand's clearance (see the module docstring)."""
+        planned = self.pose(task, phase, el)
+        if planned is None:
+            return None
+        position = np.asarray(planned.position, float)
+        if self._governor is not None and self._last is not None and phase in GOVERNED:
+            # the wrist command places the hand frame, the floating base's origin
+            wrist = typing.cast(Kinematic, self._robot).base_pose()[0]
+            position = self._governor.limit_step(self._last, position, wrist, dt)
+        self._last = position
+        return Pose(position, planned.orientation)
 
     def grasp_point(self, task: Task) -> FloatArray:
         """The hand-frame point the task puts on the object's centre (before ``offset``)."""

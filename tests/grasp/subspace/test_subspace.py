@@ -382,11 +382,13 @@ def test_the_wrist_waits_grip_s_before_it_lifts(hand_space):
 # --------------------------------------------------------------------------- collaborators
 
 
-def test_tasks_declare_contacts_and_a_scene_and_fingers_only_nothing():
+def test_tasks_declare_contacts_a_scene_and_proximity_and_fingers_only_nothing():
     from sparsectl.capabilities import missing_members
 
     with_tasks = SubspacePlanner.robot_capabilities(SubspacePlanner.Config())
-    assert with_tasks == ("contacts", "scene")
+    assert with_tasks == ("contacts", "scene", "proximity")
+    off = SubspacePlanner.robot_capabilities(SubspacePlanner.Config(clearance="off"))
+    assert off == ("contacts", "scene")
     assert SubspacePlanner.robot_capabilities(SubspacePlanner.Config(tasks=[])) == ()
     assert all(missing_members(DlrHitHand, need) == [] for need in with_tasks)
     assert missing_members(PointRobot, "contacts")  # so it drives the fingers only
@@ -466,3 +468,32 @@ def test_the_task_runner_settles_through_flicker_then_lifts_and_holds():
     assert result["link_contact_peaks_n"] == {"thumb_distal": 0.6, "index_distal": 0.6}
     assert result["substeps_above_limit"] == 0
     assert started == [("cup", False), ("cup-2", True)] and robot.resets == 1
+
+
+@pytest.mark.parametrize("clearance", ["robot", "off"])
+def test_the_wrist_stops_off_an_object_it_would_press_into(hand_space, clearance):
+    """A power task placed 3 cm too deep (its grasp pose puts the palm into the bottle): with
+    the hand's clearance the wrist comes down no faster than the limit curve and stops at the
+    stand-off, so nothing is pressed; without it the 800 N wrist drives the palm in."""
+    data, emb = hand_space
+    scene = {"objects": [{"name": "water_bottle", "position": [0.3, -0.15]}]}
+    with DlrHitHand({"scene": scene}) as hand:
+        power = SubspacePlanner.Config().tasks[0].model_copy(deep=True)
+        power.wrist.offset = (0.0, 0.0, 0.03)
+        planner = _hand_planner(hand, emb, data, tasks=[power.model_dump()], clearance=clearance)
+        dt = 1 / 60
+        ticks = int((power.wrist.transit_s + power.wrist.approach_s) / dt)
+        for i in range(ticks):
+            cmd = planner.step(Tick(i, i * dt, dt, [], hand.state()))
+            assert planner.runner.phase in ("transit", "approach")
+            hand.apply(cmd)
+            hand.step(dt)
+        peak = hand.metrics()["max_contact_force_n"]
+        gap = min(c["distance"] for c in hand.clearance() if c["other"] == "water_bottle")
+        if clearance == "robot":
+            curve = hand.approach
+            assert peak == 0.0 and gap >= curve.standoff - 5e-4, (peak, gap)
+            assert planner.metrics()["clearance_clamped_steps"] > 0
+        else:
+            assert peak > 10.0 and gap < 0.0, (peak, gap)
+        planner.close()
