@@ -1,16 +1,24 @@
-"""Issue 8's measured goals for the Leap gesture stream (seed 004, sections 2.1 and 2.3).
+"""The measured goals of the Leap gesture stream (seed 004, sections 2.1 and 2.3; issues 8, 17).
 
 Prints JSON with:
 
+- ``people``: leave-people-out on the shared multi-modal recordings (12 people, 16 shapes;
+  configs/leap_train.yaml's class map): train on 11 plus the synthetic frames, test on the
+  12th, all 12 folds (``--quick``: two). Per output class: frames, raw and debounced accuracy
+  (goal: every gesture >= 0.90 debounced, reject shapes >= 0.95 rejected); the state machine's
+  transitions and actions caused by replaying all reject shapes (goal: none).
 - ``synthetic``: gesture accuracy on a long seeded synthetic stream (9 gestures, transitions,
-  no-hand periods, seed 004's jitter, dropped frames): the raw MLP per frame on steady frames,
-  and the leap input's debounced output (goal: at least 98% of frames).
+  no-hand periods, seed 004's jitter, dropped frames) with the shipped model: per frame on
+  steady frames, and the leap input's debounced output (goal: at least 98% of frames).
 - ``filter``: how much of the jitter the Kalman filter removes: palm and index fingertip RMS
   error against the true path, raw and filtered, per axis (mm).
 - ``real``: the LeapGesture recordings of the nine gestures' finger combinations, split by time
   block (5-fold leave-one-block-out; goal: at least 90% of frames).
 - ``latency``: per frame at 120 Hz, parse (JSON datagram) + filter + classify + state machine
-  and mapping, p50/p99/max in ms (goal: p99 under 1 ms).
+  and mapping, p50/p99/max in ms (goal: p99 under 1 ms); ``latency_websocket``: the same chain
+  on the messages a WebSocket client receives from a ``leap-serve`` process at 120 Hz on
+  127.0.0.1; ``latency_paced``: the chain on datagrams handed over at 120 Hz without a socket
+  (the control: ``latency`` runs frames back to back, with warm caches).
 - ``malformed``: 10,000 malformed datagrams over loopback UDP, counted and dropped.
 
     .venv/bin/python benchmarks/leap.py --json [--quick]
@@ -30,19 +38,43 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 
 
+def people_out(data: Path, quick: bool) -> dict[str, Any]:
+    from sparsectl.plugins.inputs.leap.training import (
+        collect_recordings,
+        leave_people_out,
+        load_train_config,
+        synthetic_recordings,
+    )
+
+    folder = data / "leap_multimodal_users01-12"
+    if not folder.is_dir():
+        return {"skipped": f"{folder} not found"}
+    cfg = load_train_config(REPO / "configs" / "leap_train.yaml")
+    recs, info = collect_recordings([folder], cfg)
+    assert cfg.synthetic is not None
+    synth = synthetic_recordings(cfg.synthetic, info["features"])
+    people = sorted({r.person for r in recs})
+    res = leave_people_out(recs, cfg, info["features"], synth, people[:2] if quick else None)
+    res["config"] = "configs/leap_train.yaml"
+    res["synthetic_frames"] = int(sum(len(r.X) for r in synth))
+    return res
+
+
 def synthetic_accuracy(segments: int, seed: int) -> dict[str, Any]:
-    from sparsectl.plugins.inputs.leap.gesture_features import NO_HAND, hand_features
-    from sparsectl.plugins.inputs.leap.plugin import LeapInput, train_default_classifier
+    from sparsectl.plugins.inputs.leap.gesture_features import FEATURE_SETS, NO_HAND
+    from sparsectl.plugins.inputs.leap.model_store import load_model
+    from sparsectl.plugins.inputs.leap.plugin import LeapInput
     from sparsectl.plugins.inputs.leap.synth import SynthConfig, SyntheticLeap
 
-    model = train_default_classifier(seed + 1000)
+    model = load_model()
+    featurize = FEATURE_SETS[model.features]
     gen = SyntheticLeap(SynthConfig(n_segments=segments), np.random.default_rng(seed))
     ok = n = 0
     for s in gen.samples():
         if s.frame is None or s.label in ("", NO_HAND):
             continue
         n += 1
-        ok += int(model.predict(hand_features(s.frame.hands[0]))[0] == s.label)
+        ok += int(model.predict(featurize(s.frame.hands[0]))[0] == s.label)
     leap = LeapInput({"synthetic": {"n_segments": segments}}, rng=np.random.default_rng(seed))
     with leap:
         t = 0.0
@@ -113,11 +145,7 @@ def real_accuracy(data: Path, quick: bool) -> dict[str, Any]:
     return res
 
 
-def latency(seed: int, n: int) -> dict[str, Any]:
-    from sparsectl import GestureEvent, Tick
-    from sparsectl.plugins.grasp.gestures.mapping import GestureMapping
-    from sparsectl.plugins.inputs.leap.frame import parse_datagram
-    from sparsectl.plugins.inputs.leap.plugin import LeapInput
+def _stream_120hz(seed: int, n: int) -> list[bytes]:
     from sparsectl.plugins.inputs.leap.synth import SynthConfig, SyntheticLeap
     from sparsectl.plugins.inputs.leap.udp import encode_frame
 
@@ -125,12 +153,22 @@ def latency(seed: int, n: int) -> dict[str, Any]:
         SynthConfig(rate_hz=120, n_segments=max(8, n // 150), drop_prob=0.0),
         np.random.default_rng(seed),
     )
-    data = [encode_frame(s.frame) for s in gen.samples() if s.frame is not None][:n]
+    return [encode_frame(s.frame) for s in gen.samples() if s.frame is not None][:n]
+
+
+def _chain(messages: Any) -> dict[str, Any]:
+    """Time parse + filter + classify + debounce + FSM/mapping for each message (bytes or str)
+    that ``messages`` yields (the time spent waiting for it is not counted)."""
+    from sparsectl import GestureEvent, Tick
+    from sparsectl.plugins.grasp.gestures.mapping import GestureMapping
+    from sparsectl.plugins.inputs.leap.frame import parse_datagram
+    from sparsectl.plugins.inputs.leap.plugin import LeapInput
+
     leap = LeapInput(rng=np.random.default_rng(0))
     leap.open()
     planner = GestureMapping().open()
-    times, cpu = [], []
-    for i, d in enumerate(data):
+    times, cpu, sizes = [], [], []
+    for i, d in enumerate(messages):
         c0 = time.thread_time()
         t0 = time.perf_counter()
         frame = parse_datagram(d)
@@ -140,13 +178,14 @@ def latency(seed: int, n: int) -> dict[str, Any]:
         planner.step(Tick(i, frame.timestamp, 1 / 120, events=events))
         times.append(time.perf_counter() - t0)
         cpu.append(time.thread_time() - c0)
+        sizes.append(len(d))
     leap.close()
     ms = np.asarray(times[50:]) * 1e3  # skip warm-up
     cpu_ms = np.asarray(cpu[50:]) * 1e3
     return {
         "frames": int(len(ms)),
         "rate_hz": 120,
-        "bytes_per_frame": int(np.mean([len(d) for d in data])),
+        "bytes_per_frame": int(np.mean(sizes)),
         "p50_ms": round(float(np.percentile(ms, 50)), 4),
         "p99_ms": round(float(np.percentile(ms, 99)), 4),
         "max_ms": round(float(ms.max()), 4),
@@ -157,6 +196,76 @@ def latency(seed: int, n: int) -> dict[str, Any]:
         "chain": "parse_datagram + LeapInput.process (Kalman, features, MLP, debounce) + "
         "GestureMapping.step (FSM, pointing, mapping)",
     }
+
+
+def latency(seed: int, n: int) -> dict[str, Any]:
+    return _chain(_stream_120hz(seed, n))
+
+
+def latency_paced(seed: int, n: int) -> dict[str, Any]:
+    """The chain on the same datagrams handed over every 1/120 s, no socket: the control for
+    ``latency_websocket``. Frames that arrive one at a time find caches cold on a busy machine
+    (``latency`` runs them back to back), which costs more than the transport."""
+
+    def paced() -> Any:
+        for d in _stream_120hz(seed, n):
+            time.sleep(1 / 120)
+            yield d
+
+    out = _chain(paced())
+    out["transport"] = "none: datagrams handed over at 120 Hz in this process"
+    return out
+
+
+def latency_websocket(seed: int, n: int) -> dict[str, Any]:
+    """The chain on the messages of a live 120 Hz ``sparsectl leap-serve`` on 127.0.0.1.
+
+    The server is its own process, as the Leap service is: in this process its sending would
+    hold the interpreter lock while the chain runs and be counted in the chain's time.
+    """
+    import subprocess
+    import sys
+    import tempfile
+
+    from sparsectl.plugins.inputs.leap.ws import WebSocketReceiver
+
+    data = _stream_120hz(seed, n)
+    with tempfile.TemporaryDirectory() as tmp:
+        rec = Path(tmp) / "stream.jsonl"
+        rec.write_bytes(b"".join(d + b"\n" for d in data))
+        probe = socket.socket()
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+        probe.close()
+        cmd = [sys.executable, "-m", "sparsectl", "leap-serve", str(rec), "--port", str(port)]
+        server = subprocess.Popen(
+            [*cmd, "--rate", "120", "--loop"], stdout=subprocess.PIPE, text=True
+        )
+        try:
+            assert server.stdout is not None
+            line = server.stdout.readline()  # "listening on ws://...": bound
+            if "listening on" not in line:
+                return {"skipped": f"leap-serve did not start: {line!r}"}
+            rx = WebSocketReceiver(f"ws://127.0.0.1:{port}/v6.json").open()
+            try:
+                if not rx.wait_connected(10.0):
+                    return {"skipped": f"no connection to port {port}: {rx.last_error}"}
+
+                def received() -> Any:
+                    got = 0
+                    while got < n and rx.wait(2.0):
+                        for msg in rx.drain():
+                            got += 1
+                            yield msg
+
+                out = _chain(received())
+            finally:
+                rx.close()
+        finally:
+            server.terminate()
+            server.wait(10)
+    out["transport"] = "WebSocket from a `sparsectl leap-serve` process at 120 Hz, 127.0.0.1"
+    return out
 
 
 def malformed(seed: int, n: int = 10_000) -> dict[str, Any]:
@@ -212,12 +321,24 @@ def main() -> None:
     args = ap.parse_args()
     out: dict[str, Any] = {}
     t0 = time.perf_counter()
+    out["people"] = people_out(Path(args.data), args.quick)
     out["synthetic"] = synthetic_accuracy(40 if args.quick else 200, args.seed)
     out["filter"] = filter_jitter(args.seed)
     out["latency"] = latency(args.seed, 2000 if args.quick else 6000)
+    out["latency_paced"] = latency_paced(args.seed, 2000 if args.quick else 6000)
+    out["latency_websocket"] = latency_websocket(args.seed, 2000 if args.quick else 6000)
     out["malformed"] = malformed(args.seed)
     out["real"] = real_accuracy(Path(args.data), args.quick)
+    people = out["people"].get("per_class", {})
+    gestures = {k: v["debounced"] for k, v in people.items() if k != "none"}
     out["goals"] = {
+        "people_every_gesture_ge_0.90": bool(gestures) and min(gestures.values()) >= 0.90,
+        "people_reject_ge_0.95": people.get("none", {}).get("debounced", 0) >= 0.95,
+        "people_no_fsm_transition_from_reject": out["people"].get(
+            "fsm_transitions_from_reject_shapes", 1
+        )
+        == 0,
+        "websocket_p99_lt_1ms": out["latency_websocket"].get("p99_ms", 99) < 1.0,
         "synthetic_accuracy_ge_0.98": out["synthetic"]["input_debounced_accuracy"] >= 0.98,
         "real_accuracy_ge_0.90": out["real"].get("accuracy_smoothed_debounced", 0) >= 0.90,
         "p99_lt_1ms": out["latency"]["p99_ms"] < 1.0,

@@ -1,12 +1,15 @@
-"""``sparsectl leap-send`` and ``sparsectl leap-record``: the bridge for recordings and tests.
+"""The Leap commands: the bridges for recordings and tests, and training.
 
-- ``sparsectl leap-send FILE|synthetic --port P [--rate HZ] [--loop]`` streams frames (a JSON-lines
-  or ``.lmr`` recording, or the seeded synthetic stream) to a loopback UDP port, one LeapJS JSON
-  frame per datagram, paced by the frames' timestamps or by ``--rate``.
+- ``sparsectl leap-send FILE|synthetic --port P [--rate HZ] [--loop]`` streams frames (a
+  recording in any layout of :mod:`.recordings`, or the seeded synthetic stream) to a loopback
+  UDP port, one LeapJS JSON frame per datagram, paced by the frames' timestamps or ``--rate``.
+- ``sparsectl leap-serve FILE... [--port 6437]`` serves recordings (one after the other) as
+  the Leap service's v6 WebSocket does (:mod:`.ws`), for demos and tests.
 - ``sparsectl leap-record --port P FILE`` writes the valid frames arriving on a port to a
   JSON-lines file (malformed datagrams are counted and skipped).
-- ``sparsectl leap-train FOLDER --out model.npz`` trains the gesture MLP on the LeapGesture
-  recordings of the nine gestures' finger patterns (for ``features: bending+geometry``).
+- ``sparsectl leap-train PATH... --out model.json [--config FILE]`` trains the gesture
+  classifier on labelled recordings in any layout (see :mod:`.training`) and writes the model
+  and its training report.
 
 Registered through the ``sparsectl.commands`` entry point (``register(subparsers)``).
 """
@@ -18,7 +21,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-__all__ = ["register", "send_main", "record_main", "train_main"]
+__all__ = ["register", "send_main", "serve_main", "record_main", "train_main"]
 
 
 def _port(text: str) -> int:
@@ -31,7 +34,7 @@ def _port(text: str) -> int:
 def register(sub: Any) -> None:
     """Add the two subcommands to the ``sparsectl`` parser."""
     p = sub.add_parser("leap-send", help="stream Leap frames (file or synthetic) to a UDP port")
-    p.add_argument("source", help="a .jsonl/.lmr recording, or 'synthetic'")
+    p.add_argument("source", help="a recording (LeapJS JSON or lines, .gz, .lmr) or 'synthetic'")
     p.add_argument("--port", type=_port, required=True, help="destination port on 127.0.0.1")
     p.add_argument("--host", default="127.0.0.1", help="destination address (loopback)")
     p.add_argument("--rate", type=float, metavar="HZ", help="fixed rate (default: timestamps)")
@@ -40,6 +43,17 @@ def register(sub: Any) -> None:
     p.add_argument("--segments", type=int, default=24, help="synthetic: random segments")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     p.set_defaults(func=send_main)
+
+    p = sub.add_parser("leap-serve", help="serve recordings as the Leap service's WebSocket (v6)")
+    p.add_argument("sources", nargs="+", metavar="FILE", help="recordings, or 'synthetic'")
+    p.add_argument("--port", type=_port, default=6437, help="port on 127.0.0.1 (the service's)")
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (loopback)")
+    p.add_argument("--rate", type=float, metavar="HZ", help="fixed rate (default: timestamps)")
+    p.add_argument("--loop", action="store_true", help="start again at the end")
+    p.add_argument("--seed", type=int, default=0, help="seed of the synthetic stream")
+    p.add_argument("--segments", type=int, default=24, help="synthetic: random segments")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    p.set_defaults(func=serve_main)
 
     p = sub.add_parser("leap-record", help="record Leap frames arriving on a UDP port")
     p.add_argument("file", help="JSON-lines file to write")
@@ -53,21 +67,25 @@ def register(sub: Any) -> None:
     p.set_defaults(func=record_main)
 
     p = sub.add_parser(
-        "leap-train",
-        help="train the gesture MLP on LeapGesture recordings (rABCDE.lmr of the nine gestures)",
+        "leap-train", help="train the gesture classifier on labelled recordings (any layout)"
     )
-    p.add_argument("folder", help="folder with the r<pattern>.lmr recordings")
-    p.add_argument("--out", required=True, help="where to write the model (.npz)")
-    p.add_argument("--stride", type=int, default=3, help="use every n-th frame")
-    p.add_argument("--seed", type=int, default=0, help="seed of the weight initialisation")
+    p.add_argument("paths", nargs="+", metavar="PATH", help="recordings or folders of them")
+    p.add_argument("--out", required=True, help="the model to write (.json, or .npz)")
+    p.add_argument("--config", help="training config (YAML: class map, labels, network)")
+    p.add_argument("--report", help="training report to write (default: OUT's .report.json)")
+    p.add_argument("--stride", type=int, help="use every n-th recorded frame (overrides)")
+    p.add_argument("--seed", type=int, help="seed of the weight initialisation (overrides)")
     p.set_defaults(func=train_main)
 
 
-def _frames(args: argparse.Namespace) -> Any:
+def _frames(args: argparse.Namespace, source: str) -> Any:
+    """A callable returning a fresh iterator of the frames of ``source`` (a file or
+    'synthetic'); UserError naming the file when it is not a readable recording."""
     from sparsectl.errors import UserError
-    from sparsectl.plugins.inputs.leap.frame import MalformedFrame, read_recording
+    from sparsectl.plugins.inputs.leap.frame import MalformedFrame
+    from sparsectl.plugins.inputs.leap.recordings import read_recording
 
-    if args.source == "synthetic":
+    if source == "synthetic":
         import numpy as np
 
         from sparsectl.plugins.inputs.leap.synth import SynthConfig, SyntheticLeap
@@ -79,14 +97,39 @@ def _frames(args: argparse.Namespace) -> Any:
             return (s.frame for s in (gen.sample(i) for i in range(len(gen))) if s.frame)
 
         return synth
-    path = Path(args.source)
+    path = Path(source)
     if not path.is_file():
-        raise UserError(f"{path}: no such recording (give a .jsonl or .lmr file, or 'synthetic')")
+        raise UserError(f"{path}: no such recording (give a recording file, or 'synthetic')")
     try:
         frames = read_recording(path)
-    except (MalformedFrame, ValueError, UnicodeDecodeError) as exc:
+    except MalformedFrame as exc:  # it names the file and the entry
+        raise UserError(f"not a Leap recording: {exc}") from None
+    except (UnicodeDecodeError, OSError) as exc:
         raise UserError(f"{path}: not a Leap recording: {exc}") from None
+    if not frames:
+        raise UserError(f"{path}: no frames in the recording")
     return lambda: iter(frames)
+
+
+def _chained(args: argparse.Namespace, sources: list[str]) -> Any:
+    """Several recordings one after the other, each retimed to follow the previous one."""
+    from sparsectl.plugins.inputs.leap.frame import LeapFrame
+
+    parts = [_frames(args, s) for s in sources]
+    if len(parts) == 1:
+        return parts[0]
+
+    def chain() -> Any:
+        offset, n = 0.0, 0
+        for part in parts:
+            frames = list(part())
+            t0 = frames[0].timestamp
+            for f in frames:
+                yield LeapFrame(id=n, timestamp=offset + f.timestamp - t0, hands=f.hands)
+                n += 1
+            offset += frames[-1].timestamp - t0 + 1.0 / (args.rate or 60.0)
+
+    return chain
 
 
 def send_main(args: argparse.Namespace) -> int:
@@ -95,7 +138,9 @@ def send_main(args: argparse.Namespace) -> int:
 
     from sparsectl.plugins.inputs.leap.udp import LeapSender
 
-    sender = LeapSender(_frames(args), args.port, args.host, rate_hz=args.rate, loop=args.loop)
+    sender = LeapSender(
+        _frames(args, args.source), args.port, args.host, rate_hz=args.rate, loop=args.loop
+    )
     if args.duration is not None:
         timer = threading.Timer(args.duration, sender.request_stop)
         timer.daemon = True
@@ -108,6 +153,38 @@ def send_main(args: argparse.Namespace) -> int:
         print(f"sparsectl leap-send: error: {sender.error}", file=sys.stderr)
         return 1
     print(f"sent {sender.sent} frames to {args.host}:{args.port}")
+    return 0
+
+
+def serve_main(args: argparse.Namespace) -> int:
+    """Run ``leap-serve``; returns the exit code."""
+    import time
+
+    from sparsectl.errors import UserError
+    from sparsectl.plugins.inputs.leap.ws import LeapServer
+
+    frames = _chained(args, args.sources)
+    try:
+        server = LeapServer(frames, args.port, args.host, rate_hz=args.rate, loop=args.loop)
+        server.start()
+    except OSError as exc:
+        raise UserError(f"leap-serve: cannot listen on {args.host}:{args.port}: {exc}") from None
+    looped = ", looped" if args.loop else ""
+    print(
+        f"listening on {server.url} ({server.n_frames} frames, {server.period:.1f} s{looped})",
+        flush=True,
+    )
+    try:
+        end = None if args.duration is None else time.monotonic() + args.duration
+        while end is None or time.monotonic() < end:
+            if server.finished():
+                break  # everything was sent to whoever was connected
+            time.sleep(0.1)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.stop()
+    print(f"served {server.counts['sent']} frames to {server.counts['connections']} client(s)")
     return 0
 
 
@@ -129,23 +206,25 @@ def record_main(args: argparse.Namespace) -> int:
 
 def train_main(args: argparse.Namespace) -> int:
     """Run ``leap-train``; returns the exit code."""
-    from sparsectl.errors import UserError
-    from sparsectl.plugins.inputs.leap.gesture_eval import (
-        load_gesture_recordings,
-        train_on_recordings,
-    )
+    import json
 
-    folder = Path(args.folder)
-    if not folder.is_dir():
-        raise UserError(f"{folder}: no such folder")
-    recs = load_gesture_recordings(folder)
-    if len({r.label for r in recs}) < 2:
-        raise UserError(
-            f"{folder}: needs r<pattern>.lmr recordings of at least two of the nine gestures "
-            "(e.g. r01000.lmr for G1)"
-        )
-    model = train_on_recordings(recs, train_stride=max(1, args.stride), seed=args.seed)
-    model.save(args.out)
+    from sparsectl.plugins.inputs.leap.training import load_train_config, train
+
+    cfg = load_train_config(args.config)
+    overrides = {k: v for k, v in (("stride", args.stride), ("seed", args.seed)) if v is not None}
+    if overrides:
+        cfg = cfg.model_copy(update=overrides)
+    model, report, recs = train(args.paths, cfg)
+    out = Path(args.out)
+    model.save(out)
+    report_path = Path(args.report) if args.report else out.with_suffix(".report.json")
+    report_path.write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
     n = sum(len(r.X) for r in recs)
-    print(f"trained on {len(recs)} recordings ({n} frames) -> {args.out}")
+    skipped = report["skipped_labels"]
+    print(
+        f"trained {report['features']} model on {len(recs)} sequences ({n} frames, "
+        f"{len(report['people'])} people) + {model.provenance['synthetic_frames']} synthetic "
+        f"frames -> {out} (report {report_path})"
+        + (f"; skipped labels not in the class map: {', '.join(skipped)}" if skipped else "")
+    )
     return 0

@@ -18,18 +18,17 @@ downstream filter could choke on (wrong types, NaN, huge numbers) with :class:`M
 whose ``reason`` is a short stable key for the drop counters. Unknown fields are ignored; missing
 optional fields get documented defaults.
 
-Also here: the old LeapGesture ``.lmr`` text format (only visible fingers, no finger types) and
-JSON-lines recordings.
+Also here: a line of the old LeapGesture ``.lmr`` text format (only visible fingers, no finger
+types); reading whole recordings in every layout is :mod:`.recordings`.
 """
 
 from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from itertools import chain
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -42,12 +41,13 @@ __all__ = [
     "LeapFrame",
     "LeapHand",
     "MalformedFrame",
+    "decode_message",
     "frame_to_json",
     "parse_datagram",
     "parse_frame",
-    "read_jsonl",
-    "read_lmr",
-    "read_recording",
+    "parse_lmr_line",
+    "pick_hand",
+    "reject_json_constant",
 ]
 
 FINGERS = ("thumb", "index", "middle", "ring", "pinky")
@@ -72,9 +72,14 @@ MAX_POINTABLES = 40
 class MalformedFrame(ValueError):
     """A datagram or JSON object that is not a usable frame; ``reason`` keys the drop counter."""
 
-    def __init__(self, reason: str, detail: str = "") -> None:
-        super().__init__(f"{reason}: {detail}" if detail else reason)
-        self.reason = reason
+    def __init__(self, reason: str, detail: str = "", where: str = "") -> None:
+        text = f"{reason}: {detail}" if detail else reason
+        super().__init__(f"{where}: {text}" if where else text)
+        self.reason, self.detail = reason, detail
+
+    def at(self, where: str) -> MalformedFrame:
+        """The same error, located (``file:line``, ``file: frames[3]``)."""
+        return MalformedFrame(self.reason, self.detail, where)
 
 
 @dataclass(slots=True, eq=False)
@@ -115,6 +120,14 @@ class LeapFrame:
     id: int
     timestamp: float
     hands: list[LeapHand] = field(default_factory=list)
+
+
+def pick_hand(hands: Sequence[LeapHand]) -> LeapHand | None:
+    """The hand to follow: the first right hand, else the first hand."""
+    for h in hands:
+        if h.type == "right":
+            return h
+    return hands[0] if hands else None
 
 
 # --------------------------------------------------------------------------- validation
@@ -366,31 +379,43 @@ def _parse_frame(obj: Any, slow: bool) -> LeapFrame:
     return LeapFrame(id=fid, timestamp=float(ts) * 1e-6, hands=list(hands.values()))
 
 
-def parse_datagram(data: bytes, max_bytes: int = 65507) -> LeapFrame:
+def decode_message(data: bytes | str, max_bytes: int = 65507) -> Any:
+    """The JSON value of one datagram or WebSocket message (UTF-8 JSON), not yet validated.
+
+    Raises
+    ------
+    MalformedFrame
+        reasons ``oversized``, ``not_utf8``, ``bad_json``, ``not_finite``.
+    """
+    if len(data) > max_bytes:
+        raise MalformedFrame("oversized", f"{len(data)} bytes > {max_bytes}")
+    if isinstance(data, bytes):
+        try:
+            data = data.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise MalformedFrame("not_utf8", str(exc)) from None
+    try:
+        # NaN/Infinity are not JSON; Python accepts them, so reject them at the constant hook
+        return json.loads(data, parse_constant=reject_json_constant)
+    except MalformedFrame:
+        raise
+    except (ValueError, RecursionError) as exc:
+        raise MalformedFrame("bad_json", str(exc)[:80]) from None
+
+
+def parse_datagram(data: bytes | str, max_bytes: int = 65507) -> LeapFrame:
     """Decode one UDP datagram (UTF-8 JSON of one frame) and validate it.
 
     Raises
     ------
     MalformedFrame
-        reasons ``oversized``, ``not_utf8``, ``bad_json`` and those of :func:`parse_frame`.
+        reasons of :func:`decode_message` and of :func:`parse_frame`.
     """
-    if len(data) > max_bytes:
-        raise MalformedFrame("oversized", f"{len(data)} bytes > {max_bytes}")
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise MalformedFrame("not_utf8", str(exc)) from None
-    try:
-        # NaN/Infinity are not JSON; Python accepts them, so reject them at the constant hook
-        obj = json.loads(text, parse_constant=_reject_constant)
-    except MalformedFrame:
-        raise
-    except (ValueError, RecursionError) as exc:
-        raise MalformedFrame("bad_json", str(exc)[:80]) from None
-    return parse_frame(obj)
+    return parse_frame(decode_message(data, max_bytes))
 
 
-def _reject_constant(name: str) -> float:
+def reject_json_constant(name: str) -> float:
+    """``json.loads``'s ``parse_constant`` hook: NaN and Infinity are not JSON."""
     raise MalformedFrame("not_finite", f"JSON constant {name}")
 
 
@@ -443,21 +468,6 @@ def frame_to_json(frame: LeapFrame) -> dict[str, Any]:
 
 
 # --------------------------------------------------------------------------- files
-
-
-def read_jsonl(path: str | Path) -> Iterator[LeapFrame]:
-    """Frames of a JSON-lines recording (one LeapJS frame object per line; blank lines skipped).
-
-    Raises MalformedFrame naming the line for a line that is not a valid frame.
-    """
-    with open(path, encoding="utf-8") as fh:
-        for n, line in enumerate(fh, 1):
-            if not line.strip():
-                continue
-            try:
-                yield parse_datagram(line.encode("utf-8"))
-            except MalformedFrame as exc:
-                raise MalformedFrame(exc.reason, f"{path}:{n}: {exc}") from None
 
 
 # Typical extended fingers of the LeapGesture recordings in the hand frame: the angle of the
@@ -552,19 +562,3 @@ def parse_lmr_line(line: str, frame_id: int = 0, handedness: str = "right") -> L
                 hand.tip_directions[slot] = dirs[i] / np.linalg.norm(dirs[i])
         hands.append(hand)
     return LeapFrame(id=frame_id, timestamp=t_ms * 1e-3, hands=hands)
-
-
-def read_lmr(path: str | Path, handedness: str = "right") -> Iterator[LeapFrame]:
-    """Frames of a LeapGesture ``.lmr`` recording (see :func:`parse_lmr_line`)."""
-    with open(path, encoding="utf-8") as fh:
-        for n, line in enumerate(fh):
-            if line.strip():
-                yield parse_lmr_line(line, frame_id=n, handedness=handedness)
-
-
-def read_recording(path: str | Path) -> list[LeapFrame]:
-    """All frames of a recording, by extension: ``.lmr`` or JSON lines (anything else)."""
-    p = Path(path)
-    if p.suffix == ".lmr":
-        return list(read_lmr(p))
-    return list(read_jsonl(p))

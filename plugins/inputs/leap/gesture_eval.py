@@ -18,23 +18,26 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from sparsectl.plugins.inputs.leap.frame import read_lmr
 from sparsectl.plugins.inputs.leap.gesture_features import GESTURES, sparse_hand_features
 from sparsectl.plugins.inputs.leap.gesture_mlp import Debouncer, GestureMLP, ProbabilitySmoother
+from sparsectl.plugins.inputs.leap.recordings import read_recording
 
 __all__ = ["Recording", "load_gesture_recordings", "time_block_accuracy", "train_on_recordings"]
 
 
 @dataclass
 class Recording:
-    """Features of one recording: X (N, 20) for frames with a hand (see
-    :func:`sparse_hand_features`), their times (s) and the gesture label."""
+    """Features of one recorded sequence: X (N, F) for frames with a hand, their times (s), the
+    output label (G1..G9 or none), and for training by person (:mod:`.training`) whose hand
+    it is and the label it was recorded under."""
 
     name: str
     label: str
     X: NDArray[np.float64]
     times: NDArray[np.float64]
     n_frames: int  # including frames without a hand
+    person: str = ""
+    source: str = ""
 
 
 def load_gesture_recordings(folder: str | Path) -> list[Recording]:
@@ -45,7 +48,7 @@ def load_gesture_recordings(folder: str | Path) -> list[Recording]:
         if not path.is_file():
             continue
         X, ts, n = [], [], 0
-        for frame in read_lmr(path):
+        for frame in read_recording(path):
             n += 1
             if frame.hands:
                 X.append(sparse_hand_features(frame.hands[0]))

@@ -10,6 +10,7 @@ patterns of the counting/sign gestures its references use (see docs/leap.md).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,7 +21,12 @@ from sparsectl.plugins.inputs.leap.frame import LeapHand
 __all__ = [
     "GESTURES",
     "GESTURE_NAMES",
+    "FEATURE_SETS",
     "NO_HAND",
+    "REJECT",
+    "N_SHAPE_FEATURES",
+    "hand_axes",
+    "shape_features",
     "Gesture",
     "N_FEATURES",
     "bending_angles",
@@ -32,6 +38,10 @@ __all__ = [
 
 NO_HAND = "G21"
 """Seed 004's label for frames without a hand (the robot holds its pose)."""
+
+REJECT = "none"
+"""The classifier's output for a hand shape that is none of the nine: the state machine has no
+transition for it, so an unknown shape never changes the robot's mode."""
 
 
 @dataclass(frozen=True)
@@ -169,3 +179,97 @@ def sparse_hand_features(hand: LeapHand) -> NDArray[np.float64]:
         dist = np.sort(np.linalg.norm(rel, axis=1))[::-1][:4]
         extra[6 : 6 + len(dist)] = dist
     return np.concatenate([hand_features(hand), extra])
+
+
+# The directions of the index..little metacarpals (carp -> mcp) in the hand frame, as
+# (direction, palm normal, thumb side) components: Leap's hand model keeps them rigid, so a
+# frame without carp joints loses nothing. Measured on LeapJS recordings by the shared data's
+# converter (../shared/data/leap_multimodal_users01-12/README.md); the thumb's metacarpal is
+# its own (Leap's has zero length, its "mcp" is the thumb's base).
+_METACARPALS = np.array(
+    [
+        [0.975, 0.148, 0.166],
+        [0.988, 0.148, 0.030],
+        [0.981, 0.148, -0.121],
+        [0.960, 0.106, -0.259],
+    ]
+)
+_METACARPALS = _METACARPALS / np.linalg.norm(_METACARPALS, axis=1, keepdims=True)
+N_SHAPE_FEATURES = 67
+
+
+def hand_axes(hand: LeapHand) -> NDArray[np.float64]:
+    """(3, 3) rows: the hand's direction d, palm normal n and thumb side s (d x n for a right
+    hand, mirrored for a left one, so both hands give the same features)."""
+    d, n = hand.direction, hand.palm_normal
+    s = np.cross(d, n)
+    if hand.type == "left":
+        s = -s
+    return np.stack([d, n, s])
+
+
+def _angles(u: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Row-wise angles between unit vectors (rad)."""
+    return np.arccos(np.clip(np.einsum("ik,ik->i", u, v), -1.0, 1.0))
+
+
+def shape_features(hand: LeapHand) -> NDArray[np.float64]:
+    """The hand's shape, independent of where it is and how it is turned: (67,).
+
+    Needs mcp, pip, dip and tip per finger (the LeapJS joints). The carp joints are not used:
+    the index..little metacarpals' directions follow from the hand's axes (Leap's metacarpals
+    are rigid in the hand), and the thumb's metacarpal is its mcp -> pip bone (Leap's thumb
+    "mcp" is its base). Angles, the hand frame (d, n, s) and lengths divided by the hand's
+    size (the middle finger's length), so position, orientation and hand size drop out:
+
+    - 0..3: bending at the index..little mcp (against the derived metacarpal, rad);
+    - 4..13: bending at the next two joints of each finger, thumb first (rad);
+    - 14..18: each fingertip's offset from its base along the palm normal (curl into the palm);
+    - 19..22: thumb tip to the index..little tips (a pinch, the ok sign, fingers held down);
+    - 23..25: angles between neighbouring index..little proximal bones in the palm plane (the
+      spread of an open hand against a flat one, rad);
+    - 26..34: the thumb's three bones in the hand frame (across the palm or out);
+    - 35..39: the device's extension flags (0/1), thumb first;
+    - 40..51: the index..little proximal bones in the hand frame, 52..66: the five fingertips
+      relative to the palm centre in the hand frame (the hand's pose as a whole, which the
+      angles above leave out: with them, leave-people-out accuracy rose by 1-4 points for six
+      of the nine gestures, docs/leap.md).
+
+    Missing values (a finger not reported) become 0: the LeapJS service always reports five
+    fingers; old SDKs do not, and need :func:`sparse_hand_features`.
+    """
+    axes = hand_axes(hand)
+    j = hand.joints[:, 1:].copy()  # mcp, pip, dip, btip
+    tips = hand.tips
+    ok = np.isfinite(tips[:, 0])
+    j[ok, 3] = tips[ok]
+    bones = j[:, 1:] - j[:, :-1]  # (5, 3, 3)
+    length = np.sqrt(np.einsum("fbk,fbk->fb", bones, bones))
+    size = float(length[2].sum())
+    if not size > 1e-3:  # also NaN: no usable middle finger
+        return np.zeros(N_SHAPE_FEATURES)
+    unit = bones / np.maximum(length, 1e-9)[..., None]
+    prox = unit[1:, 0]
+    mcp = _angles(prox, _METACARPALS @ axes)
+    pip_dip = _angles(unit[:, :2].reshape(-1, 3), unit[:, 1:].reshape(-1, 3))
+    curl = (j[:, 3] - j[:, 0]) @ axes[1] / size
+    thumb_d = np.sqrt(((tips[1:] - tips[0]) ** 2).sum(axis=1)) / size
+    flat = prox - np.outer(prox @ axes[1], axes[1])
+    flat /= np.maximum(np.sqrt((flat * flat).sum(axis=1)), 1e-9)[:, None]
+    spread = _angles(flat[:-1], flat[1:])
+    thumb = (unit[0] @ axes.T).ravel()
+    flags = (hand.present & hand.extended).astype(np.float64)
+    local_prox = (prox @ axes.T).ravel()
+    local_tips = ((j[:, 3] - hand.palm_position) @ axes.T).ravel() / size
+    out = np.concatenate(
+        [mcp, pip_dip, curl, thumb_d, spread, thumb, flags, local_prox, local_tips]
+    )
+    return np.where(np.isfinite(out), out, 0.0)
+
+
+FEATURE_SETS: dict[str, Callable[[LeapHand], NDArray[np.float64]]] = {
+    "bending": hand_features,
+    "bending+geometry": sparse_hand_features,
+    "shape": shape_features,
+}
+"""The classifier inputs by name (a model file names the one it was trained on)."""

@@ -35,6 +35,8 @@ class GestureMLP:
     alpha : L2 penalty of the training.
     max_iter : optimiser iterations.
     seed : seed of the weight initialisation.
+    features : the name of the feature function it reads (a key of
+        :data:`~.gesture_features.FEATURE_SETS`), saved with the weights.
     """
 
     def __init__(
@@ -43,8 +45,11 @@ class GestureMLP:
         alpha: float = 1e-3,
         max_iter: int = 200,
         seed: int = 0,
+        features: str = "bending",
     ) -> None:
         self.hidden = tuple(int(h) for h in hidden)
+        self.features = str(features)
+        self.provenance: dict[str, Any] = {}
         self.alpha = float(alpha)
         self.max_iter = int(max_iter)
         self.seed = int(seed)
@@ -81,7 +86,10 @@ class GestureMLP:
             max_iter=self.max_iter,
             random_state=self.seed,
         )
-        with warnings.catch_warnings():
+        from threadpoolctl import threadpool_limits
+
+        # one BLAS thread: a fixed summation order, so the same data give the same weights
+        with warnings.catch_warnings(), threadpool_limits(1):
             warnings.simplefilter("ignore", ConvergenceWarning)
             clf.fit((X - self.mean_) / self.scale_, y_arr)
         self.classes_ = tuple(str(c) for c in clf.classes_)
@@ -112,32 +120,69 @@ class GestureMLP:
         p = self.predict_proba(np.atleast_2d(X))
         return np.asarray(self.classes_)[np.argmax(p, axis=1)]
 
-    def save(self, path: str | Path) -> None:
-        """Write the weights to an .npz (classes and layer sizes as JSON metadata)."""
-        arrays: dict[str, Any] = {f"w{i}": w for i, w in enumerate(self.weights_)}
-        arrays.update({f"b{i}": b for i, b in enumerate(self.biases_)})
-        meta = {
-            "format": "sparsectl-gesture-mlp/1",
+    def _meta(self) -> dict[str, Any]:
+        return {
             "classes": list(self.classes_),
             "layers": len(self.weights_),
             "hidden": list(self.hidden),
+            "features": self.features,
+            "provenance": self.provenance,
         }
+
+    def save(self, path: str | Path) -> None:
+        """Write the model: ``.json`` (format 2: text, floats written exactly, so the same
+        weights give the same bytes) or anything else as ``.npz`` (format 1)."""
+        if Path(path).suffix == ".json":
+            doc = {
+                "format": "sparsectl-gesture-mlp/2",
+                **self._meta(),
+                "mean": self.mean_.tolist(),
+                "scale": self.scale_.tolist(),
+                "weights": [w.tolist() for w in self.weights_],
+                "biases": [b.tolist() for b in self.biases_],
+            }
+            Path(path).write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
+            return
+        arrays: dict[str, Any] = {f"w{i}": w for i, w in enumerate(self.weights_)}
+        arrays.update({f"b{i}": b for i, b in enumerate(self.biases_)})
+        meta = {"format": "sparsectl-gesture-mlp/1", **self._meta()}
         with open(path, "wb") as fh:
             arrays.update(__meta__=np.array(json.dumps(meta)), mean=self.mean_, scale=self.scale_)
             np.savez(fh, **arrays)
 
     @classmethod
     def load(cls, path: str | Path) -> GestureMLP:
-        """Read weights written by :meth:`save`."""
-        with np.load(path, allow_pickle=False) as z:
-            meta: dict[str, Any] = json.loads(str(z["__meta__"]))
-            if meta.get("format") != "sparsectl-gesture-mlp/1":
-                raise ValueError(f"{path}: not a saved gesture MLP")
-            obj = cls(hidden=meta["hidden"])
-            obj.classes_ = tuple(meta["classes"])
-            obj.weights_ = [z[f"w{i}"] for i in range(meta["layers"])]
-            obj.biases_ = [z[f"b{i}"] for i in range(meta["layers"])]
-            obj.mean_, obj.scale_ = z["mean"], z["scale"]
+        """Read a model written by :meth:`save` (either format).
+
+        Raises ValueError naming the file when it is not a saved gesture model.
+        """
+        try:
+            if Path(path).suffix == ".json":
+                doc = json.loads(Path(path).read_text(encoding="utf-8"))
+                if not isinstance(doc, dict) or doc.get("format") != "sparsectl-gesture-mlp/2":
+                    raise ValueError("not a saved gesture model (format sparsectl-gesture-mlp/2)")
+                mean = np.asarray(doc["mean"], float)
+                scale = np.asarray(doc["scale"], float)
+                weights = [np.asarray(w, float) for w in doc["weights"]]
+                biases = [np.asarray(b, float) for b in doc["biases"]]
+                meta = doc
+            else:
+                with np.load(path, allow_pickle=False) as z:
+                    meta = json.loads(str(z["__meta__"]))
+                    if meta.get("format") != "sparsectl-gesture-mlp/1":
+                        raise ValueError("not a saved gesture model")
+                    mean, scale = z["mean"], z["scale"]
+                    weights = [z[f"w{i}"] for i in range(meta["layers"])]
+                    biases = [z[f"b{i}"] for i in range(meta["layers"])]
+            # format-1 files written before models named their features: the input size says
+            features = meta.get("features") or {20: "bending+geometry"}.get(len(mean), "bending")
+            obj = cls(hidden=meta["hidden"], features=features)
+            obj.classes_ = tuple(str(c) for c in meta["classes"])
+            obj.provenance = dict(meta.get("provenance", {}))
+        except (KeyError, TypeError, OSError, ValueError) as exc:
+            raise ValueError(f"{path}: {exc}") from None
+        obj.mean_, obj.scale_ = mean, scale
+        obj.weights_, obj.biases_ = weights, biases
         return obj
 
 

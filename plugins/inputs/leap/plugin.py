@@ -10,12 +10,20 @@ debounced label and its confidence; ``G21`` when no hand is seen or the stream w
 
 Sources: ``udp`` (listen on a loopback port; optionally the plugin sends a synthetic stream or a
 recording to that port itself, either in lock-step with the loop - deterministic - or from a
-thread at the wall-clock rate), ``replay`` (a JSON-lines or ``.lmr`` file, timed by its
-timestamps) and ``synthetic`` (the seeded generator, no sockets).
+thread at the wall-clock rate), ``websocket`` (a client of the Leap service's v6 WebSocket, or of
+``sparsectl leap-serve``; reconnects with back-off), ``replay`` (a recording in any layout of
+:mod:`.recordings`, timed by its timestamps) and ``synthetic`` (the seeded generator, no
+sockets). UDP datagrams and WebSocket messages are parsed, checked and counted the same way.
+
+The classifier is the shipped model (:mod:`.model_store`, trained once by ``sparsectl
+leap-train``), loaded, not trained, when the input opens; it has a reject output
+(:data:`REJECT`) for hand shapes that are none of the nine, which the state machine ignores.
 """
 
 from __future__ import annotations
 
+import logging
+import sys
 import time
 import warnings
 from collections import Counter
@@ -27,25 +35,30 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from sparsectl import GestureEvent, HandFrameEvent, InputDevice, PluginConfig
+from sparsectl.errors import UserError
 from sparsectl.plugins.inputs.leap.frame import (
     JITTER_MM,
     LeapFrame,
-    LeapHand,
     MalformedFrame,
-    parse_datagram,
-    read_recording,
+    decode_message,
+    parse_frame,
+    pick_hand,
 )
 from sparsectl.plugins.inputs.leap.gesture_features import (
+    FEATURE_SETS,
     GESTURE_NAMES,
     NO_HAND,
     hand_features,
-    sparse_hand_features,
 )
 from sparsectl.plugins.inputs.leap.gesture_mlp import Debouncer, GestureMLP, ProbabilitySmoother
+from sparsectl.plugins.inputs.leap.recordings import is_protocol_message, read_recording
 from sparsectl.plugins.inputs.leap.synth import SynthConfig, SyntheticLeap
+from sparsectl.plugins.inputs.leap.ws import LEAP_WS_URL
 from sparsectl.types import Event
 
 __all__ = ["LeapInput", "train_default_classifier"]
+
+log = logging.getLogger(__name__)
 
 _MODEL_CACHE: dict[tuple[Any, ...], GestureMLP] = {}
 
@@ -94,8 +107,19 @@ class LeapInput(InputDevice["LeapInput.Config"]):
 
     class Config(PluginConfig):
         type: Literal["leap"] = "leap"
-        source: Literal["udp", "replay", "synthetic"] = Field(
-            "synthetic", description="Where frames come from: a UDP port, a file, or generated."
+        source: Literal["udp", "websocket", "replay", "synthetic"] = Field(
+            "synthetic",
+            description="Where frames come from: a UDP port, the Leap service's WebSocket, a "
+            "file, or generated.",
+        )
+        url: str = Field(
+            LEAP_WS_URL,
+            description="websocket: the Leap service's v6 endpoint (or `sparsectl leap-serve`).",
+        )
+        reconnect_s: tuple[float, float] = Field(
+            (0.1, 2.0),
+            description="websocket: first and longest wait between reconnection attempts (s); "
+            "the wait doubles after each failure.",
         )
         host: str = Field(
             "127.0.0.1", description="Address to listen on (udp); loopback by default."
@@ -114,7 +138,9 @@ class LeapInput(InputDevice["LeapInput.Config"]):
             "poll (deterministic); thread: a sender thread paced by the wall clock.",
         )
         file: str | None = Field(
-            None, description="Recording to replay or send: JSON lines (LeapJS frames) or .lmr."
+            None,
+            description="Recording to replay or send: LeapJS JSON (a document or lines, "
+            "optionally gzipped) or .lmr.",
         )
         replay_speed: float = Field(1.0, gt=0, le=100, description="Replay time scale.")
         synthetic: SynthConfig = Field(
@@ -143,19 +169,20 @@ class LeapInput(InputDevice["LeapInput.Config"]):
         )
         model: str | None = Field(
             None,
-            description="Trained gesture MLP (.npz from GestureMLP.save); None: train "
-            "on synthetic frames when opened.",
+            description="Gesture model file (from `sparsectl leap-train`); None: the shipped "
+            "one (nine gestures and a reject output); 'synthetic': train one on synthetic "
+            "frames when opened (no reject output).",
         )
         train_segments: int = Field(
-            36, ge=5, le=2000, description="Synthetic segments to train the default MLP on."
+            36, ge=5, le=2000, description="model 'synthetic': segments to train on."
         )
         hidden: tuple[int, int] = Field(
-            (20, 20), description="Hidden layer sizes of the MLP (seed 004: two sigmoid layers)."
+            (20, 20), description="model 'synthetic': hidden layer sizes (seed 004: two)."
         )
-        features: Literal["bending", "bending+geometry"] = Field(
-            "bending",
-            description="Classifier input: bending angles + extension flags, or those plus the "
-            "finger geometry features for old-SDK streams that list only visible fingers.",
+        features: Literal["bending", "bending+geometry", "shape"] | None = Field(
+            None,
+            description="Deprecated: a model file says which features it reads; when given, "
+            "it must match the model's.",
         )
         smooth_s: float = Field(
             0.0, ge=0, le=2, description="Average class probabilities over this window (s)."
@@ -175,6 +202,12 @@ class LeapInput(InputDevice["LeapInput.Config"]):
                 raise ValueError("file is required for source 'replay' and for send 'file'")
             if self.send != "none" and self.source != "udp":
                 raise ValueError("send applies to source 'udp' only")
+            if not 0 < self.reconnect_s[0] <= self.reconnect_s[1] <= 60:
+                raise ValueError(
+                    "reconnect_s must be (first, longest) with 0 < first <= longest <= 60"
+                )
+            if self.source == "websocket" and not self.url.startswith(("ws://", "wss://")):
+                raise ValueError(f"url must be a ws:// or wss:// URL, got {self.url!r}")
             return self
 
     # ------------------------------------------------------------------ lifecycle
@@ -214,16 +247,21 @@ class LeapInput(InputDevice["LeapInput.Config"]):
         # the base's recorder property builds a NullRecorder on every access when standalone
         self._rec = self.recorder
         seed = int(self.rng.integers(2**32))
-        if cfg.model:
-            self.model = GestureMLP.load(cfg.model)
-        elif cfg.features == "bending":
+        if cfg.model == "synthetic":
             self.model = train_default_classifier(
                 seed, cfg.train_segments, cfg.hidden, self.context.get("use_cache", True)
             )
         else:
+            from sparsectl.plugins.inputs.leap.model_store import load_model
+
+            try:
+                self.model = load_model(cfg.model)
+            except ValueError as exc:
+                raise UserError(f"input.model: {exc}") from None
+        if cfg.features is not None and cfg.features != self.model.features:
             raise ValueError(
-                "features 'bending+geometry' needs a trained model (the synthetic hand has "
-                "joints; train on recordings with gesture_eval and GestureMLP.save)"
+                f"features {cfg.features!r}: the model reads {self.model.features!r} "
+                "(leave `features` out: the model file says which it reads)"
             )
         from sparsectl.plugins.inputs.leap.filter import HandFilter
 
@@ -237,20 +275,31 @@ class LeapInput(InputDevice["LeapInput.Config"]):
         self._filter = HandFilter(cfg.jitter_mm, cfg.accel_std, cfg.coast_s)
         self._deb = Debouncer(cfg.debounce_frames, cfg.min_confidence)
         self._smooth = ProbabilitySmoother(cfg.smooth_s)
-        self._featurize = hand_features if cfg.features == "bending" else sparse_hand_features
+        self._featurize = FEATURE_SETS[self.model.features]
         self._deb.current = NO_HAND
         if cfg.source == "synthetic" or (cfg.source == "udp" and cfg.send == "synthetic"):
             self._synth = SyntheticLeap(cfg.synthetic, self.rng)
             self._frames = self._synth_iter()
         elif cfg.source == "replay" or cfg.send == "file":
             assert cfg.file is not None
-            self._file_frames = read_recording(Path(cfg.file))
+            try:
+                self._file_frames = read_recording(Path(cfg.file))
+            except MalformedFrame as exc:  # it names the file and the entry
+                raise UserError(f"input.file: not a Leap recording: {exc}") from None
+            except (OSError, UnicodeDecodeError) as exc:
+                raise UserError(f"input.file: {cfg.file}: {exc}") from None
             self._frames = self._file_iter()
+        if cfg.source == "websocket":
+            from sparsectl.plugins.inputs.leap.ws import WebSocketReceiver
+
+            self._rx = WebSocketReceiver(cfg.url, cfg.reconnect_s).open()
+            self._announce(f"listening on {cfg.url} (a client: reconnects with back-off)")
         if cfg.source == "udp":
             from sparsectl.plugins.inputs.leap.udp import LeapSender, UdpReceiver
 
             self._rx = UdpReceiver(cfg.host, cfg.port).open()
             self.port = self._rx.port
+            self._announce(f"listening on udp://{cfg.host}:{self.port}")
             if cfg.send != "none" and cfg.send_mode == "thread":
                 frames = self._frames
                 assert frames is not None
@@ -259,6 +308,14 @@ class LeapInput(InputDevice["LeapInput.Config"]):
                     lambda: (f for _, f in frames), self.port, cfg.host, loop=False
                 ).start()
         return self
+
+    def _announce(self, text: str) -> None:
+        """Say where frames are expected, before the first tick: an external sender needs it
+        (and the loop's ``realtime: true``, else the loop outruns the sender)."""
+        hint = "" if self.config.send != "none" else "; external senders need loop.realtime: true"
+        print(f"leap: {text}{hint}", file=sys.stderr, flush=True)
+        log.info("leap: %s", text)
+        self._rec.text("status", text)
 
     def close(self) -> None:
         if self._sender is not None:
@@ -322,7 +379,7 @@ class LeapInput(InputDevice["LeapInput.Config"]):
     def poll(self, t: float) -> Sequence[Event]:
         cfg = self.config
         frames: list[LeapFrame] = []
-        if cfg.source == "udp":
+        if self._rx is not None:
             if self._frames is not None:  # lock-step sender: send what is due, read it back
                 from sparsectl.plugins.inputs.leap.udp import encode_frame
 
@@ -341,7 +398,11 @@ class LeapInput(InputDevice["LeapInput.Config"]):
                 self.counts["datagrams"] += 1
                 t0 = time.perf_counter()
                 try:
-                    frames.append(parse_datagram(data, cfg.max_datagram_bytes))
+                    obj = decode_message(data, cfg.max_datagram_bytes)
+                    if is_protocol_message(obj):  # a service's version or device event
+                        self.counts["protocol_messages"] += 1
+                        continue
+                    frames.append(parse_frame(obj))
                     parse_s.append(time.perf_counter() - t0)
                 except MalformedFrame as exc:
                     self.malformed[exc.reason] += 1
@@ -393,7 +454,7 @@ class LeapInput(InputDevice["LeapInput.Config"]):
             self.counts["frame_gaps"] += frame.id - self._last_frame_id - 1
         self._last_frame_id = frame.id
         self._t_last_valid = t
-        hand = _pick_hand(frame.hands)
+        hand = pick_hand(frame.hands)
         if hand is None:
             self.counts["no_hand_frames"] += 1
             self._filter.reset()
@@ -471,6 +532,8 @@ class LeapInput(InputDevice["LeapInput.Config"]):
         self._jit["filtered"].append(float(np.sum((filtered - truth.true_palm) ** 2)))
 
     def done(self) -> bool:
+        if self.config.source == "websocket":
+            return False  # a live stream: the run's duration ends it
         if self._sender is not None:
             # a thread sender: done when it has sent everything and nothing is left to read
             return bool(self._sender.finished and self._rx is not None and not self._rx.wait(0))
@@ -492,7 +555,16 @@ class LeapInput(InputDevice["LeapInput.Config"]):
             "transitions": self.transitions[:200],
             "gesture": self.current,
             "classes": list(self.model.classes_) if self.model else list(GESTURE_NAMES),
+            "model": self.model.provenance if self.model else {},
         }
+        if self.config.source == "websocket" and self._rx is not None:
+            out["url"] = self.config.url
+            out["protocol_messages"] = int(self.counts["protocol_messages"])
+            out["websocket"] = {
+                **{k: int(v) for k, v in self._rx.counts.items()},
+                "service_version": self._rx.service_version,
+                "last_error": self._rx.last_error,
+            }
         if len(lat):
             out["frame_ms_p50"] = float(np.percentile(lat, 50))
             out["frame_ms_p99"] = float(np.percentile(lat, 99))
@@ -502,11 +574,3 @@ class LeapInput(InputDevice["LeapInput.Config"]):
             out["palm_rms_error_raw_mm"] = float(np.sqrt(np.mean(self._jit["raw"])) * 1e3)
             out["palm_rms_error_filtered_mm"] = float(np.sqrt(np.mean(self._jit["filtered"])) * 1e3)
         return out
-
-
-def _pick_hand(hands: Sequence[LeapHand]) -> LeapHand | None:
-    """The hand to follow: the first right hand, else the first hand."""
-    for h in hands:
-        if h.type == "right":
-            return h
-    return hands[0] if hands else None

@@ -23,9 +23,15 @@ from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
 from sparsectl.plugins.inputs.leap.frame import JITTER_MM, LeapFrame, LeapHand
-from sparsectl.plugins.inputs.leap.gesture_features import GESTURE_NAMES, GESTURES, NO_HAND
+from sparsectl.plugins.inputs.leap.gesture_features import (
+    GESTURE_NAMES,
+    GESTURES,
+    NO_HAND,
+    REJECT,
+)
 
 __all__ = [
+    "OFFSET_SHAPES",
     "Segment",
     "SynthConfig",
     "SyntheticLeap",
@@ -56,6 +62,39 @@ _SPLAY = np.array([50.0, 8.0, 0.0, -7.0, -15.0])
 _EXT = np.array([[5.0, 5.0, 5.0]] * 5)
 _CURL = np.array([[40.0, 0.0, 40.0]] + [[80.0, 95.0, 60.0]] * 4)
 _EXT[0] = [0.0, 0.0, 5.0]
+
+
+def _pattern_flex(pattern: str) -> NDArray[np.float64]:
+    ext = np.array([c == "1" for c in pattern])
+    return np.where(ext[:, None], _EXT, _CURL)
+
+
+def _offset_shapes() -> dict[str, NDArray[np.float64]]:
+    """Hand shapes that are none of the nine, for training the reject output: every other
+    extension pattern (``x<pattern>``) and shapes between extended and curled that people make
+    without meaning a gesture (a claw, a relaxed hand, a pinch, the ok sign, a tap)."""
+    nine = {g.pattern for g in GESTURES.values()}
+    shapes = {
+        f"x{p}": _pattern_flex(p) for p in (format(i, "05b") for i in range(32)) if p not in nine
+    }
+    half = np.array([[20.0, 10.0, 20.0]] + [[35.0, 55.0, 35.0]] * 4)
+    shapes["claw"] = half
+    shapes["relaxed"] = np.array([[10.0, 5.0, 15.0]] + [[25.0, 35.0, 20.0]] * 4)
+    pinch = _pattern_flex("00000")
+    pinch[0] = [25.0, 10.0, 25.0]
+    pinch[1] = [45.0, 55.0, 30.0]
+    shapes["pinch"] = pinch
+    ok = _pattern_flex("00111")
+    ok[:2] = pinch[:2]
+    shapes["ok"] = ok
+    tap = _pattern_flex("00000")
+    tap[1] = [45.0, 10.0, 5.0]  # the index lowered from the mcp, straight: a key press
+    shapes["tap"] = tap
+    return shapes
+
+
+OFFSET_SHAPES: dict[str, NDArray[np.float64]] = _offset_shapes()
+"""Flexion (mcp, pip, dip in degrees, thumb first) of the shapes labelled :data:`REJECT`."""
 
 
 def hand_pose(
@@ -130,7 +169,10 @@ class Segment(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    gesture: str = Field(description="G1..G9, or G21 for no hand in view.")
+    gesture: str = Field(
+        description="G1..G9, G21 for no hand in view, or a shape that is none of the nine "
+        "(a key of OFFSET_SHAPES: claw, relaxed, pinch, ok, tap, x<pattern>)."
+    )
     duration_s: float = Field(gt=0, le=600, description="How long the segment lasts (s).")
     motion: Literal["still", "circle", "line", "down"] = Field(
         "still",
@@ -146,6 +188,9 @@ class Segment(BaseModel):
     )
     pitch_deg: float = Field(
         0.0, ge=-80, le=80, description="Hand pitch (negative: fingers down, to point at a table)."
+    )
+    roll_deg: float = Field(
+        0.0, ge=-90, le=90, description="Hand roll about its direction (positive: thumb up)."
     )
     offset_mm: tuple[float, float, float] = Field(
         (0.0, 0.0, 0.0), description="Constant palm offset during this segment (mm, device frame)."
@@ -167,6 +212,15 @@ class SynthConfig(BaseModel):
     )
     no_hand_prob: float = Field(
         0.1, ge=0, le=1, description="Chance a random segment is a no-hand period."
+    )
+    offset_prob: float = Field(
+        0.0, ge=0, le=1, description="Chance a random segment is a shape of none of the nine."
+    )
+    pose_range_deg: float = Field(
+        0.0,
+        ge=0,
+        le=90,
+        description="Random segments: the hand pitched and rolled by up to this much.",
     )
     transition_s: float = Field(
         0.25, ge=0, le=5, description="Joint angles blend into the next gesture over this time."
@@ -207,10 +261,15 @@ def random_script(cfg: SynthConfig, rng: np.random.Generator) -> list[Segment]:
     for _ in range(cfg.n_segments):
         if rng.random() < cfg.no_hand_prob and prev != NO_HAND:
             name = NO_HAND
+        elif cfg.offset_prob and rng.random() < cfg.offset_prob:
+            shapes = sorted(OFFSET_SHAPES)
+            name = shapes[int(rng.integers(len(shapes)))]
         else:
             choices = [g for g in GESTURE_NAMES if g != prev]
             name = str(choices[int(rng.integers(len(choices)))])
         motion = ("still", "circle", "line")[int(rng.integers(3))]
+        # drawn only when asked for, so the streams of existing seeds stay as they were
+        pose = rng.uniform(-1, 1, 2) * cfg.pose_range_deg if cfg.pose_range_deg else (0.0, 0.0)
         out.append(
             Segment(
                 gesture=name,
@@ -219,6 +278,8 @@ def random_script(cfg: SynthConfig, rng: np.random.Generator) -> list[Segment]:
                 radius_mm=float(rng.uniform(10, 50)),
                 period_s=float(rng.uniform(2, 6)),
                 yaw_rate_dps=float(rng.uniform(-20, 20)),
+                pitch_deg=float(pose[0]),
+                roll_deg=float(pose[1]),
             )
         )
         prev = name
@@ -239,10 +300,12 @@ class SyntheticLeap:
         self.rng = rng
         self.script: Sequence[Segment] = cfg.script or random_script(cfg, rng)
         for seg in self.script:
-            if seg.gesture not in GESTURES and seg.gesture != NO_HAND:
-                raise ValueError(
-                    f"unknown gesture {seg.gesture!r} in the script (use G1..G9 or {NO_HAND})"
-                )
+            if seg.gesture not in GESTURES and seg.gesture not in OFFSET_SHAPES:
+                if seg.gesture != NO_HAND:
+                    raise ValueError(
+                        f"unknown gesture {seg.gesture!r} in the script (use G1..G9, "
+                        f"{NO_HAND} or a shape of OFFSET_SHAPES)"
+                    )
         self._starts = np.cumsum([0.0] + [s.duration_s for s in self.script])
         self.duration = float(self._starts[-1])
         self._flex = [self._segment_flex(s) for s in self.script]
@@ -255,8 +318,10 @@ class SyntheticLeap:
     def _segment_flex(self, seg: Segment) -> NDArray[np.float64]:
         if seg.gesture == NO_HAND:
             return _CURL.copy()
-        ext = np.asarray(GESTURES[seg.gesture].extended)
-        base = np.where(ext[:, None], _EXT, _CURL)
+        if seg.gesture in OFFSET_SHAPES:
+            base = OFFSET_SHAPES[seg.gesture]
+        else:
+            base = _pattern_flex(GESTURES[seg.gesture].pattern)
         noise = self.rng.normal(0.0, self.cfg.angle_noise_deg, size=(5, 3))
         return np.clip(base + noise, -5.0, 110.0)
 
@@ -301,7 +366,7 @@ class SyntheticLeap:
         yaw = self._yaw + math.radians(seg.yaw_rate_dps) * tau
         # blend from the previous gesture's angles at the start of the segment
         flex = self._flex[k]
-        label = seg.gesture
+        label = REJECT if seg.gesture in OFFSET_SHAPES else seg.gesture
         if k > 0 and cfg.transition_s > 0 and tau < cfg.transition_s:
             prev = self.script[k - 1]
             if prev.gesture != NO_HAND and seg.gesture != NO_HAND:
@@ -313,7 +378,7 @@ class SyntheticLeap:
         if seg.gesture == NO_HAND:
             frame = LeapFrame(id=i, timestamp=t, hands=[])
             return SynthSample(t, NO_HAND, None if drop else frame, true_yaw=yaw)
-        rot = _rotation(yaw, math.radians(seg.pitch_deg), 0.0)
+        rot = _rotation(yaw, math.radians(seg.pitch_deg), math.radians(seg.roll_deg))
         joints, dirs = hand_pose(flex, palm_mm, rot)
         noisy = joints + jitter + self.rng.normal(0.0, cfg.point_noise_mm, joints.shape)
         palm_noisy = palm_mm + jitter + self.rng.normal(0.0, cfg.point_noise_mm, 3)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from sparsectl.plugins.inputs.leap.frame import LeapFrame, frame_to_json
 
-__all__ = ["UdpReceiver", "LeapSender", "encode_frame", "record_stream"]
+__all__ = ["UdpReceiver", "LeapSender", "encode_frame", "record_stream", "schedule"]
 
 LOOPBACK = "127.0.0.1"
 MAX_UDP = 65535
@@ -84,6 +84,39 @@ class UdpReceiver:
         return bool(r)
 
 
+def schedule(
+    frames: Callable[[], Iterable[LeapFrame | bytes]],
+    rate_hz: float | None = None,
+    loop: bool = False,
+) -> Iterator[tuple[float, bytes]]:
+    """(due time in s from the start, encoded frame) of a stream, for every sender.
+
+    Paced by the frames' own timestamps, or at ``rate_hz`` (also for pre-encoded payloads,
+    which carry no time: 60 Hz when no rate is given). ``loop`` calls ``frames`` again at the
+    end; the next pass starts one frame interval after the last frame.
+    """
+    offset = 0.0
+    while True:
+        t0: float | None = None
+        due = 0.0
+        n = 0
+        for item in frames():
+            if isinstance(item, LeapFrame):
+                ts, data = item.timestamp, encode_frame(item)
+            else:
+                ts, data = float("nan"), item
+            if rate_hz is not None or ts != ts:
+                due = n / (rate_hz or 60.0)
+            else:
+                t0 = ts if t0 is None else t0
+                due = ts - t0
+            n += 1
+            yield offset + due, data
+        if not loop or n == 0:
+            return
+        offset += due + 1.0 / (rate_hz or 60.0)
+
+
 class LeapSender:
     """Sends frames to a loopback port, paced by their timestamps or a fixed rate.
 
@@ -110,38 +143,13 @@ class LeapSender:
         self._thread: threading.Thread | None = None
         self.error: BaseException | None = None
 
-    def _payloads(self) -> Iterator[tuple[float, bytes]]:
-        while True:
-            t0: float | None = None
-            n = 0
-            for item in self.frames():
-                if isinstance(item, LeapFrame):
-                    ts = item.timestamp
-                    data = encode_frame(item)
-                else:
-                    ts, data = float("nan"), item
-                if self.rate_hz is not None or ts != ts:
-                    due = n / (self.rate_hz or 60.0)
-                else:
-                    t0 = ts if t0 is None else t0
-                    due = ts - t0
-                n += 1
-                yield due, data
-            if not self.loop or n == 0:
-                return
-
     def run(self) -> int:
         """Send everything in the calling thread (until done or :meth:`stop`); frames sent."""
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             start = time.perf_counter()
-            offset = 0.0
-            last_due = 0.0
-            for due, data in self._payloads():
-                if due < last_due:  # a new loop of the recording
-                    offset += last_due + 1.0 / (self.rate_hz or 60.0)
-                last_due = due
-                delay = start + offset + due - time.perf_counter()
+            for due, data in schedule(self.frames, self.rate_hz, self.loop):
+                delay = start + due - time.perf_counter()
                 if delay > 0 and self._stop.wait(delay):
                     break
                 if self._stop.is_set():

@@ -13,9 +13,10 @@ import pytest
 from sparsectl import GestureEvent, HandFrameEvent, Tick
 from sparsectl.plugins.grasp.gestures.mapping import GestureMapping
 from sparsectl.plugins.inputs.leap import gesture_eval
-from sparsectl.plugins.inputs.leap.frame import frame_to_json, read_jsonl, read_lmr
+from sparsectl.plugins.inputs.leap.frame import frame_to_json
 from sparsectl.plugins.inputs.leap.gesture_eval import load_gesture_recordings, time_block_accuracy
 from sparsectl.plugins.inputs.leap.plugin import LeapInput
+from sparsectl.plugins.inputs.leap.recordings import read_recording
 from sparsectl.plugins.inputs.leap.synth import Segment, SynthConfig, SyntheticLeap
 from sparsectl.plugins.inputs.leap.udp import LeapSender, encode_frame, record_stream
 
@@ -210,7 +211,7 @@ def test_sender_recorder_and_jsonl_replay(tmp_path: Path) -> None:
     LeapSender(lambda: iter(frames), port, rate_hz=600).run()
     rec.join(10)
     assert result == {"frames": len(frames), "malformed": 0}
-    back = list(read_jsonl(out))
+    back = read_recording(out)
     assert [f.id for f in back] == [f.id for f in frames]
     np.testing.assert_allclose(back[-1].hands[0].joints, frames[-1].hands[0].joints, atol=1e-6)
     with LeapInput({"source": "replay", "file": str(out)}, rng=np.random.default_rng(0)) as leap:
@@ -227,7 +228,7 @@ def test_replay_needs_a_file() -> None:
 
 def test_lmr_replay_of_a_real_recording(shared_data: Path) -> None:
     path = shared_data / "leap_fingers_extended" / "r11111.lmr"
-    frames = list(read_lmr(path))
+    frames = read_recording(path)
     assert len(frames) == 2037
     five = sum(int(f.hands[0].present.sum() == 5) for f in frames)
     assert five / len(frames) > 0.7  # the README: the old SDK drops fingers
@@ -342,7 +343,7 @@ def test_cli_send_and_record(tmp_path: Path) -> None:
         == 0
     )
     rec.join(10)
-    frames = list(read_jsonl(out))
+    frames = read_recording(out)
     # about 200 in 0.5 s at 400 Hz (a busy machine may stop the sender late or start it slow)
     assert len(frames) > 20
     ids = [f.id for f in frames]
@@ -371,21 +372,12 @@ def test_duplicated_and_reordered_datagrams_are_dropped_as_stale() -> None:
     assert m["stale_frames"] == 3 and m["frames"] == 7
 
 
-def test_trained_model_replays_a_real_recording(
-    shared_data: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """leap-train on the recordings, then the leap input replays one with that model."""
+def test_trained_model_replays_a_real_recording(shared_data: Path, tmp_path: Path) -> None:
+    """leap-train on the old SDK's recordings (labels from the r<pattern> file names), then
+    the leap input replays one with that model."""
     from sparsectl.cli import main
 
     folder = shared_data / "leap_fingers_extended"
-    # leap-train loads the recordings with load_gesture_recordings (looked up at call time);
-    # hand it the ones this process already parsed (the same function, the same files)
-    load = gesture_eval.load_gesture_recordings
-    monkeypatch.setattr(
-        gesture_eval,
-        "load_gesture_recordings",
-        lambda f: real_recordings(f) if Path(f).resolve() == folder.resolve() else load(f),
-    )
     model = tmp_path / "lmr.npz"
     assert main(["leap-train", str(folder), "--out", str(model), "--stride", "12"]) == 0
     cfg = {

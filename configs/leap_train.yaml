@@ -1,0 +1,32 @@
+# The training of the shipped gesture model (plugins/inputs/leap/models/gestures-v1.json):
+#   sparsectl leap-train ../shared/data/leap_multimodal_users01-12 --config configs/leap_train.yaml \
+#       --out plugins/inputs/leap/models/gestures-v1.json
+# Recordings: ../shared/data/leap_multimodal_users01-12/user_NN/<split>/<shape>.jsonl.gz; the
+# person is the first folder (user_NN), the recorded label the file name (the shape). Which
+# shapes are which of seed 004's nine gestures (docs/leap.md) and which are none of them (the
+# reject output): the shapes are described in that folder's README.md.
+label: file
+person: top
+classes:
+  G1: [index]                       # index pointing
+  G2: [fist_moved]                  # fist
+  G3: [two]                         # V sign (index + middle)
+  G4: [five, palm, palm_m, palm_u]  # open hand: spread, or flat (palm down, on its side, up)
+  G5: [up, down]                    # fist with the thumb out (palm up or down)
+  G6: [three]                       # index, middle, ring
+  G7: [four]                        # four fingers, thumb folded
+  G8: [L]                           # thumb + index
+  G9: [hang]                        # thumb + little ("call")
+  none: [ok, heavy, C]              # ok sign, horns, a C/claw: none of the nine
+features: shape
+hidden: [32, 32]
+alpha: 10.0
+max_iter: 200
+seed: 0
+stride: 2
+synthetic:
+  segments: 120
+  offset_segments: 60
+  pose_range_deg: 30
+  stride: 6
+  seed: 0

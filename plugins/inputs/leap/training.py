@@ -1,0 +1,473 @@
+"""Training the gesture classifier on labelled recordings and synthetic frames (``leap-train``).
+
+Recordings come in any layout of :mod:`.recordings`. Each file's frames get a *recorded* label:
+the file's name without its suffixes (``label: file``; ``index.jsonl.gz`` -> ``index``), its
+folder's name (``label: folder``), or a field of each frame or of the document
+(``label: field:NAME``). The class map (``classes:`` in the training config) says which
+recorded labels are G1..G9 and which are ``none`` (the reject output); a recorded label that is
+itself G1..G9 or ``none``, or an extension pattern such as ``01000`` / ``r01000`` (the
+LeapGesture files), needs no entry. Labels the map does not know are skipped and listed.
+
+The person is the first folder under the path given (``person: top``; ``user_01/...``): the
+evaluation leaves whole people out (:func:`leave_people_out`), never frames. Files of the same
+person and recorded label are one sequence in time order, duplicate frames (same id and time)
+once: the shared data's ``train_pose`` and ``test_pose`` folders are interleaved parts of one
+recording.
+
+Training is deterministic: a fixed order (sorted paths, frames by time), fixed seeds, float64,
+one BLAS thread (:meth:`GestureMLP.fit`). The synthetic part (seeded :class:`SyntheticLeap`
+streams of the nine gestures and of shapes that are none of them) is the same for a seed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections import Counter, defaultdict
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from sparsectl.errors import UserError
+from sparsectl.plugins.inputs.leap.frame import LeapFrame, MalformedFrame, pick_hand
+from sparsectl.plugins.inputs.leap.gesture_eval import Recording
+from sparsectl.plugins.inputs.leap.gesture_features import (
+    FEATURE_SETS,
+    GESTURES,
+    NO_HAND,
+    REJECT,
+    gesture_of_pattern,
+)
+from sparsectl.plugins.inputs.leap.gesture_mlp import Debouncer, GestureMLP
+from sparsectl.plugins.inputs.leap.recordings import RECORDING_SUFFIXES, load_recording
+
+__all__ = [
+    "SyntheticTraining",
+    "TrainConfig",
+    "collect_recordings",
+    "fit_model",
+    "leave_people_out",
+    "load_train_config",
+    "synthetic_recordings",
+    "train",
+]
+
+TARGETS = (*GESTURES, REJECT)
+SYNTHETIC_PERSON = "synthetic"
+
+
+class SyntheticTraining(BaseModel):
+    """The synthetic part of the training set (always trained on, never a test person)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    segments: int = Field(120, ge=0, le=5000, description="Random segments of the nine.")
+    offset_segments: int = Field(
+        60, ge=0, le=5000, description="Random segments of shapes that are none of the nine."
+    )
+    pose_range_deg: float = Field(
+        30.0, ge=0, le=90, description="The hand pitched and rolled by up to this much."
+    )
+    stride: int = Field(6, ge=1, le=100, description="Use every n-th synthetic frame.")
+    seed: int = Field(0, ge=0, description="Seed of the synthetic streams.")
+
+
+class TrainConfig(BaseModel):
+    """``leap-train``'s configuration (``--config FILE``, YAML)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    classes: dict[str, list[str]] = Field(
+        default_factory=dict,
+        description="Recorded labels per output: G1..G9 and none (the reject output).",
+    )
+    label: str = Field("file", description="file | folder | field:NAME")
+    person: Literal["top", "none"] = Field(
+        "top", description="top: the first folder under each path is the person."
+    )
+    features: Literal["auto", "shape", "bending+geometry", "bending"] = Field(
+        "auto",
+        description="auto: 'shape' when every frame has joints (LeapJS), else "
+        "'bending+geometry' (old SDKs, .lmr).",
+    )
+    hidden: tuple[int, int] = Field(
+        (20, 20), description="Hidden layer sizes (configs/leap_train.yaml: 32, 32)."
+    )
+    alpha: float = Field(
+        1e-3, ge=0, le=100, description="L2 penalty (configs/leap_train.yaml: 10, by people)."
+    )
+    max_iter: int = Field(200, ge=1, le=5000, description="L-BFGS iterations.")
+    seed: int = Field(0, ge=0, description="Seed of the weight initialisation.")
+    stride: int = Field(3, ge=1, le=100, description="Use every n-th recorded frame.")
+    synthetic: SyntheticTraining | None = Field(
+        default_factory=SyntheticTraining,
+        description="Synthetic frames added to training (null: none).",
+    )
+    debounce_frames: int = Field(4, ge=1, le=120, description="Evaluation: the input's default.")
+    min_confidence: float = Field(0.6, ge=0, le=1, description="Evaluation: the input's default.")
+
+    @field_validator("classes")
+    @classmethod
+    def _targets(cls, v: dict[str, list[str]]) -> dict[str, list[str]]:
+        bad = sorted(set(v) - set(TARGETS))
+        if bad:
+            raise ValueError(f"unknown outputs {bad}: use {', '.join(TARGETS)}")
+        seen: dict[str, str] = {}
+        for target, labels in v.items():
+            for lab in labels:
+                if lab in seen and seen[lab] != target:
+                    raise ValueError(f"{lab!r} is in both {seen[lab]} and {target}")
+                seen[lab] = target
+        return v
+
+    @field_validator("label")
+    @classmethod
+    def _label(cls, v: str) -> str:
+        if v not in ("file", "folder") and not (v.startswith("field:") and len(v) > 6):
+            raise ValueError("label must be file, folder or field:NAME")
+        return v
+
+    def target_of(self, label: str) -> str | None:
+        """The output (G1..G9 or none) of a recorded label, or None when unknown."""
+        for target, labels in self.classes.items():
+            if label in labels:
+                return target
+        if label in TARGETS:
+            return label
+        return gesture_of_pattern(label.removeprefix("r"))
+
+    def fingerprint(self) -> str:
+        return hashlib.sha256(self.model_dump_json().encode()).hexdigest()[:16]
+
+
+def load_train_config(path: str | Path | None) -> TrainConfig:
+    """The training config of a YAML file (None: the defaults); UserError names the field."""
+    if path is None:
+        return TrainConfig()
+    import yaml
+
+    p = Path(path)
+    try:
+        doc = yaml.safe_load(p.read_text(encoding="utf-8")) or {}
+    except OSError as exc:
+        raise UserError(f"{p}: {exc.strerror or exc}") from None
+    except yaml.YAMLError as exc:
+        raise UserError(f"{p}: not YAML: {str(exc).splitlines()[0]}") from None
+    if not isinstance(doc, dict):
+        raise UserError(f"{p}: expected a mapping of settings")
+    try:
+        return TrainConfig.model_validate(doc)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        where = ".".join(str(x) for x in err["loc"]) or "(top)"
+        raise UserError(f"{p}: {where}: {err['msg']}") from None
+
+
+def _recording_files(path: Path) -> list[tuple[Path, Path]]:
+    """(root, file) of every recording under a path (a file is its own root's child)."""
+    if path.is_file():
+        return [(path.parent, path)]
+    if not path.is_dir():
+        raise UserError(f"{path}: no such file or folder")
+    out = []
+    for f in sorted(path.rglob("*")):
+        if not f.is_file():
+            continue
+        name = f.name.lower().removesuffix(".gz")
+        if name.endswith(RECORDING_SUFFIXES):
+            out.append((path, f))
+    return out
+
+
+def _strip_suffixes(name: str) -> str:
+    name = name.removesuffix(".gz")
+    for suffix in RECORDING_SUFFIXES:
+        name = name.removesuffix(suffix)
+    return name
+
+
+def collect_recordings(
+    paths: Iterable[str | Path], cfg: TrainConfig
+) -> tuple[list[Recording], dict[str, Any]]:
+    """The labelled sequences of the recordings under ``paths`` (one per person and recorded
+    label) and what was read: files, their hashes, skipped labels, the features used."""
+    files = [rf for p in paths for rf in _recording_files(Path(p))]
+    if not files:
+        raise UserError(
+            f"no recordings under {', '.join(map(str, paths))} "
+            f"(looked for {', '.join(RECORDING_SUFFIXES)}, optionally .gz)"
+        )
+    field = cfg.label.removeprefix("field:") if cfg.label.startswith("field:") else None
+    frames: dict[tuple[str, str], dict[tuple[int, float], LeapFrame]] = defaultdict(dict)
+    names: dict[tuple[str, str], list[str]] = defaultdict(list)
+    skipped: Counter[str] = Counter()
+    digest = hashlib.sha256()
+    for root, f in files:
+        rel = f.relative_to(root)
+        person = rel.parts[0] if cfg.person == "top" and len(rel.parts) > 1 else "all"
+        try:
+            rec = load_recording(f, label_field=field)
+        except MalformedFrame as exc:  # it names the file and the entry
+            raise UserError(f"not a Leap recording: {exc}") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise UserError(f"{f}: {exc}") from None
+        digest.update(rel.as_posix().encode() + b"\0" + f.read_bytes())
+        for k, frame in enumerate(rec.frames):
+            if field is not None:
+                source = rec.labels[k]
+                if source is None:
+                    raise UserError(f"{f}: frame {frame.id} has no {field!r} field")
+            else:
+                source = _strip_suffixes(f.name) if cfg.label == "file" else f.parent.name
+            if cfg.target_of(source) is None:
+                skipped[source] += 1
+                continue
+            frames[(person, source)][(frame.id, frame.timestamp)] = frame
+            if str(rel) not in names[(person, source)]:
+                names[(person, source)].append(str(rel))
+    features = cfg.features
+    if features == "auto":
+        joints = all(
+            np.isfinite(h.joints[:, 1:]).all()
+            for seq in frames.values()
+            for fr in seq.values()
+            for h in fr.hands[:1]
+        )
+        features = "shape" if joints else "bending+geometry"
+    featurize = FEATURE_SETS[features]
+    out = []
+    for (person, source), seq in sorted(frames.items()):
+        ordered = [seq[k] for k in sorted(seq, key=lambda k: (k[1], k[0]))]
+        hands = [(fr.timestamp, pick_hand(fr.hands)) for fr in ordered]
+        X = [featurize(h) for _, h in hands if h is not None]
+        ts = [t for t, h in hands if h is not None]
+        target = cfg.target_of(source)
+        assert target is not None
+        out.append(
+            Recording(
+                name=",".join(names[(person, source)]),
+                label=target,
+                X=np.asarray(X, dtype=np.float64).reshape(len(X), -1),
+                times=np.asarray(ts, dtype=np.float64),
+                n_frames=len(ordered),
+                person=person,
+                source=source,
+            )
+        )
+    info = {
+        "files": len(files),
+        "data_sha256": digest.hexdigest(),
+        "features": features,
+        "skipped_labels": dict(sorted(skipped.items())),
+    }
+    return out, info
+
+
+def synthetic_recordings(cfg: SyntheticTraining, features: str) -> list[Recording]:
+    """Labelled synthetic frames: the nine gestures, and shapes that are none of them."""
+    from sparsectl.plugins.inputs.leap.synth import SynthConfig, SyntheticLeap
+
+    featurize = FEATURE_SETS[features]
+    out = []
+    for k, (segments, offset) in enumerate(((cfg.segments, 0.0), (cfg.offset_segments, 1.0))):
+        if segments == 0:
+            continue
+        synth_cfg = SynthConfig(
+            n_segments=segments,
+            no_hand_prob=0.0,
+            offset_prob=offset,
+            pose_range_deg=cfg.pose_range_deg,
+        )
+        gen = SyntheticLeap(synth_cfg, np.random.default_rng([cfg.seed, k]))
+        by_label: dict[str, list[Any]] = defaultdict(list)
+        for s in gen.samples()[:: cfg.stride]:
+            if s.frame is None or s.label in ("", NO_HAND):
+                continue
+            by_label[s.label].append((s.t, featurize(s.frame.hands[0])))
+        for label, rows in sorted(by_label.items()):
+            out.append(
+                Recording(
+                    name=f"synthetic:{'offset' if offset else 'gestures'}",
+                    label=label,
+                    X=np.asarray([x for _, x in rows]),
+                    times=np.asarray([t for t, _ in rows]),
+                    n_frames=len(rows),
+                    person=SYNTHETIC_PERSON,
+                    source=label,
+                )
+            )
+    return out
+
+
+def fit_model(recordings: Sequence[Recording], cfg: TrainConfig, features: str) -> GestureMLP:
+    """The MLP trained on the sequences (recorded ones every ``cfg.stride``-th frame)."""
+    parts = [
+        r.X if r.person == SYNTHETIC_PERSON else r.X[:: cfg.stride] for r in recordings if len(r.X)
+    ]
+    labels = [r.label for r in recordings if len(r.X)]
+    y = np.concatenate([[lab] * len(p) for lab, p in zip(labels, parts, strict=True)])
+    model = GestureMLP(
+        hidden=cfg.hidden, alpha=cfg.alpha, max_iter=cfg.max_iter, seed=cfg.seed, features=features
+    )
+    return model.fit(np.vstack(parts), y)
+
+
+def train(
+    paths: Sequence[str | Path], cfg: TrainConfig
+) -> tuple[GestureMLP, dict[str, Any], list[Recording]]:
+    """Train on the recordings under ``paths`` plus the synthetic frames.
+
+    Returns the model (its ``provenance`` says what it was trained on), the training report
+    and the recorded sequences (for an evaluation).
+    """
+    recs, info = collect_recordings(paths, cfg)
+    if len({r.label for r in recs}) < 2:
+        raise UserError(
+            "the recordings hold fewer than two known classes: give a class map "
+            "(classes: in --config) for their labels "
+            f"{sorted(info['skipped_labels']) or sorted({r.source for r in recs})}"
+        )
+    features = info["features"]
+    synth = (
+        synthetic_recordings(cfg.synthetic, features)
+        if cfg.synthetic is not None and features == "shape"  # the synthetic hand has joints
+        else []
+    )
+    model = fit_model(recs + synth, cfg, features)
+    weights = hashlib.sha256()
+    for a in (model.mean_, model.scale_, *model.weights_, *model.biases_):
+        weights.update(np.ascontiguousarray(a, dtype="<f8").tobytes())
+    counts: dict[str, dict[str, int]] = defaultdict(dict)
+    for r in recs + synth:
+        counts[r.label][r.person] = counts[r.label].get(r.person, 0) + len(r.X)
+    model.provenance = {
+        "data_sha256": info["data_sha256"],
+        "config_sha256": cfg.fingerprint(),
+        "frames": int(sum(len(r.X) for r in recs)),
+        "synthetic_frames": int(sum(len(r.X) for r in synth)),
+    }
+    report = {
+        "format": "sparsectl-leap-train-report/1",
+        **info,
+        "config": json.loads(cfg.model_dump_json()),
+        "people": sorted({r.person for r in recs}),
+        "frames_by_class_and_person": {
+            k: dict(sorted(v.items())) for k, v in sorted(counts.items())
+        },
+        "training_accuracy_raw": _raw_accuracy(model, recs + synth),
+        "weights_sha256": weights.hexdigest(),
+        "classes": list(model.classes_),
+    }
+    return model, report, recs
+
+
+def _raw_accuracy(model: GestureMLP, recs: Sequence[Recording]) -> float:
+    ok = n = 0
+    for r in recs:
+        if len(r.X):
+            ok += int(np.sum(model.predict(r.X) == r.label))
+            n += len(r.X)
+    return round(ok / max(n, 1), 6)
+
+
+def debounced_labels(
+    model: GestureMLP, rec: Recording, cfg: TrainConfig, start: str | None = None
+) -> list[str | None]:
+    """The input's debounced output for each frame of a sequence (as the plugin's poll)."""
+    deb = Debouncer(cfg.debounce_frames, cfg.min_confidence)
+    deb.current = start
+    out: list[str | None] = []
+    if not len(rec.X):
+        return out
+    P = model.predict_proba(rec.X)
+    classes = model.classes_
+    for p in P:
+        k = int(np.argmax(p))
+        label, _ = deb.update(classes[k], float(p[k]))
+        out.append(label)
+    return out
+
+
+def leave_people_out(
+    recordings: Sequence[Recording],
+    cfg: TrainConfig,
+    features: str,
+    synthetic: Sequence[Recording] = (),
+    people: Sequence[str] | None = None,
+) -> dict[str, Any]:
+    """Train on all people but one (plus ``synthetic``), test on that one; every person once.
+
+    Per test person, frame by frame: the raw top class and the debounced output (the input's
+    :class:`Debouncer`, starting with no gesture; frames before the first accepted label count
+    as wrong for a gesture, and as rejected for a reject shape, since no gesture was emitted).
+    Reject shapes are then replayed through seed 004's state machine from each of its states
+    (entered by G1, G2 or nothing held before) and every transition or action they cause is
+    counted.
+    """
+    from sparsectl.plugins.grasp.gestures.fsm import ModeFSM
+
+    all_people = sorted({r.person for r in recordings})
+    people = all_people if people is None else list(people)
+    per_class: dict[str, Counter[str]] = defaultdict(Counter)
+    per_fold: dict[str, dict[str, float]] = {}
+    fsm_transitions: list[dict[str, Any]] = []
+    for person in people:
+        train_set = [r for r in recordings if r.person != person] + list(synthetic)
+        test = [r for r in recordings if r.person == person]
+        model = fit_model(train_set, cfg, features)
+        fold: Counter[str] = Counter()
+        for r in test:
+            if not len(r.X):
+                continue
+            raw = model.predict(r.X)
+            deb = debounced_labels(model, r, cfg)
+            c = per_class[r.label]
+            c["frames"] += len(raw)
+            c["raw"] += int(np.sum(raw == r.label))
+            if r.label == REJECT:
+                ok = sum(lab in (None, REJECT) for lab in deb)
+            else:
+                ok = sum(lab == r.label for lab in deb)
+            c["debounced"] += ok
+            fold[f"{r.label}:frames"] += len(raw)
+            fold[f"{r.label}:ok"] += ok
+        for start in (None, "G1", "G2"):
+            fsm = ModeFSM()
+            if start is not None:
+                fsm.step(0.0, start)
+            n0 = len(fsm.transitions)
+            t = 0.0
+            for r in test:
+                if r.label != REJECT:
+                    continue
+                for lab in debounced_labels(model, r, cfg, start=start):
+                    t += 1 / 60
+                    if lab is not None:
+                        fsm.step(t, lab)
+            for tr in fsm.transitions[n0:]:
+                fsm_transitions.append({"person": person, "start": start or "", **tr.as_dict()})
+        per_fold[person] = {
+            lab: round(fold[f"{lab}:ok"] / fold[f"{lab}:frames"], 4)
+            for lab in TARGETS
+            if fold[f"{lab}:frames"]
+        }
+    summary = {
+        lab: {
+            "frames": c["frames"],
+            "raw": round(c["raw"] / c["frames"], 4),
+            "debounced": round(c["debounced"] / c["frames"], 4),
+        }
+        for lab, c in sorted(per_class.items())
+    }
+    return {
+        "people": people,
+        "folds": len(people),
+        "per_class": summary,
+        "per_person": per_fold,
+        "fsm_transitions_from_reject_shapes": len(fsm_transitions),
+        "fsm_transitions_by_person": dict(Counter(t["person"] for t in fsm_transitions)),
+        "fsm_transition_examples": fsm_transitions[:10],
+    }

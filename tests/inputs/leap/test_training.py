@@ -1,0 +1,243 @@
+"""leap-train on labelled recordings in every layout, the shipped model, and its reject output."""
+
+from __future__ import annotations
+
+import gzip
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sparsectl import GestureEvent, Tick
+from sparsectl.plugins.grasp.gestures.mapping import GestureMapping
+from sparsectl.plugins.inputs.leap.frame import LeapFrame, frame_to_json
+from sparsectl.plugins.inputs.leap.gesture_features import GESTURE_NAMES, REJECT, shape_features
+from sparsectl.plugins.inputs.leap.gesture_mlp import GestureMLP
+from sparsectl.plugins.inputs.leap.model_store import DEFAULT_MODEL, load_model
+from sparsectl.plugins.inputs.leap.plugin import LeapInput
+from sparsectl.plugins.inputs.leap.synth import Segment, SynthConfig, SyntheticLeap
+from sparsectl.plugins.inputs.leap.training import (
+    TrainConfig,
+    collect_recordings,
+    leave_people_out,
+    load_train_config,
+    synthetic_recordings,
+)
+
+REPO = Path(__file__).resolve().parents[3]
+SMALL = {"hidden": [8, 8], "max_iter": 60, "synthetic": None}
+
+
+def _frames(gesture: str, seconds: float, seed: int) -> list[LeapFrame]:
+    cfg = SynthConfig(drop_prob=0.0, script=[Segment(gesture=gesture, duration_s=seconds)])
+    return [s.frame for s in SyntheticLeap(cfg, np.random.default_rng(seed)).samples() if s.frame]
+
+
+def _write(path: Path, frames: list[LeapFrame], how: str, label: str | None = None) -> None:
+    objs = [frame_to_json(f) for f in frames]
+    if label is not None:
+        for o in objs:
+            o["shape"] = label
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if how == "jsonl.gz":
+        path.write_bytes(gzip.compress("".join(json.dumps(o) + "\n" for o in objs).encode(), 0))
+    elif how == "doc":
+        path.write_text(json.dumps({"frames": objs}))
+    else:
+        path.write_text(json.dumps(objs))
+
+
+def _people(root: Path) -> None:
+    """Two people, three shapes each, in three layouts; one shape the class map omits."""
+    for k, person in enumerate(("anna", "ben")):
+        _write(root / person / "a" / "point.jsonl.gz", _frames("G1", 0.5, k), "jsonl.gz")
+        later = [
+            LeapFrame(id=1000 + f.id, timestamp=10.0 + f.timestamp, hands=f.hands)
+            for f in _frames("G1", 0.5, 10 + k)
+        ]
+        _write(root / person / "b" / "point.json", later, "doc")
+        _write(root / person / "a" / "fist.json", _frames("G2", 0.5, 20 + k), "array")
+        _write(root / person / "a" / "claw.json", _frames("claw", 0.5, 30 + k), "array")
+        _write(root / person / "a" / "wave.json", _frames("G4", 0.3, 40 + k), "array")
+
+
+def test_labels_per_file_folder_or_field_with_a_class_map(tmp_path: Path) -> None:
+    _people(tmp_path)
+    cfg = TrainConfig(classes={"G1": ["point"], "G2": ["fist"], "none": ["claw"]}, **SMALL)
+    recs, info = collect_recordings([tmp_path], cfg)
+    assert info["features"] == "shape" and info["files"] == 10
+    assert info["skipped_labels"] == {"wave": 2 * 18}  # not in the map: listed, not trained
+    got = {(r.person, r.source, r.label, len(r.X)) for r in recs}
+    # the two files of "point" are one sequence per person (30 + 30 frames)
+    assert got == {
+        (p, s, g, n)
+        for p in ("anna", "ben")
+        for s, g, n in (("point", "G1", 60), ("fist", "G2", 30), ("claw", REJECT, 30))
+    }
+    # the same frames given twice (a train/test copy) are one frame
+    _write(tmp_path / "anna" / "c" / "point.json", _frames("G1", 0.5, 0), "array")
+    recs, _ = collect_recordings([tmp_path], cfg)
+    assert {len(r.X) for r in recs if r.source == "point"} == {60}
+
+    by_folder = tmp_path / "folders"
+    _write(by_folder / "carl" / "G3" / "take1.json", _frames("G3", 0.3, 1), "array")
+    _write(by_folder / "carl" / "none" / "take1.json", _frames("pinch", 0.3, 2), "array")
+    recs, _ = collect_recordings([by_folder], TrainConfig(label="folder", **SMALL))
+    assert sorted((r.person, r.label) for r in recs) == [("carl", "G3"), ("carl", REJECT)]
+
+    by_field = tmp_path / "field"
+    frames = _frames("G5", 0.3, 3) + [
+        LeapFrame(id=100 + f.id, timestamp=1.0 + f.timestamp, hands=f.hands)
+        for f in _frames("G6", 0.3, 4)
+    ]
+    _write(by_field / "mixed.json", frames[:18], "array", label="thumb")
+    _write(by_field / "mixed2.json", frames[18:], "array", label="three")
+    cfg = TrainConfig(label="field:shape", classes={"G5": ["thumb"], "G6": ["three"]}, **SMALL)
+    recs, _ = collect_recordings([by_field], cfg)
+    assert sorted((r.label, len(r.X)) for r in recs) == [("G5", 18), ("G6", 18)]
+
+
+def test_leap_train_is_reproducible_and_writes_a_report(tmp_path: Path) -> None:
+    from sparsectl.cli import main
+
+    _people(tmp_path / "data")
+    conf = tmp_path / "train.yaml"
+    conf.write_text(
+        "classes: {G1: [point], G2: [fist], none: [claw]}\nhidden: [8, 8]\nmax_iter: 60\n"
+        "synthetic: {segments: 12, offset_segments: 6, stride: 10}\n"
+    )
+    outs = []
+    for k in range(2):
+        out = tmp_path / f"m{k}.json"
+        args = ["leap-train", str(tmp_path / "data"), "--config", str(conf), "--out", str(out)]
+        assert main(args) == 0
+        outs.append(out)
+    assert outs[0].read_bytes() == outs[1].read_bytes()  # bit for bit
+    report = json.loads((tmp_path / "m0.report.json").read_text())
+    assert report["people"] == ["anna", "ben"] and report["skipped_labels"] == {"wave": 36}
+    assert report["frames_by_class_and_person"]["G1"] == {
+        "anna": 60,
+        "ben": 60,
+        "synthetic": report["frames_by_class_and_person"]["G1"]["synthetic"],
+    }
+    model = GestureMLP.load(outs[0])
+    assert {"G1", "G2", REJECT} <= set(model.classes_)  # and the synthetic frames' gestures
+    assert model.provenance["data_sha256"] == report["data_sha256"]
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("classes: {G10: [x]}", "classes: Value error, unknown outputs ['G10']"),
+        ("classes: {G1: [x], G2: [x]}", "'x' is in both G1 and G2"),
+        ("label: stem", "label: Value error, label must be file, folder or field:NAME"),
+        ("hiden: [3, 3]", "hiden: Extra inputs are not permitted"),
+        ("alpha: -1", "alpha: Input should be greater than or equal to 0"),
+        ("[1, 2", "not YAML"),
+    ],
+)
+def test_config_errors_are_one_line_naming_the_file_and_field(
+    tmp_path: Path, text: str, message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from sparsectl.cli import main
+
+    conf = tmp_path / "bad.yaml"
+    conf.write_text(text)
+    _write(tmp_path / "d" / "p" / "G1.json", _frames("G1", 0.2, 0), "array")
+    capsys.readouterr()
+    assert main(["leap-train", str(tmp_path / "d"), "--config", str(conf), "--out", "x"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(conf) in err[0] and message in err[0], err
+
+
+def test_shape_features_need_no_carp_joints_and_mirror_left_hands() -> None:
+    hand = _frames("G8", 0.1, 5)[0].hands[0]
+    f = shape_features(hand)
+    hand.joints[:, 0] = np.nan  # no carp joints
+    np.testing.assert_array_equal(shape_features(hand), f)
+    # the same hand mirrored (x -> -x) and called a left hand gives the same shape
+    m = np.array([-1.0, 1.0, 1.0])
+    hand.joints, hand.tips = hand.joints * m, hand.tips * m
+    hand.direction, hand.palm_normal = hand.direction * m, hand.palm_normal * m
+    hand.palm_position = hand.palm_position * m
+    hand.type = "left"
+    np.testing.assert_allclose(shape_features(hand), f, atol=1e-12)
+
+
+def test_the_shipped_model_is_loaded_not_trained(monkeypatch: pytest.MonkeyPatch) -> None:
+    def no_training(*args: object, **kw: object) -> None:
+        raise AssertionError("the input trained a model when it opened")
+
+    monkeypatch.setattr(GestureMLP, "fit", no_training)
+    with LeapInput({"synthetic": {"n_segments": 2}}, rng=np.random.default_rng(0)) as a:
+        pass
+    with LeapInput(rng=np.random.default_rng(1)) as b:
+        pass
+    assert a.model is b.model is load_model()  # read once per process
+    model = load_model()
+    assert model.features == "shape" and model.classes_ == (*GESTURE_NAMES, REJECT)
+    report = json.loads(DEFAULT_MODEL.with_suffix(".report.json").read_text())
+    assert model.provenance["data_sha256"] == report["data_sha256"]
+    assert a.metrics()["model"]["file"] == "gestures-v1.json"
+
+
+def test_unknown_shapes_never_change_the_state_machine() -> None:
+    """Synthetic shapes that are none of the nine, replayed through the input and the FSM
+    from each of its states: the reject output holds it where it is."""
+    shapes = ["claw", "relaxed", "pinch", "ok", "tap", "x01001", "x00111", "x11110"]
+    for lead in ("G5", "G1", "G2"):  # recognition, indicative, mapping
+        script = [{"gesture": lead, "duration_s": 0.5}] + [
+            {"gesture": s, "duration_s": 1.0, "motion": "circle", "yaw_rate_dps": 10}
+            for s in shapes
+        ]
+        cfg = {"synthetic": {"script": script, "transition_s": 0.0}}
+        planner = GestureMapping().open()
+        with LeapInput(cfg, rng=np.random.default_rng(0)) as leap:
+            t, i = 0.0, 0
+            n0 = None
+            labels = []
+            while not leap.done():
+                events = list(leap.poll(t))
+                planner.step(Tick(i, t, 1 / 60, events=events))
+                if t >= 0.5 and n0 is None:
+                    n0 = len(planner.fsm.transitions)
+                if t >= 0.5:
+                    labels += [e.gesture for e in events if isinstance(e, GestureEvent)]
+                t, i = t + 1 / 60, i + 1
+        caused = planner.fsm.transitions[n0:]
+        assert caused == [], (lead, caused)
+        assert labels.count(REJECT) > 0.8 * len(labels), lead
+
+
+def test_reproduces_the_shipped_model_bit_for_bit(shared_data: Path, tmp_path: Path) -> None:
+    from sparsectl.cli import main
+
+    out = tmp_path / "gestures-v1.json"
+    args = [
+        "leap-train",
+        str(shared_data / "leap_multimodal_users01-12"),
+        "--config",
+        str(REPO / "configs" / "leap_train.yaml"),
+        "--out",
+        str(out),
+    ]
+    assert main(args) == 0
+    assert out.read_bytes() == DEFAULT_MODEL.read_bytes()
+    assert (
+        out.with_suffix(".report.json").read_bytes()
+        == DEFAULT_MODEL.with_suffix(".report.json").read_bytes()
+    )
+
+
+def test_one_person_left_out(shared_data: Path) -> None:
+    """One fold of the benchmark's leave-people-out (all 12: benchmarks/leap.py)."""
+    cfg = load_train_config(REPO / "configs" / "leap_train.yaml")
+    recs, info = collect_recordings([shared_data / "leap_multimodal_users01-12"], cfg)
+    assert len({r.person for r in recs}) == 12
+    assert cfg.synthetic is not None
+    synth = synthetic_recordings(cfg.synthetic, info["features"])
+    res = leave_people_out(recs, cfg, info["features"], synth, people=["user_03"])
+    per = res["per_class"]
+    assert set(per) == {*GESTURE_NAMES, REJECT}
+    assert all(v["debounced"] > 0.6 for v in per.values()), per

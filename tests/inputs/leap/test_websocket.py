@@ -1,0 +1,257 @@
+"""The Leap service's v6 WebSocket: handshake, frames checked like UDP, reconnects, leap-serve.
+
+Every server here is local (127.0.0.1, a free port) and closed by the test.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from sparsectl import GestureEvent
+from sparsectl.plugins.inputs.leap.frame import LeapFrame
+from sparsectl.plugins.inputs.leap.plugin import LeapInput
+from sparsectl.plugins.inputs.leap.synth import Segment, SynthConfig, SyntheticLeap
+from sparsectl.plugins.inputs.leap.udp import encode_frame
+from sparsectl.plugins.inputs.leap.ws import LeapServer, WebSocketReceiver
+
+pytest.importorskip("websockets")
+
+
+def _frames(gesture: str = "G4", seconds: float = 1.0, rate: float = 60.0) -> list[LeapFrame]:
+    cfg = SynthConfig(
+        rate_hz=rate, drop_prob=0.0, script=[Segment(gesture=gesture, duration_s=seconds)]
+    )
+    return [s.frame for s in SyntheticLeap(cfg, np.random.default_rng(1)).samples() if s.frame]
+
+
+def _free_port() -> int:
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = int(s.getsockname()[1])
+    s.close()
+    return port
+
+
+def _poll_until(leap: LeapInput, cond: Callable[[], bool], timeout: float = 10.0) -> list:
+    events: list = []
+    start = time.perf_counter()
+    while not cond() and time.perf_counter() - start < timeout:
+        events += leap.poll(time.perf_counter() - start)
+        time.sleep(0.005)
+    return events
+
+
+@contextmanager
+def raw_server(handler: Callable[[Any], None], port: int = 0) -> Iterator[int]:
+    """A bare websockets server running ``handler`` per connection; yields its port."""
+    from websockets.sync.server import serve
+
+    server = serve(handler, "127.0.0.1", port)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    try:
+        yield int(server.socket.getsockname()[1])
+    finally:
+        server.shutdown()
+        thread.join(5)
+
+
+def test_handshake_and_frames_through_the_input(capsys: pytest.CaptureFixture[str]) -> None:
+    frames = _frames("G4", 1.0)
+    with LeapServer(lambda: frames, port=0) as server:
+        cfg = {"source": "websocket", "url": server.url}
+        with LeapInput(cfg, rng=np.random.default_rng(0)) as leap:
+            assert f"leap: listening on {server.url}" in capsys.readouterr().err
+            events = _poll_until(leap, server.finished)
+            time.sleep(0.1)
+            events += leap.poll(100.0)
+            m = leap.metrics()
+    # the client's v6 hello, in order, before any frame (the server closes a stream that has
+    # ended, and the client tries again: a second connection may have started)
+    hello = [{"enableGestures": False}, {"background": True}, {"focused": True}]
+    assert server.client_messages[:3] == hello and m["websocket"]["connections"] >= 1
+    assert m["websocket"]["service_version"] == "sparsectl-leap-serve"
+    # the version message is not a frame and not malformed; every frame sent was used (the
+    # client joins the stream's clock when it has connected, as with a device)
+    assert m["frames"] == server.counts["sent"] > len(frames) // 2
+    assert m["malformed"] == 0
+    gestures = [e.gesture for e in events if isinstance(e, GestureEvent)]
+    assert gestures.count("G4") > len(gestures) // 2  # the shipped model knows the open hand
+    assert gestures[-1] == "G21"  # the stream ended: after timeout_s, no hand (hold)
+
+
+def test_malformed_messages_are_counted_and_dropped() -> None:
+    good = encode_frame(_frames("G2", 0.2)[0]).decode()
+    bad = [
+        "not json",
+        '{"id": 1}',
+        '{"id": 1, "timestamp": 5, "hands": [{"id": 1, "palmPosition": [NaN, 0, 0]}]}',
+        '{"id": 1, "timestamp": 5, "hands": "x"}',
+        "[" * 5000,
+        json.dumps({"id": 1, "timestamp": 5, "hands": [], "pad": "x" * 40000}),  # oversized
+        b"\xff\xfe binary, not UTF-8",
+    ]
+    events = [json.dumps({"event": {"type": "deviceEvent", "state": {"streaming": True}}})]
+
+    def handler(conn: Any) -> None:
+        conn.send(json.dumps({"serviceVersion": "2.3.1+33747", "version": 6}))
+        for _ in range(3):
+            conn.recv()  # the client's hello
+        for msg in [*bad, *events, good]:
+            conn.send(msg)
+        conn.recv()  # until the client leaves
+
+    with raw_server(handler) as port:
+        cfg = {"source": "websocket", "url": f"ws://127.0.0.1:{port}/v6.json"}
+        with LeapInput(cfg, rng=np.random.default_rng(0)) as leap:
+            _poll_until(leap, lambda: leap.counts["frames"] >= 1)
+            m = leap.metrics()
+    assert m["malformed"] == len(bad)
+    assert m["malformed_by_reason"] == {
+        "bad_json": 2,
+        "missing": 1,
+        "not_finite": 1,
+        "wrong_type": 1,
+        "oversized": 1,
+        "not_utf8": 1,
+    }
+    assert m["protocol_messages"] == 1 and m["frames"] == 1
+
+
+def test_reconnects_with_back_off_when_the_service_restarts() -> None:
+    port = _free_port()
+    frames = _frames("G1", 0.5)
+    rx = WebSocketReceiver(f"ws://127.0.0.1:{port}/v6.json", backoff_s=(0.05, 0.4)).open()
+    try:
+        time.sleep(1.0)  # nothing listens: attempts back off 0.05, 0.1, 0.2, 0.4, 0.4, ...
+        assert not rx.connected and rx.counts["connection_errors"] >= 3
+        waits = list(rx.waits)
+        assert waits[:4] == [0.05, 0.1, 0.2, 0.4] and max(waits) == 0.4
+        with LeapServer(lambda: frames, port=port) as server:
+            assert rx.wait_connected(3.0)
+            n_waits = len(rx.waits)
+            time.sleep(0.3)
+            first = len(rx.drain())
+        assert first > 0
+        deadline = time.perf_counter() + 3
+        while rx.connected and time.perf_counter() < deadline:
+            time.sleep(0.02)
+        assert not rx.connected and rx.counts["disconnects"] == 1
+        with LeapServer(lambda: frames, port=port, loop=True):  # the service is back
+            assert rx.wait_connected(3.0)
+            # after a good handshake the back-off starts again from the shortest wait
+            assert rx.waits[n_waits] == 0.05
+            time.sleep(0.3)
+            assert len(rx.drain()) > 0
+        assert rx.counts["connections"] == 2 and server.counts["connections"] == 1
+    finally:
+        rx.close()
+
+
+def test_a_server_that_does_not_speak_v6_is_refused() -> None:
+    def old(conn: Any) -> None:
+        conn.send(json.dumps({"version": 2}))
+        conn.recv()
+
+    def rude(conn: Any) -> None:
+        conn.send("hello")
+        conn.recv()
+
+    for handler, reason in ((old, "protocol version 2"), (rude, "not a version")):
+        with raw_server(handler) as port:
+            rx = WebSocketReceiver(f"ws://127.0.0.1:{port}/v6.json", (0.05, 0.1)).open()
+            try:
+                deadline = time.perf_counter() + 3
+                while rx.counts["bad_handshake"] < 2 and time.perf_counter() < deadline:
+                    time.sleep(0.02)
+                assert rx.counts["bad_handshake"] >= 2 and rx.counts["connections"] == 0
+                assert reason in rx.last_error
+            finally:
+                rx.close()
+
+
+def test_an_unfocused_client_without_background_gets_no_frames() -> None:
+    from websockets.sync.client import connect
+
+    frames = _frames("G4", 2.0)
+    with LeapServer(lambda: frames, port=0) as server:
+        with connect(server.url) as conn:
+            assert json.loads(conn.recv(timeout=2))["version"] == 6
+            assert "hands" in json.loads(conn.recv(timeout=2))  # focused by default
+            conn.send(json.dumps({"focused": False}))
+            time.sleep(0.3)
+            while True:  # what was in flight before the server read the message
+                try:
+                    conn.recv(timeout=0.05)
+                except TimeoutError:
+                    break
+            with pytest.raises(TimeoutError):
+                conn.recv(timeout=0.3)
+            assert server.counts["withheld"] > 0
+            conn.send(json.dumps({"background": True}))
+            assert "hands" in json.loads(conn.recv(timeout=2))
+
+
+def test_websocket_url_is_checked() -> None:
+    with pytest.raises(ValueError, match="ws://"):
+        LeapInput.Config(source="websocket", url="http://127.0.0.1:6437")
+    with pytest.raises(ValueError, match="reconnect_s"):
+        LeapInput.Config(source="websocket", reconnect_s=(2.0, 1.0))
+
+
+def test_leap_serve_command(tmp_path: Path) -> None:
+    from sparsectl.cli import main
+
+    frames = _frames("G3", 0.5)
+    a, b = tmp_path / "a.jsonl", tmp_path / "b.json"
+    a.write_text("".join(encode_frame(f).decode() + "\n" for f in frames))
+    b.write_text(json.dumps({"frames": [json.loads(encode_frame(f)) for f in frames]}))
+    port = _free_port()
+    done: dict[str, int] = {}
+    th = threading.Thread(
+        target=lambda: done.update(
+            rc=main(["leap-serve", str(a), str(b), "--port", str(port), "--duration", "5"])
+        )
+    )
+    th.start()
+    try:
+        rx = WebSocketReceiver(f"ws://127.0.0.1:{port}/v6.json", (0.05, 0.2)).open()
+        assert rx.wait_connected(5.0)
+        got: list = []
+        deadline = time.perf_counter() + 5
+        while rx.connected and time.perf_counter() < deadline:
+            got += rx.drain()
+            time.sleep(0.05)
+        got += rx.drain()
+        rx.close()
+    finally:
+        th.join(10)
+    assert done == {"rc": 0}
+    ids = [json.loads(m)["id"] for m in got]
+    # the two files one after the other, renumbered, timestamps increasing
+    assert ids == sorted(ids) and ids[-1] == 2 * len(frames) - 1
+    assert main(["leap-serve", str(tmp_path / "missing.jsonl")]) == 2
+
+
+def test_the_input_says_where_it_listens_when_it_opens(capsys: pytest.CaptureFixture[str]) -> None:
+    with LeapInput({"source": "udp"}, rng=np.random.default_rng(0)) as leap:
+        err = capsys.readouterr().err
+        # bound at open, before any poll (tick): a datagram sent now is not lost
+        tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        tx.sendto(encode_frame(_frames("G4", 0.1)[0]), ("127.0.0.1", leap.port))
+        tx.close()
+        assert leap._rx.wait(2.0)
+        leap.poll(0.0)
+        assert leap.metrics()["frames"] == 1
+    assert f"leap: listening on udp://127.0.0.1:{leap.port}" in err
+    assert "external senders need loop.realtime: true" in err
