@@ -770,10 +770,11 @@ def _close_all(objs: Iterable[Any]) -> None:
 
 def check_planner_same_seed_same_commands(case: PluginCase) -> None:
     """Driven for 40 ticks twice with one seed (the case's robot and input, or the kit's point
-    robot and a sweeping cursor), a planner sends the same commands."""
+    robot and a sweeping cursor, or decisions cycling 'power' and 'open'), a planner sends the
+    same commands."""
     from sparsectl.plugin import Tick
-    from sparsectl.testing.doubles import PointRobot, SweepCursor
-    from sparsectl.types import CursorEvent
+    from sparsectl.testing.doubles import DecisionCycle, PointRobot, SweepCursor
+    from sparsectl.types import CursorEvent, DecisionEvent
 
     runs = []
     for _ in range(2):
@@ -786,6 +787,9 @@ def check_planner_same_seed_same_commands(case: PluginCase) -> None:
         consumes = getattr(case.cls, "consumes", ())
         if "input" not in ctx and any(issubclass(CursorEvent, c) for c in consumes):
             ctx["input"] = SweepCursor(rng=np.random.default_rng(0)).open()
+            own.append(ctx["input"])
+        elif "input" not in ctx and any(issubclass(DecisionEvent, c) for c in consumes):
+            ctx["input"] = DecisionCycle(rng=np.random.default_rng(0)).open()
             own.append(ctx["input"])
         robot, source = ctx["robot"], ctx.get("input")
         planner = typing.cast(GraspPlanner[Any], case.build(**ctx))

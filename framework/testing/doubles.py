@@ -38,6 +38,7 @@ from sparsectl.plugin import (
 )
 from sparsectl.types import (
     CursorEvent,
+    DecisionEvent,
     Event,
     ObjectEstimate,
     Pose,
@@ -53,6 +54,7 @@ __all__ = [
     "CurveDataset",
     "PCA2D",
     "FixedObject",
+    "DecisionCycle",
     "DOUBLES",
     "doubles_registry",
 ]
@@ -103,6 +105,33 @@ class SweepCursor(InputDevice["SweepCursor.Config"]):
 
     def metrics(self) -> dict[str, Any]:
         return {"polls": getattr(self, "polls", 0)}
+
+
+class DecisionCycle(InputDevice["DecisionCycle.Config"]):
+    """Decisions from ``labels`` in turn, one every ``every_s`` seconds (a switch pressed on a
+    beat), starting at t = 0."""
+
+    produces = (DecisionEvent,)
+
+    class Config(PluginConfig):
+        type: Literal["decision-cycle"] = "decision-cycle"
+        labels: list[str] = Field(
+            default_factory=lambda: ["power", "open"], min_length=1, description="In turn."
+        )
+        every_s: float = Field(0.1, gt=0, description="Seconds between decisions.")
+
+    def open(self) -> DecisionCycle:
+        super().open()
+        self.sent = 0
+        return self
+
+    def poll(self, t: float) -> Sequence[Event]:
+        out = []
+        while self.sent * self.config.every_s <= t + 1e-12:
+            label = self.config.labels[self.sent % len(self.config.labels)]
+            out.append(DecisionEvent(t=self.sent * self.config.every_s, label=label))
+            self.sent += 1
+        return out
 
 
 class CursorToJoints(GraspPlanner["CursorToJoints.Config"]):
@@ -242,6 +271,7 @@ class FixedObject(Perception["FixedObject.Config"]):
 
 DOUBLES: tuple[type[Plugin[Any]], ...] = (
     SweepCursor,
+    DecisionCycle,
     CursorToJoints,
     PointRobot,
     CurveDataset,

@@ -20,6 +20,7 @@ from pydantic import Field
 
 from sparsectl import GraspPlanner, PluginConfig, Tick
 from sparsectl.errors import UserError
+from sparsectl.plugins.grasp.roadmap.clearance import ClearanceGovernor
 from sparsectl.plugins.robots.dlr_hit_hand import DlrHitHand
 from sparsectl.types import DecisionEvent, RobotCommand
 
@@ -53,6 +54,25 @@ class PosturePlanner(GraspPlanner["PosturePlanner.Config"]):
         min_confidence: float = Field(
             0.0, ge=0, le=1, description="Decisions below this confidence are ignored (hold)."
         )
+        max_joint_speed: float = Field(
+            3.0,
+            gt=0,
+            le=50,
+            description="The commanded targets move to a posture at most this fast (rad/s; "
+            "3: the DLR/HIT hand's joint speed), so that the clearance limit can slow them.",
+        )
+        clearance: Literal["robot", "off"] = Field(
+            "robot",
+            description="Speed that knows the distance: the targets' motion is slowed so that "
+            "no link approaches a surface the robot knows faster than its limit curve "
+            "(the 'proximity' and 'kinematics' capabilities), or 'off'.",
+        )
+
+    @classmethod
+    def robot_capabilities(cls, config: Any) -> tuple[str, ...]:
+        """With ``clearance: robot``, the robot's proximity (the limit curve and the links'
+        clearance) and kinematics (each link's speed from the joints')."""
+        return ("proximity", "kinematics") if config.clearance == "robot" else ()
 
     def open(self) -> PosturePlanner:
         super().open()
@@ -87,6 +107,8 @@ class PosturePlanner(GraspPlanner["PosturePlanner.Config"]):
         self._times: dict[str, list[float]] = {}
         self._ignored: dict[str, int] = {}
         self._pending = self.config.initial
+        self._goal: np.ndarray | None = None  # the targets the active posture asks for
+        self.governor = ClearanceGovernor(robot) if self.config.clearance == "robot" else None
         return self
 
     def _select(self, posture: str, t: float) -> None:
@@ -123,8 +145,11 @@ class PosturePlanner(GraspPlanner["PosturePlanner.Config"]):
         if self._active is None:
             return None
         idx, target = self._slots[self._active]
+        if self._goal is None:
+            self._goal = self._targets.copy()
         if changed:
-            self._targets[idx] = target
+            self._goal[idx] = target
+        moved = self._move(q, tick.dt)
         error = np.abs(q[idx] - target)
         if self._reached_at is None and np.all(error <= self.config.tolerance_rad):
             self._reached_at = tick.t
@@ -133,7 +158,23 @@ class PosturePlanner(GraspPlanner["PosturePlanner.Config"]):
             self._times.setdefault(self._active, []).append(took)
             self.recorder.text("log", f"t={tick.t:.2f} s: {self._active} reached in {took:.2f} s")
         self.recorder.scalar("posture_error_rad", float(np.max(error)))
-        return RobotCommand(joint_targets=self._targets.copy()) if changed else None
+        return RobotCommand(joint_targets=self._targets.copy()) if moved else None
+
+    def _move(self, q: np.ndarray, dt: float) -> bool:
+        """Move the commanded targets towards the goal at ``max_joint_speed``, slowed by the
+        clearance governor; False when they are there already."""
+        assert self._targets is not None and self._goal is not None
+        gap = self._goal - self._targets
+        if not np.any(gap):
+            return False
+        lim = self.config.max_joint_speed * dt
+        step = np.clip(gap, -lim, lim)
+        if self.governor is not None and dt > 0:
+            # the servo follows its targets within a tick or two, so the targets' speed is
+            # the links' speed
+            step = step * self.governor.joint_scale(q, step / dt)
+        self._targets = self._targets + step
+        return True
 
     def metrics(self) -> dict[str, Any]:
         commanded = getattr(self, "_commanded", {})
@@ -154,6 +195,7 @@ class PosturePlanner(GraspPlanner["PosturePlanner.Config"]):
                 for p, n in commanded.items()
             },
             "ignored_commands": dict(self._ignored),
+            **(self.governor.metrics() if self.governor is not None else {}),
         }
 
     def summary(self) -> str | None:

@@ -24,7 +24,10 @@ def planner(**cfg) -> tuple[PosturePlanner, PointRobot]:
         "power": {"j0": 0.8, "j1": 0.6},
         "pinch": {"j2": 0.5},
     }
-    plan = PosturePlanner({"postures": postures, **cfg}, robot=robot).open()
+    # the point robot knows no surfaces; its targets step at once (the first-order robot's own
+    # time constant is what the reach times below measure)
+    base = {"postures": postures, "clearance": "off", "max_joint_speed": 50.0}
+    plan = PosturePlanner({**base, **cfg}, robot=robot).open()
     return plan, robot
 
 
@@ -86,7 +89,8 @@ def test_postures_naming_joints_the_robot_lacks_are_refused():
     robot = PointRobot({"n_joints": 2}).open()
     with pytest.raises(UserError, match=r"grasp\.postures\.power: joints thumb_opp.* not joints"):
         PosturePlanner(
-            {"postures": {"power": {"thumb_opp": 1.0}}, "initial": None}, robot=robot
+            {"postures": {"power": {"thumb_opp": 1.0}}, "initial": None, "clearance": "off"},
+            robot=robot,
         ).open()
 
 
@@ -99,6 +103,61 @@ def test_default_postures_are_within_the_dlr_hand_limits():
         for joint, value in posture.items():
             lo, hi = limits[joint]
             assert lo <= value <= hi, (joint, value)
+
+
+def _close_on_bottle(clearance: str) -> tuple[float, float, dict]:
+    """The DLR/HIT hand around the water bottle (the scripted power grasp's placement) closes
+    to the power posture: the largest commanded joint step while a finger link is within 5 mm
+    of the bottle, the largest anywhere else, and the planner's metrics."""
+    import math
+
+    from sparsectl.plugins.robots.dlr_hit_hand import DlrHitHand
+
+    cfg = {
+        "wrist_position": (0.185, -0.053, 0.80),
+        "wrist_rpy": (math.pi / 2, 0.0, 0.0),
+        "initial_joints": {"thumb_opp": math.pi / 2},
+        "scene": {"objects": [{"name": "water_bottle", "position": (0.3, 0.0)}]},
+    }
+    dt = 1 / 60
+    near = far = 0.0
+    with DlrHitHand(cfg) as hand:
+        plan = PosturePlanner({"clearance": clearance, "initial": None}, robot=hand).open()
+        last = hand.targets
+        for i in range(90):
+            events = [DecisionEvent(t=0.0, label="power")] if i == 0 else []
+            gap = min(
+                (
+                    c["distance"]
+                    for c in hand.clearance()
+                    if c["other"] == "water_bottle" and c["link"] != "palm"  # the fingers'
+                ),
+                default=math.inf,
+            )
+            cmd = plan.step(Tick(i, i * dt, dt, events, hand.state()))
+            if cmd is not None:
+                jump = float(np.abs(cmd.joint_targets - last).max())
+                last = cmd.joint_targets
+                if gap < 0.005:
+                    near = max(near, jump)
+                else:
+                    far = max(far, jump)
+                hand.apply(cmd)
+            hand.step(dt)
+        return near, far, plan.metrics()
+
+
+def test_fingers_slow_down_near_what_they_close_on():
+    """Speed that knows the distance: within 5 mm of the bottle the fingers' targets move at
+    a third of the free 3 rad/s or less (the limit curve allows about 0.08 m/s at 5 mm, at the
+    fingers' levers of up to 0.15 m); off, they keep the full speed up to the touch."""
+    near, far, m = _close_on_bottle("robot")
+    full = 3.0 / 60
+    assert 0 < near < 0.35 * full and near <= far
+    assert m["clearance_limited_steps"] > 0
+    near_off, far_off, m_off = _close_on_bottle("off")
+    assert near_off == pytest.approx(full) and far_off == pytest.approx(full)
+    assert "clearance_limited_steps" not in m_off
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,10 @@ the part of the commanded motion that goes towards each surface:
   (:meth:`ClearanceGovernor.limit_step`);
 - a timed trajectory (``prm``, ``gesture-pick-place``) is slowed down, its clock advancing by
   the fraction of a tick that keeps the approach speed under the curve
-  (:meth:`ClearanceGovernor.time_scale`).
+  (:meth:`ClearanceGovernor.time_scale`);
+- a joint-space motion (``posture``: a hand's fingers moving to a named posture) is slowed by
+  the fraction that keeps every link's approach under the curve, each link's velocity from the
+  robot's Jacobian (:meth:`ClearanceGovernor.joint_scale`).
 
 The distance is the robot's now; the command leads the servoed arm, so each surface's
 distance is corrected by how far the command is ahead of the tool along its normal.
@@ -28,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from sparsectl.capabilities import ProximitySensing
+from sparsectl.capabilities import Kinematic, ProximitySensing
 
 __all__ = ["ClearanceGovernor"]
 
@@ -92,6 +95,31 @@ class ClearanceGovernor:
                 continue
             d_cmd = d + float((planned - tool) @ n)
             scale = min(scale, curve.speed(d_cmd) / approach)
+        if scale < 1.0:
+            self.limited += 1
+        return scale
+
+    def joint_scale(self, q: np.ndarray, qdot: np.ndarray) -> float:
+        """The fraction (0, 1] of the joint velocity ``qdot`` (at joint positions ``q``) under
+        which no link's nearest point approaches its surface faster than the curve allows at
+        that point's distance. Needs the robot's ``kinematics`` (Jacobians in its base frame);
+        a held object's points (``held:<label>``) move with the links that hold it."""
+        robot = typing.cast(Kinematic, self.robot)
+        curve = self.robot.approach
+        base, rot = robot.base_pose()
+        scale = 1.0
+        for c in self._surfaces():
+            link = str(c["link"])
+            if link.startswith("held:"):
+                continue
+            jac = robot.jacobian(link, q)
+            origin = robot.forward_kinematics(link, q)[:3, 3]
+            arm = rot.T @ (np.asarray(c["position"], float) - base) - origin
+            # the point's velocity: the link origin's plus the link's rotation about it
+            v = rot @ (jac[:3] @ qdot + np.cross(jac[3:] @ qdot, arm))
+            approach = -float(v @ np.asarray(c["normal"], float))
+            if approach > 0:
+                scale = min(scale, curve.speed(float(c["distance"])) / approach)
         if scale < 1.0:
             self.limited += 1
         return scale
