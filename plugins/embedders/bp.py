@@ -14,11 +14,20 @@ edge]) and the observed length y_ij = ||y_i - y_j||.
 
   so d_mi^2 = x_ij^2 + x_jm^2 - 2 x_ij x_jm cos(angle at j). psi = N(d_mi; y_mi, sigma^2) when i
   and m are adjacent or share a neighbour k != j, and logsig(slope (d_mi - ratio y_mi))
-  otherwise (the seed's 0.2 and 1.8).
+  otherwise (the seed's 0.2 and 1.8). A common neighbour k counts only through edges i-k and
+  k-m that close a triangle themselves (their ends share a neighbour; see "Choices").
 - Messages (eq. 8) and beliefs (eq. 7) of loopy BP (Yedidia et al.), from uniform messages.
 
 Choices where the seed is silent (also in docs/embedders.md)
 ------------------------------------------------------------
+- Relations through trusted edges: eq. 6's Gaussian case rests on i and m being related, and a
+  common neighbour k is that evidence only if the edges i-k and k-m are themselves neighbourhood
+  edges. An edge whose ends share no neighbour is the seed's own mark of a possibly noisy edge
+  (its case 2), so it cannot vouch for a relation: otherwise two short circuits side by side
+  (a-b and a'-b' with a-a', b-b' genuine) make each other's triangles Gaussian, the 4-cycle
+  a, b, b', a' holding both at their observed lengths (the slides' harder case, seeds 3 and 16:
+  no link above tau in round 1, so no later round starts). Adjacency of i and m still counts
+  whatever the edge.
 - Scale-free constants: sigma and the logistic slope are in units of ``bp_scale``, by default the
   median edge length, so the denoiser behaves the same whatever the units of the poses
   (``bp_scale=1`` takes the seed's constants literally). sigma is never below one step of the
@@ -121,9 +130,26 @@ class MRF(typing.NamedTuple):
     in_msg: np.ndarray  # (2P,) int64
 
 
+def _adjacency(edges: np.ndarray, n: int) -> Any:
+    """The symmetric 0/1 CSR adjacency of the undirected ``edges`` (E, 2) over n vertices."""
+    import scipy.sparse as sp
+
+    rows, cols = np.r_[edges[:, 0], edges[:, 1]], np.r_[edges[:, 1], edges[:, 0]]
+    A = sp.csr_matrix((np.ones(rows.size), (rows, cols)), (n, n))
+    A.data[:] = 1.0  # a repeated edge is still one edge
+    return A
+
+
+def _closes_triangle(A: Any, edges: np.ndarray) -> np.ndarray:
+    """Mask over ``edges``: the ends share a neighbour in the graph of adjacency A (eq. 6's
+    test of related vertices, applied to the edge's own ends)."""
+    if edges.shape[0] == 0:
+        return np.zeros(0, dtype=bool)
+    return np.asarray((A @ A)[edges[:, 0], edges[:, 1]]).ravel() > 0
+
+
 def build_mrf(X: FloatArray, edges: np.ndarray) -> MRF:
     """Build seed 000's MRF for the undirected graph ``edges`` (M, 2) over points X (N, D)."""
-    import scipy.sparse as sp
 
     n = X.shape[0]
     e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
@@ -155,13 +181,15 @@ def build_mrf(X: FloatArray, edges: np.ndarray) -> MRF:
     # a duplicate point has no direction: treat the angle as a right angle (documented)
     cos = np.where((na > 0) & (nb > 0), np.clip(cos, -1.0, 1.0), 0.0)
     y_third = np.linalg.norm(X[ia] - X[mb], axis=1)
-    A = sp.csr_matrix((np.ones(2 * m), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), (n, n))
-    A.data[:] = 1.0
-    A2 = A @ A  # common-neighbour counts (j itself is one of them)
+    A = _adjacency(e, n)
     if a.size:
         adj = np.asarray(A[ia, mb]).ravel() > 0
-        common = np.asarray(A2[ia, mb]).ravel() >= 2
-        gaussian = (adj | common).astype(np.uint8)
+        # common neighbours k != j through edges that close a triangle (module notes): j
+        # itself is counted when both of the MRF edge's graph edges close one
+        tri = _closes_triangle(A, e)
+        T = _adjacency(e[tri], n)
+        via = np.asarray((T @ T)[ia, mb]).ravel() - (tri[a] & tri[b])
+        gaussian = (adj | (via >= 1)).astype(np.uint8)
     else:
         gaussian = np.zeros(0, dtype=np.uint8)
     P = a.size
@@ -204,11 +232,10 @@ def _parallel_edges(
     e = edges[alive]
     # duplicate points give zero lengths: keep them as (tiny) edges of the weighted graph
     w = np.maximum(lengths[alive], 1e-12 * max(float(lengths.max()), 1e-300))
-    rows, cols = np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]]
-    B = sp.csr_matrix((np.ones(rows.size), (rows, cols)), (n, n))
+    B = _adjacency(e, n)
     # the balls are measured along edges that close a triangle (their ends share a neighbour):
     # they stay on the manifold instead of crossing over the other bad links themselves
-    tri = np.asarray((B @ B)[e[:, 0], e[:, 1]]).ravel() > 0
+    tri = _closes_triangle(B, e)
     et, wt = e[tri], w[tri]
     T = sp.csr_matrix(
         (np.r_[wt, wt], (np.r_[et[:, 0], et[:, 1]], np.r_[et[:, 1], et[:, 0]])), (n, n)

@@ -49,6 +49,50 @@ def test_mrf_structure_on_a_small_graph():
         assert (mrf.dst[ks] == t).all()
 
 
+def _grid_patch(x0: int, idx: dict, pts: list) -> set:
+    """A triangulated 3 x 3 unit grid at x0..x0+2, y 0..2 (edges right, up, up-right)."""
+    cells = [(x0 + x, y) for x in range(3) for y in range(3)]
+    for c in cells:
+        idx[c] = len(pts)
+        pts.append(c)
+    return {
+        tuple(sorted((idx[(x, y)], idx[nb])))
+        for x, y in cells
+        for nb in ((x + 1, y), (x, y + 1), (x + 1, y + 1))
+        if nb in idx and nb in cells
+    }
+
+
+def test_two_side_by_side_links_do_not_relate_each_others_triangles():
+    """Two patches joined by two parallel long links a-b, a'-b' (a-a' and b-b' grid edges):
+    the links close no triangle, so neither vouches for the other's triangles. Edges a-b and
+    a-a' meet at a; b and a' are not adjacent and their only common neighbour b' needs the link
+    a'-b': eq. 6's logistic case (it was Gaussian when every edge counted). A triangle inside a
+    patch keeps its Gaussian relation through grid edges that close triangles."""
+    idx: dict = {}
+    pts: list = []
+    edges = _grid_patch(0, idx, pts) | _grid_patch(10, idx, pts)
+    a, a2, b, b2 = idx[(2, 0)], idx[(2, 1)], idx[(10, 0)], idx[(10, 1)]
+    links = {tuple(sorted((a, b))), tuple(sorted((a2, b2)))}
+    E = np.array(sorted(edges | links))
+    X = np.array(pts, float)
+    mrf = build_mrf(X, E)
+    pos = {tuple(v): i for i, v in enumerate(E.tolist())}
+    pairs = {(int(u), int(v)): p for p, (u, v) in enumerate(zip(mrf.a, mrf.b, strict=True))}
+
+    def case(e1, e2):
+        return int(mrf.gaussian[pairs[tuple(sorted((pos[e1], pos[e2])))]])
+
+    ab, aa2 = tuple(sorted((a, b))), tuple(sorted((a, a2)))
+    assert case(ab, aa2) == 0
+    # the same at b: a-b and b-b' meet at b; a and b' share only a', reached through the link
+    assert case(ab, tuple(sorted((b, b2)))) == 0
+    # inside the left patch: (0,0)-(1,0) and (0,0)-(0,1) meet at (0,0); (1,0) and (0,1) share
+    # the neighbour (1,1) through triangle-closing grid edges: Gaussian
+    o, r, u = idx[(0, 0)], idx[(1, 0)], idx[(0, 1)]
+    assert case(tuple(sorted((o, r))), tuple(sorted((o, u)))) == 1
+
+
 def _psi_value(x1, x2, cos, y3, gauss, sigma, slope, ratio):
     d = np.sqrt(max(x1 * x1 + x2 * x2 - 2 * x1 * x2 * cos, 0.0))
     if gauss:

@@ -110,6 +110,18 @@ def test_second_round_catches_adjacent_bad_links():
     assert all(0 < v <= 3 for v in many.examined_[1:])
 
 
+@pytest.mark.parametrize("seed", [3, 16])
+def test_side_by_side_links_that_support_each_other_are_all_removed(seed):
+    """The slides' harder case on the seeds where two of the links form a 4-cycle with two grid
+    edges (each link's triangles at its ends had a common neighbour only through the other
+    link): round 1 removed nothing before relations had to go through triangle-closing edges.
+    Now exactly the three links go (measured: one per round, rounds 1-3)."""
+    X, U = swiss_roll(1000, seed=seed, sampling="area")
+    Gb, bad = add_adjacent_bad_links(X, U, knn_graph(X, 5), np.random.default_rng(seed))
+    d = BPDenoiser({"seed": 0, "rounds": 5}).fit(X, Gb)
+    assert sorted(map(tuple, d.removed_edges_.tolist())) == sorted(map(tuple, bad.tolist()))
+
+
 def test_extra_rounds_remove_nothing_more_from_a_clean_graph():
     """Once the graph is clean, a later round has nothing to re-examine: five rounds remove
     exactly what one round removes (the old rule, tau per round over all edges, removed dozens
@@ -162,7 +174,8 @@ def test_a_candidate_length_equal_to_tau_is_not_above_it():
     the slides' harder case seed 16: every link's mode was one ulp above tau)."""
     X, U = swiss_roll(1000, seed=16, sampling="area")
     Gb, bad = add_adjacent_bad_links(X, U, knn_graph(X, 5), np.random.default_rng(16))
-    d = BPDenoiser({"seed": 0, "rounds": 5, "span": 3.0}).fit(X, Gb)
+    # one round: modes_ and tau_ then belong to the same test (later rounds have their own tau)
+    d = BPDenoiser({"seed": 0, "rounds": 1, "span": 3.0}).fit(X, Gb)
     at_tau = np.isclose(d.modes_, d.tau_, rtol=1e-12, atol=0.0)
     assert at_tau.any()
     removed = {tuple(e) for e in d.removed_edges_.tolist()}
