@@ -11,7 +11,10 @@ speed-up of two workers over one on independent one-core runs.
   returning metrics.json, the driver's bookkeeping. Goal: < 50 ms.
 - ``one_core_runs``: the same 8 runs of configs/quickstart.yaml (PCA embedder, seeds 0-7, no
   cache, no recording: each a fit and a PyBullet loop on one core) one after another (one
-  worker) and with two workers, on the same warm instance. Goal: ratio <= 0.6.
+  worker) and with two workers, on the same warm instance: both workers have run a short
+  quickstart run before (imports, PyBullet's start-up and the first fit are not timed). Goal:
+  ratio <= 0.6. The load average (1 min) before and after is reported beside it: the
+  machine's other work shares its two cores.
 
 The results tables, summaries and plots are not timed (they are written once per sweep).
 """
@@ -94,9 +97,12 @@ def main() -> int:
             heavy = (
                 f"base: {ROOT / 'configs' / 'quickstart.yaml'}\n"
                 "set: {record.rrd: false, embedder: {type: pca, to_pose_method: barycentric}}\n"
-                f"seeds: {args.runs}\n"
             )
-            sweep = _sweep(work, "heavy", heavy)
+            sweep = _sweep(work, "heavy", heavy + f"seeds: {args.runs}\n")
+            # one short run per worker (two at once on the two CPUs): each worker has imported
+            # PyBullet and the plugins and fitted once before anything is timed
+            short = _sweep(work, "heavy-warm", heavy + "list: {loop.duration_s: [0.5, 0.6]}\n")
+            _timed(short, work / "heavy-warm", slots=2, use_cache=False)
             serial, one = _timed(sweep, work / "serial", slots=1, use_cache=False)
             parallel, _ = _timed(sweep, work / "parallel", slots=2, use_cache=False)
             out["one_core_runs"] = {

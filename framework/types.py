@@ -221,6 +221,12 @@ class PoseSequence:
         if self.labels is not None:
             h.update("\x00".join(self.labels.tolist()).encode())
         h.update("\x00".join(self.feature_names).encode())
+        graph = self.meta.get("neighbourhood_graph")
+        if graph is not None:  # graph-based embedders fit on it: part of the data
+            g = graph.tocsr()
+            h.update(b"graph" + str(g.shape).encode())
+            for a in (g.indptr, g.indices, g.data):
+                h.update(np.ascontiguousarray(a).tobytes())
         if self.n_segments > 1:  # one segment hashes as before segments existed
             assert self.segments is not None
             h.update(b"segments")

@@ -2,8 +2,7 @@
 # embedding-quality figures each fit reports (seed 000's Table II: consistency and continuity
 # errors; trustworthiness and continuity). Each seed draws its own data set, so each run fits.
 #   sparsectl sweep configs/sweeps/embedders_hand_quality.yaml
-# (seed 000's Table I, the Swiss roll with injected short circuits, is not a run config yet: no
-# dataset plugin draws a Swiss roll; benchmarks/swiss_roll_denoising.py computes it.)
+# (seed 000's Table I, the Swiss roll with injected short circuits: table1_swiss_roll.yaml.)
 name: embedders_hand_quality
 base: ../embedders_bp_isomap_rss2007.yaml
 set:

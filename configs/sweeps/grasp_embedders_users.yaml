@@ -3,8 +3,13 @@
 # hand power-grasps the bottle and precision-grasps the eraser).
 #   sparsectl sweep configs/sweeps/grasp_embedders_users.yaml --dry-run
 #   sparsectl sweep configs/sweeps/grasp_embedders_users.yaml            # all cores of this machine
-# A simulated user is a run seed: the user's noise and the synthetic training data's noise both
-# derive from it (benchmarks/sparse_control.py keeps the data of seed 0 and varies the user only).
+# benchmarks/sparse_control.py's table (success rate and time to grasp per task, path length)
+# as runs: the same embedders (k = 8), mappings, 10 users, hand, scene, physics, loop and user.
+# A simulated user is a run seed, and a run draws everything from it: the user's noise and also
+# the synthetic training data (sparse_control.py keeps the data of seed 0 for every user and
+# seeds the user, hand and planner with default_rng(seed), not the run's slot generators), so
+# the users differ from the benchmark's ones: success rates and times compare, per-user
+# outcomes do not (docs/sweeps.md). The benchmark's smoothness figures are not run metrics.
 name: grasp_embedders_users
 base: ../quickstart.yaml
 set:

@@ -11,9 +11,12 @@ The driver keeps at most twice as many tasks in flight as can run at once (Ray's
 limiting pending tasks with ``ray.wait``): one queued per worker, so a worker that frees up
 starts the next run without waiting for a round trip to the driver, but little is queued inside
 Ray for a Ctrl-C to chase, and runs that share a fit can wait for the first of them (see
-:func:`fit_groups`). Ctrl-C cancels the runs in flight (Ray raises KeyboardInterrupt in the
-task: the pipeline's own stop, so each writes ``status: interrupted``), submits nothing more,
-and keeps every finished run.
+:func:`fit_groups`). Queued tasks wait inside Ray only because the instance has no CPU free
+for them; on an instance with more CPUs than the sweep's slots (``--workers`` below a cluster's
+size, or the instance a process is already connected to) Ray would start them at once, so
+there the driver keeps only ``slots`` tasks in flight. Ctrl-C cancels the runs in flight (Ray
+raises KeyboardInterrupt in the task: the pipeline's own stop, so each writes
+``status: interrupted``), submits nothing more, and keeps every finished run.
 """
 
 from __future__ import annotations
@@ -137,7 +140,11 @@ def fit_groups(run: RunConfig) -> tuple[str, ...]:
     alone (a fit task) and its runs wait for that fit; another seed's first run fits that
     seed's data and the runs of its second key wait for it. So each distinct data + embedder
     config is fitted once, and found in the cache by the others. Empty for runs that fit
-    nothing."""
+    nothing.
+
+    Whether the data depends on the seed is known only once it is loaded, so a worker that has
+    nothing else to do does not wait for the first key's fit: it starts another seed's first
+    run (see :func:`execute_runs`), which fits its seed's data itself."""
     if run.embedder is None or run.dataset is None:
         return ()
     key = json.dumps(
@@ -148,12 +155,22 @@ def fit_groups(run: RunConfig) -> tuple[str, ...]:
     return group, f"{group}/{run.seed}"
 
 
+def fit_config(run: RunConfig) -> RunConfig:
+    """What a fit task builds: the run's data set and embedder only. The embedder is built
+    right after the data set, from the data, its own config and its slot's generator (none of
+    them depends on the slots built later), so its fit and cache key are the run's; building
+    the robot, the input and the planner too (a PyBullet world, trained decoders) would only
+    keep the waiting runs waiting longer."""
+    return run.model_copy(update={"robot": None, "perception": None, "input": None, "grasp": None})
+
+
 def _fit_task(run: RunConfig, fit_dir: str, use_cache: bool) -> str:
-    """A Ray task that fits what ``run`` fits (``sparsectl fit``: every plugin built and
-    opened, no loop), storing the models in the cache; returns its status."""
+    """A Ray task that fits what ``run`` fits (``sparsectl fit`` of :func:`fit_config`: the
+    data set loaded, the embedder fitted, no loop), storing the model in the cache; returns
+    its status."""
     from sparsectl.pipeline import execute
 
-    return execute(run, Path(fit_dir), use_cache=use_cache, fit_only=True).status
+    return execute(fit_config(run), Path(fit_dir), use_cache=use_cache, fit_only=True).status
 
 
 def _run_task(run: RunConfig, run_dir: str, use_cache: bool) -> dict[str, Any]:
@@ -267,8 +284,9 @@ def execute_runs(
     use_cache: bool = True,
     progress: Progress | None = None,
 ) -> tuple[list[RunOutcome], bool]:
-    """Run ``runs`` as Ray tasks (``slots`` at once, as many queued) on the connected instance;
-    returns their outcomes in plan order and whether the sweep was interrupted (Ctrl-C)."""
+    """Run ``runs`` as Ray tasks (``slots`` at once, as many queued when the instance has no
+    more CPUs than that) on the connected instance; returns their outcomes in plan order and
+    whether the sweep was interrupted (Ctrl-C)."""
     import ray
     from ray.exceptions import RayError, TaskCancelledError
 
@@ -283,9 +301,24 @@ def execute_runs(
     outcomes: dict[int, RunOutcome] = {}
     interrupted = False
 
+    cpus = float(resources.get("num_cpus", 1.0))
+    capacity = int(float(ray.cluster_resources().get("CPU", 0.0)) // cpus)
+    # a task waits queued in Ray only when no CPU is free for it: with more CPUs than slots,
+    # a second task per slot would run at once (the sweep would not keep to its --workers)
+    limit = QUEUED_PER_SLOT * slots if capacity <= slots else slots
+
+    def start(i: int) -> None:
+        spec, keys = pending.pop(i)
+        # a resumed run's old metrics.json must not stand for this attempt if it crashes
+        (folder / spec.run_id / "metrics.json").unlink(missing_ok=True)
+        leads = tuple(k for k in keys if k not in led)
+        led.update(leads)
+        ref = task.remote(spec.config, str(folder / spec.run_id), use_cache)
+        in_flight[ref] = (spec, leads, time.perf_counter())
+
     def submit() -> None:
         i = 0
-        while len(in_flight) + len(fitting) < QUEUED_PER_SLOT * slots and i < len(pending):
+        while len(in_flight) + len(fitting) < limit and i < len(pending):
             spec, keys = pending[i]
             if keys and keys[0] not in led:
                 # the first run of a data + embedder config: fit it once (`sparsectl fit`),
@@ -297,13 +330,18 @@ def execute_runs(
             if any(k in led and k not in settled for k in keys):
                 i += 1  # waits for the fit of its data (another seed's data is fitted by the
                 continue  # first run of that seed)
-            pending.pop(i)
-            # a resumed run's old metrics.json must not stand for this attempt if it crashes
-            (folder / spec.run_id / "metrics.json").unlink(missing_ok=True)
-            leads = tuple(k for k in keys if k not in led)
-            led.update(leads)
-            ref = task.remote(spec.config, str(folder / spec.run_id), use_cache)
-            in_flight[ref] = (spec, leads, time.perf_counter())
+            start(i)
+        # A worker left with nothing to run does not wait for the first seed's fit, which
+        # serves another seed only when the data do not depend on the seed (known only once
+        # loaded): it starts another seed's first run, which fits that seed's data. Data that
+        # are the same for every seed get one fit more, on a worker that was idle.
+        i = 0
+        while len(in_flight) + len(fitting) < slots and i < len(pending):
+            keys = pending[i][1]
+            if keys and keys[1] not in led:
+                start(i)
+            else:
+                i += 1
 
     def collect(ref: Any) -> None:
         spec, leads, t0 = in_flight.pop(ref)

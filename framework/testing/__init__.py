@@ -487,6 +487,10 @@ def _differences(a: Any, b: Any, where: str = "") -> Iterator[str]:
             return
         for f in dataclasses.fields(a):
             yield from _differences(getattr(a, f.name), getattr(b, f.name), f"{where}.{f.name}")
+    elif hasattr(a, "tocsr") and hasattr(b, "tocsr"):  # scipy sparse (a neighbourhood graph)
+        x, y = a.tocsr(), b.tocsr()
+        if x.shape != y.shape or (x != y).nnz:
+            yield f"{where or 'sparse matrix'}: sparse matrices differ"
     elif isinstance(a, np.ndarray | np.generic) or isinstance(b, np.ndarray | np.generic):
         x, y = np.asarray(a), np.asarray(b)
         same = x.shape == y.shape and (

@@ -275,7 +275,11 @@ class BaseEmbedder(Embedder[MappingConfigT]):
         """Fit on the valid frames of a dataset; ``n_masked_`` counts the frames left out."""
         mask = np.asarray(data.mask, bool)
         segments = None if data.segments is None else np.asarray(data.segments)[mask]
-        self.fit(data.poses[mask], times=data.times[mask], segments=segments)
+        # a data set that brings its own neighbourhood graph (swiss-roll's short circuits)
+        graph = data.meta.get("neighbourhood_graph") if self.uses_graph else None
+        if graph is not None:
+            graph = graph[mask][:, mask]
+        self.fit(data.poses[mask], times=data.times[mask], graph=graph, segments=segments)
         self.n_masked_ = int((~mask).sum())
         return self
 
@@ -575,12 +579,17 @@ class BaseEmbedder(Embedder[MappingConfigT]):
             }
 
         def build() -> dict[str, Any]:
-            from sparsectl.plugins.embedders.metrics import embedding_report
+            from sparsectl.plugins.embedders.metrics import embedding_report, ground_truth_report
 
             k = int(getattr(self, "n_neighbors", 8))
-            return embedding_report(
+            report = embedding_report(
                 self.X_fit_, self.embedding_, k=min(k, self.X_fit_.shape[0] - 2)
             )
+            data = self.context.get("data")
+            if data is not None:  # data that knows its manifold: seed 000's Table I figures
+                removed = getattr(self, "removed_edges_", None)
+                report.update(ground_truth_report(self.embedding_, data, removed))
+            return report
 
         out = {"fitted": True, "n_samples": int(self.embedding_.shape[0])}
         out.update(self._cached("metrics", build))

@@ -3,7 +3,9 @@
 - :func:`consistency_error`, :func:`continuity_error`: seed 000, section IV-B (Table II), as
   fractions.
 - :func:`ground_truth_error`: seed 000's Table I (squared differences between Euclidean distances
-  in the embedding and the true manifold distances, summed over all pairs).
+  in the embedding and the true manifold distances, summed over all pairs);
+  :func:`ground_truth_report`: that error, and the short circuits a denoiser removed, for a fit
+  on data that brings its intrinsic coordinates (``swiss-roll``).
 - :func:`trustworthiness_continuity`, :func:`residual_variance`: the usual manifold-learning
   figures (scikit-learn's trustworthiness; continuity is trustworthiness with the spaces swapped).
 - :func:`edge_precision_recall`: removed edges against injected short circuits.
@@ -15,13 +17,14 @@ from typing import Any
 
 import numpy as np
 
-from sparsectl.types import FloatArray
+from sparsectl.types import FloatArray, PoseSequence
 
 __all__ = [
     "knn_sets",
     "consistency_error",
     "continuity_error",
     "ground_truth_error",
+    "ground_truth_report",
     "trustworthiness_continuity",
     "residual_variance",
     "edge_precision_recall",
@@ -91,6 +94,37 @@ def ground_truth_error(X: FloatArray, true_dist: FloatArray) -> float:
     if dt.shape != dx.shape:
         raise ValueError(f"true distances have {dt.shape[0]} pairs, embedding {dx.shape[0]}")
     return float(np.sum((dx - dt) ** 2))
+
+
+def ground_truth_report(
+    embedding: FloatArray, data: PoseSequence, removed: Any = None
+) -> dict[str, Any]:
+    """Seed 000's Table I figures of a fit on ``data`` (the embedding of its valid frames), when
+    the data knows its manifold: ``meta['intrinsic']`` (N, 2) coordinates whose Euclidean
+    distances are the true geodesic distances (``swiss-roll``), else nothing.
+
+    ``ground_truth_error``: :func:`ground_truth_error` against those distances. With
+    ``meta['short_circuits']`` (injected edges, frame indices) and the edges the fit removed
+    (``removed``, indices of the valid frames; a denoising embedder's ``removed_edges_``):
+    how many short circuits there were, how many were removed, how many genuine edges were.
+    """
+    intrinsic = data.meta.get("intrinsic")
+    if intrinsic is None:
+        return {}
+    from scipy.spatial.distance import pdist
+
+    valid = np.flatnonzero(np.asarray(data.mask, bool))
+    out: dict[str, Any] = {
+        "ground_truth_error": ground_truth_error(embedding, pdist(np.asarray(intrinsic)[valid]))
+    }
+    injected = data.meta.get("short_circuits")
+    if injected is not None and removed is not None:
+        gone = valid[np.asarray(removed, dtype=np.int64).reshape(-1, 2)]  # as frame indices
+        pr = edge_precision_recall(gone, injected)
+        out["short_circuits"] = int(np.asarray(injected).reshape(-1, 2).shape[0])
+        out["short_circuits_removed"] = int(pr["true_positives"])
+        out["genuine_edges_removed"] = int(gone.shape[0] - pr["true_positives"])
+    return out
 
 
 def trustworthiness_continuity(Y: FloatArray, X: FloatArray, k: int = 8) -> tuple[float, float]:

@@ -262,3 +262,57 @@ list:
         else:
             assert json.loads((folder / "metrics.json").read_text())["status"] == o.status
     assert len(_table(res.folder)) == 5
+
+
+def test_one_slot_runs_one_at_a_time_on_a_bigger_instance(
+    ray_instance: None, tmp_path: Path
+) -> None:
+    """The module's instance has two CPUs: with one slot the sweep still runs one run at a
+    time (a queued task would start at once on the free CPU), with two it runs two."""
+    from sparsectl.sweep.engine import execute_runs
+
+    text = "base: base.yaml\nset: {loop.realtime: true, loop.duration_s: 0.6}\nseeds: 3\n"
+    sweep = load_sweep(_files(tmp_path, text))
+    spans = {}
+    for slots in (1, 2):
+        folder = tmp_path / f"slots{slots}"
+        outcomes, _ = execute_runs(
+            sweep.runs, folder, slots=slots, resources={"num_cpus": 1}, use_cache=False
+        )
+        assert [o.status for o in outcomes] == ["ok"] * 3
+        # a run writes config.yaml when it starts and metrics.json when it ends
+        spans[slots] = sorted(
+            (
+                (folder / o.spec.run_id / "config.yaml").stat().st_mtime,
+                (folder / o.spec.run_id / "metrics.json").stat().st_mtime,
+            )
+            for o in outcomes
+        )
+    one, two = spans[1], spans[2]
+    assert all(one[i][1] <= one[i + 1][0] for i in range(2)), one
+    assert two[1][0] < two[0][1], two  # the second run started before the first ended
+
+
+def test_the_seeds_experiments_validate() -> None:
+    """configs/sweeps/: every run of every file validates (swiss-roll registered as its entry
+    point would), and Table I pairs each embedder with its roll: Isomap once on the clean one,
+    the graph-based embedders at the graph's k."""
+    from sparsectl.plugins.datasets.swiss_roll import SwissRollDataset
+    from sparsectl.testing.doubles import registry_with
+
+    reg = registry_with(SwissRollDataset)
+    root = Path(__file__).resolve().parents[2] / "configs" / "sweeps"
+    sweeps = {p.stem: load_sweep(p, registry=reg) for p in sorted(root.glob("*.yaml"))}
+    assert {name: len(s.runs) for name, s in sweeps.items()} == {
+        "embedders_hand_quality": 160,
+        "grasp_embedders_users": 80,
+        "semg_decoders": 45,
+        "table1_swiss_roll": 180,
+    }
+    table1 = sweeps["table1_swiss_roll"]
+    assert {r.seed for r in table1.runs} == set(range(20))
+    clean = {r.labels()["embedder"] for r in table1.runs if r.config.dataset.short_circuits == 0}
+    assert clean == {"clean-isomap"}
+    for r in table1.runs:
+        k = getattr(r.config.embedder, "n_neighbors", None)
+        assert k in (None, r.config.dataset.n_neighbors), r.labels()
