@@ -25,7 +25,7 @@ from sparsectl.geometry import tangent_basis
 from sparsectl.plugin import PluginConfig, Robot, Tick
 from sparsectl.plugins.grasp.optim.kinematics import bionic_arm_fk, bionic_arm_jacobian
 from sparsectl.plugins.grasp.optim.motion_qp import MotionQP, MotionStep
-from sparsectl.types import FloatArray, RobotCommand
+from sparsectl.types import FloatArray, RobotCommand, RobotState
 
 if TYPE_CHECKING:
     from sparsectl.recording import Recorder
@@ -396,12 +396,17 @@ class ArmMotion:
                 )
         return self.last_seen
 
-    def bad_state(self) -> None:
-        """A non-finite joint state: send nothing (the robot keeps its last command)."""
+    def measured_q(self, state: RobotState) -> FloatArray | None:
+        """The state's joint positions, or None for a non-finite state: then nothing is sent
+        (the robot keeps its last command), and the hold is counted and logged."""
+        q = np.asarray(state.q, dtype=np.float64)
+        if np.all(np.isfinite(q)):
+            return q
         self.statuses["hold"] = self.statuses.get("hold", 0) + 1
         self.recorder.text(
             "motion_qp/log", "non-finite joint state: keeping the last command", "WARN"
         )
+        return None
 
     # ------------------------------------------------------------------ reporting
 

@@ -569,9 +569,8 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
             return None
         if not self._started:
             self._start()
-        q = np.asarray(tick.state.q, dtype=np.float64)
-        if not np.all(np.isfinite(q)):
-            self._arm.bad_state()
+        q = self._arm.measured_q(tick.state)
+        if q is None:
             return None
         return self._phase_steps[self.phase](tick, q)
 

@@ -88,9 +88,8 @@ class MotionQPPlanner(GraspPlanner["MotionQPPlanner.Config"]):
             return None
         if not self._started:
             self._start()
-        q = np.asarray(tick.state.q, dtype=np.float64)
-        if not np.all(np.isfinite(q)):
-            self._arm.bad_state()
+        q = self._arm.measured_q(tick.state)
+        if q is None:
             return None
         target, v_ff = self._target(tick, self._arm.fk(q))
         qt, _ = self._arm.step(tick, target, v_ff)
