@@ -14,7 +14,7 @@ TYPECHECK_SRC := build/typecheck-src
 # fixtures are built once. `make pytest PYTEST_ARGS=` runs it serially.
 PYTEST_ARGS ?= -n auto --dist loadfile
 
-.PHONY: demo test install install-test lint typecheck pytest benchmarks clean
+.PHONY: demo test install install-test lint typecheck pytest benchmarks screenshots clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -46,6 +46,11 @@ test: lint typecheck pytest
 
 benchmarks: install
 	@for b in benchmarks/*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+# each shipped config's layout in Rerun's web viewer, in headless Chromium: JSON with the time to
+# the first frame and the pixel checks; the PNGs go to docs/images (embedded in docs/review.md)
+screenshots: install
+	$(BIN)/python benchmarks/screenshots.py
 
 clean:
 	rm -rf build .pytest_cache .mypy_cache .ruff_cache

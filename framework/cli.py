@@ -161,6 +161,12 @@ def _cache(args: argparse.Namespace) -> int:
     return 0
 
 
+def _view(args: argparse.Namespace) -> int:
+    from sparsectl.view import view
+
+    return view(args.runs, web=args.web, port=args.port)
+
+
 def _add_set(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--set",
@@ -171,7 +177,7 @@ def _add_set(p: argparse.ArgumentParser) -> None:
     )
 
 
-BUILTIN_COMMANDS = ("run", "fit", "validate", "plugins", "schema", "cache")
+BUILTIN_COMMANDS = ("run", "fit", "validate", "plugins", "schema", "cache", "view")
 
 
 def build_parser(plugin_commands: bool = True) -> argparse.ArgumentParser:
@@ -236,6 +242,15 @@ def build_parser(plugin_commands: bool = True) -> argparse.ArgumentParser:
     p.add_argument("--kind", help="only this kind (embedders, decoders, gestures, ...)")
     p.add_argument("--json", action="store_true", help="machine-readable list")
     p.set_defaults(func=_cache)
+
+    p = sub.add_parser(
+        "view",
+        help="open runs in the Rerun viewer (web viewer on 127.0.0.1 when there is no display)",
+    )
+    p.add_argument("runs", nargs="+", metavar="RUN", help="run folder, .rrd file, or sweep folder")
+    p.add_argument("--web", action="store_true", help="the web viewer even where a display exists")
+    p.add_argument("--port", type=int, metavar="P", help="web viewer port (default: a free one)")
+    p.set_defaults(func=_view)
 
     if plugin_commands:
         _register_plugin_commands(sub)

@@ -454,6 +454,7 @@ def _recording(pipe: Pipeline) -> Iterator[dict[str, Any]]:
     run, run_dir = pipe.run, pipe.run_dir
     recorder = None
     if run_dir is not None and (run.record.rrd or run.record.spawn):
+        from sparsectl.blueprint import Layout
         from sparsectl.recording import RunRecorder
 
         path = run_dir / "recording.rrd"
@@ -462,7 +463,7 @@ def _recording(pipe: Pipeline) -> Iterator[dict[str, Any]]:
             application_id="sparsectl",
             recording_id=f"{run.name}-{run_dir.name}",
             spawn=run.record.spawn,
-            slots=list(run.slots()),
+            layout=Layout.for_run(run, pipe.registry),
         )
         pipe.recorder = recorder
         info["rrd"] = str(path)
@@ -543,7 +544,19 @@ def execute(
             metrics.setdefault("latency_ms", {})
             if run_dir is not None:
                 _write_json(run_dir / "metrics.json", metrics)
+                _write_summary(run_dir, run, metrics, registry)
     return RunResult(status, code, run_dir or Path(), metrics)
+
+
+def _write_summary(run_dir: Path, run: RunConfig, metrics: dict[str, Any], reg: Any) -> None:
+    from sparsectl.view import write_summary
+
+    try:
+        write_summary(run_dir, run, metrics, reg)
+    except Exception as exc:  # noqa: BLE001 - the run's outcome is in metrics.json already
+        (run_dir / "summary.md").write_text(
+            f"summary not written: {type(exc).__name__}: {exc}\n", encoding="utf-8"
+        )
 
 
 def _write_json(path: Path, data: dict[str, Any]) -> None:

@@ -38,6 +38,7 @@ from sparsectl.types import (
 if typing.TYPE_CHECKING:
     from typing import Self
 
+    from sparsectl.blueprint import View
     from sparsectl.recording import Recorder
 
 __all__ = [
@@ -249,6 +250,17 @@ class Plugin(Generic[ConfigT], metaclass=abc.ABCMeta):
         """JSON-serialisable facts for the run's ``metrics.json`` (under the plugin's slot)."""
         return {}
 
+    @classmethod
+    def views(cls, config: Any) -> list[View]:
+        """The views that show what this plugin records, for the run's layout (see
+        :mod:`sparsectl.blueprint`); ``config`` is the plugin's validated Config. Paths are
+        relative to the plugin's entity root. Views of one kind and name merge across plugins,
+        views with nothing recorded are left out. Default (each family has its own): the
+        plugin's scalars, one time-series view per recorded sub-tree."""
+        from sparsectl.blueprint import series
+
+        return [series(cls.slot or "plugin", "**", split=True)]
+
     def summary(self) -> str | None:
         """A short human-readable outcome (a table of task results), printed at the end of
         ``sparsectl run`` and stored in ``metrics.json`` under ``summary``; None for nothing."""
@@ -272,6 +284,14 @@ class Dataset(Plugin[ConfigT]):
 
     group = "sparsectl.datasets"
     slot = "dataset"
+
+    @classmethod
+    def views(cls, config: Any) -> list[View]:
+        """Default: the data's summary text (3-D markers, when a dataset records them, are on
+        its own timeline: the dataset contributes the view that shows them)."""
+        from sparsectl.blueprint import document
+
+        return [document("Dataset", "summary")]
 
     @abc.abstractmethod
     def load(self) -> PoseSequence:
@@ -300,6 +320,25 @@ class Embedder(Plugin[ConfigT]):
     @property
     def config(self) -> ConfigT:  # type: ignore[override]
         return typing.cast(ConfigT, self.Config(type=self.name(), **self.get_params()))
+
+    @classmethod
+    def views(cls, config: Any) -> list[View]:
+        """Default: the control space, the fitted points small (constant on screen) and
+        unlabelled: a label per point hides the path drawn over them."""
+        from sparsectl.blueprint import Style, control_space
+
+        small = {"radii": -2.0, "show_labels": False}
+        return [
+            control_space(
+                "**",
+                styles=[
+                    Style("points", "Points2D", small),
+                    # points grouped by label: small, their label once at their centre
+                    Style("by_label/*", "Points2D", {"radii": -2.0}, label_leaf=True),
+                    Style("trajectory", "LineStrips2D", {"radii": -0.5}),
+                ],
+            )
+        ]
 
     @classmethod
     def _get_param_names(cls) -> list[str]:
@@ -447,6 +486,13 @@ class InputDevice(Plugin[ConfigT]):
     slot = "input"
     produces: ClassVar[tuple[type[Event], ...]] = ()
 
+    @classmethod
+    def views(cls, config: Any) -> list[View]:
+        """Default: its 2-D points in the control space, its scalars by sub-tree."""
+        from sparsectl.blueprint import control_space, series
+
+        return [control_space("**"), series("input", "**", split=True)]
+
     @abc.abstractmethod
     def poll(self, t: float) -> Sequence[Event]:
         """Events that arrived up to simulated time t (may be empty). Never blocks for long."""
@@ -477,6 +523,17 @@ class Robot(Plugin[ConfigT]):
     def joint_limits(self) -> FloatArray:
         """(n, 2) lower and upper limits of the actuated joints (rad or m)."""
         raise NotImplementedError
+
+    @classmethod
+    def views(cls, config: Any) -> list[View]:
+        """Default: the robot and the scene it works in (``/scene``) in the 3-D ``Scene``,
+        framed on both; its scalars by sub-tree."""
+        from sparsectl.blueprint import scene, series
+
+        return [
+            scene("**", "/scene/**", frame=("**", "/scene/**")),
+            series("robot", "**", split=True),
+        ]
 
     @property
     def postures(self) -> dict[str, dict[str, float]]:
@@ -511,6 +568,13 @@ class Perception(Plugin[ConfigT]):
     group = "sparsectl.perception"
     slot = "perception"
     rate_hz: ClassVar[float | None] = None  # None: every tick
+
+    @classmethod
+    def views(cls, config: Any) -> list[View]:
+        """Default: its 3-D estimates in the ``Scene``, its scalars by sub-tree."""
+        from sparsectl.blueprint import scene, series
+
+        return [scene("**"), series("perception", "**", split=True)]
 
     @abc.abstractmethod
     def estimate(self, t: float) -> Sequence[ObjectEstimate]:
@@ -555,6 +619,13 @@ class GraspPlanner(Plugin[ConfigT]):
         from sparsectl.capabilities import CAPABILITIES
 
         return tuple(r for r in cls.requires if r in CAPABILITIES)
+
+    @classmethod
+    def views(cls, config: Any) -> list[View]:
+        """Default: what it draws in 3-D in the ``Scene``, its scalars by sub-tree."""
+        from sparsectl.blueprint import scene, series
+
+        return [scene("**"), series("grasp", "**", split=True)]
 
     @abc.abstractmethod
     def step(self, tick: Tick) -> RobotCommand | None:

@@ -4,7 +4,10 @@ Conventions
 -----------
 - Timelines: ``tick`` (sequence, the loop iteration) and ``sim_time`` (duration, seconds).
 - Entity roots: ``/input``, ``/embedding``, ``/robot``, ``/grasp``, ``/perception``, ``/dataset``,
-  ``/metrics``. A plugin gets a :class:`Recorder` scoped to its root and logs relative paths.
+  ``/metrics``. A plugin gets a :class:`Recorder` scoped to its root and logs relative paths
+  (a robot logs the objects of its scene under ``/scene``).
+- Layout: the file's blueprint is composed from the plugins' views (:mod:`sparsectl.blueprint`)
+  and written on close, from what was recorded.
 - The file sink is finalised by :meth:`RunRecorder.close` (``disconnect``), also when the run is
   interrupted, so that ``rerun rrd verify`` passes on every run folder.
 
@@ -39,6 +42,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from sparsectl.blueprint import Layout, Recorded
 
 SLOT_ENTITY = {
     "dataset": "/dataset",
@@ -138,6 +143,14 @@ class _Batcher:
         self.rows = 0
         self.chunks = 0
         self.errors: list[str] = []
+        self.recorded = Recorded()
+
+    def observe(self, path: str, batches: Any) -> None:
+        """Tell the layout what reached ``path`` (component batches or columns)."""
+        rec = self.recorded
+        for b in batches:
+            comp = b.component_descriptor().component
+            rec.add(path, comp, b.as_arrow_array() if rec.wants(comp) else None)
 
     # -- adding rows
 
@@ -235,6 +248,7 @@ class _Batcher:
             self.stream.send_columns(g.path, indexes=indexes, columns=columns)
             self.rows += n
             self.chunks += 1
+            self.observe(g.path, columns)
         except Exception as exc:  # noqa: BLE001 - a bad row must not take the run down
             msg = f"{g.path}: {n} rows not recorded ({type(exc).__name__}: {exc})"
             self.errors.append(msg)
@@ -344,6 +358,8 @@ class Recorder:
         if not static:
             self._apply_time()
         self._stream.log(full, entity, static=static)
+        if b is not None and hasattr(entity, "as_component_batches"):
+            b.observe(full, entity.as_component_batches())
 
     def row(self, path: str, archetype: Any, **fields: Any) -> None:
         """Log one row of ``archetype`` from its raw field values, at the current time.
@@ -382,7 +398,10 @@ class Recorder:
 
     def send_columns(self, path: str, indexes: Any, columns: Any) -> None:
         """Bulk-log many rows at once (e.g. a whole dataset), see ``rr.send_columns``."""
-        self._stream.send_columns(self.entity(path), indexes=indexes, columns=columns)
+        full = self.entity(path)
+        self._stream.send_columns(full, indexes=indexes, columns=columns)
+        if self._batcher is not None:
+            self._batcher.observe(full, columns)
 
     def scalar_series(self, path: str, ticks: Any, sim_times: Any, values: Any) -> None:
         """Many samples of one scalar series at once, on both timelines (cheaper than a
@@ -458,40 +477,17 @@ def viewer_available() -> str | None:
     return None
 
 
-def default_blueprint(slots: list[str]) -> Any:
-    """The layout a run's file opens on: 3D scene, control space, time series, event log."""
-    import rerun.blueprint as rrb
-
-    left: list[Any] = [
-        rrb.Spatial3DView(name="Scene", origin="/", contents=["/robot/**", "/perception/**"])
-    ]
-    right: list[Any] = []
-    if "embedder" in slots or "input" in slots:
-        right.append(
-            rrb.Spatial2DView(
-                name="Control space", origin="/", contents=["/embedding/**", "/input/**"]
-            )
-        )
-    right.append(
-        rrb.TimeSeriesView(
-            name="Time series",
-            origin="/",
-            contents=["/metrics/**", "/robot/joints/**", "/grasp/**", "/input/**"],
-        )
-    )
-    right.append(rrb.TextLogView(name="Events", origin="/"))
-    return rrb.Blueprint(
-        rrb.Horizontal(rrb.Vertical(*left), rrb.Vertical(*right), column_shares=[3, 2]),
-        collapse_panels=False,
-    )
-
-
 class RunRecorder(Recorder):
     """The root recorder of a run: owns the stream, its ``.rrd`` file sink and the row buffers.
 
     Rows are sent in chunks of at most ``max_rows`` per entity, at least every ``flush_s``
     seconds of wall time (default: 1 s to a file, 0.1 s when a live viewer is spawned), and on
     :meth:`close`.
+
+    The file's blueprint is ``layout`` (default: the family views of ``slots``), written on
+    :meth:`close`: by then it is known which views have content and where the 3-D scene is,
+    so the file opens on filled views and a framed scene. A live viewer gets the layout
+    without these at the start, then the final one.
     """
 
     def __init__(
@@ -502,6 +498,7 @@ class RunRecorder(Recorder):
         recording_id: str | None = None,
         spawn: bool = False,
         slots: list[str] | None = None,
+        layout: Layout | None = None,
         max_rows: int = 512,
         flush_s: float | None = None,
     ) -> None:
@@ -518,7 +515,8 @@ class RunRecorder(Recorder):
         super().__init__(stream, "/", clock, batcher)
         self.path = Path(path)
         self.spawn_skipped: str | None = None
-        blueprint = default_blueprint(slots or [])
+        self.layout = layout if layout is not None else Layout.for_slots(slots or [])
+        self.recorded = batcher.recorded
         sinks: list[Any] = [rr.FileSink(str(self.path))]
         if spawn:
             reason = viewer_available()
@@ -527,7 +525,9 @@ class RunRecorder(Recorder):
                 sinks.append(rr.GrpcSink())
             else:
                 self.spawn_skipped = reason
-        stream.set_sinks(*sinks, default_blueprint=blueprint)
+        stream.set_sinks(*sinks)
+        if live:
+            stream.send_blueprint(self.layout.blueprint(), make_active=True, make_default=True)
         self._closed = False
 
     def close(self) -> None:
@@ -538,9 +538,20 @@ class RunRecorder(Recorder):
         try:
             if self._batcher is not None:
                 self._batcher.flush()
+            self._send_blueprint()
         finally:
             self._stream.flush()
             self._stream.disconnect()
+
+    def _send_blueprint(self) -> None:
+        try:
+            blueprint = self.layout.blueprint(self.recorded)
+            self._stream.send_blueprint(blueprint, make_active=True, make_default=True)
+        except Exception as exc:  # noqa: BLE001 - the data is recorded; the viewer lays it out
+            msg = f"blueprint not recorded ({type(exc).__name__}: {exc})"
+            if self._batcher is not None:
+                self._batcher.errors.append(msg)
+            warnings.warn(msg, RecordingWarning, stacklevel=2)
 
     def stats(self) -> dict[str, Any]:
         """Rows and chunks sent through the buffers, and rows that could not be recorded."""

@@ -31,6 +31,13 @@ DLR_HAND_POSTURES = DlrHitHand.POSTURES
 class PosturePlanner(GraspPlanner["PosturePlanner.Config"]):
     """Decision events select named postures; reports how many commanded postures were reached."""
 
+    @classmethod
+    def views(cls, config: Any) -> list[Any]:
+        """How far the hand is from the commanded posture (rad)."""
+        from sparsectl.blueprint import series
+
+        return [series("Posture error", "posture_error_rad", unit="rad")]
+
     consumes = (DecisionEvent,)
     requires = ("robot",)
 

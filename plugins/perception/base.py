@@ -83,6 +83,29 @@ class CameraPerception(Perception[CameraConfigT]):
 
     # ------------------------------------------------------------------ world
 
+    @classmethod
+    def views(cls, config: Any) -> list[Any]:
+        """The cameras, estimates and truth in the Scene (not framed on: a camera may stand
+        well off the table); the first camera's image with the detections drawn on it, its
+        depth apart (it would hide the image); the estimate's error against the truth (m) and
+        the stereo depth's quality when there is one."""
+        from sparsectl.blueprint import image, scene, series
+
+        cam = "camera0/image"
+        return [
+            scene("**"),
+            image("Camera", cam, f"{cam}/**", f"- {cam}/depth", f"- {cam}/stereo_depth"),
+            image("Depth", cam, f"{cam}/depth", f"{cam}/stereo_depth"),
+            series("Estimate error", "score/**", unit="m"),
+            series(
+                "Stereo depth error",
+                "stereo/median_abs_error_m",
+                "stereo/object_median_abs_error_m",
+                unit="m",
+            ),
+            series("Stereo valid fraction", "stereo/valid_fraction"),
+        ]
+
     def open(self) -> Any:
         super().open()
         robot = self.context.get("robot")

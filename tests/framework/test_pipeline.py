@@ -286,11 +286,13 @@ def blueprint_views(rrd: Path) -> dict[str, str]:
 def test_the_recording_opens_on_the_default_layout(doubles_dist, full_config, tmp_path):
     out = tmp_path / "run"
     assert run_cli(str(full_config), "--out", str(out)) == 0
+    # the doubles' runs record the data summary, the control space, the point robot's joints and
+    # the loop's tick time: one view each (views with nothing recorded are left out)
     assert blueprint_views(out / "recording.rrd") == {
-        "Scene": "3D",
+        "Dataset": "TextDocument",
         "Control space": "2D",
-        "Time series": "TimeSeries",
-        "Events": "TextLog",
+        "robot: joints": "TimeSeries",
+        "Loop tick (ms)": "TimeSeries",
     }
 
 

@@ -100,6 +100,20 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
     grasp with a lever-arm Jacobian (``finger_lever``).
     """
 
+    @classmethod
+    def views(cls, config: Any) -> list[Any]:
+        """The end effector and the contact forces and cones in the Scene; the forces (N), the
+        solvers' times (us) and the tracking error (m) over time."""
+        from sparsectl.blueprint import scene, series
+
+        return [
+            scene("ee/**", "force/cones", "force/contacts"),
+            series("End effector", "ee/**", unit="m"),
+            series("Contact forces", "force/**", "- force/solve_time_us", unit="N"),
+            series("Solver time", "force/solve_time_us", "motion_qp/solve_time_us", unit="us"),
+            series("Tracking error", "motion_qp/tracking_error", unit="m"),
+        ]
+
     requires: ClassVar[tuple[str, ...]] = ("robot",)
     consumes: ClassVar[tuple[type[Event], ...]] = (DecisionEvent,)
 

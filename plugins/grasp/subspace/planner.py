@@ -53,6 +53,28 @@ __all__ = ["SubspacePlanner", "min_jerk", "slerp", "PHASES"]
 class SubspacePlanner(GraspPlanner["SubspacePlanner.Config"]):
     """Cursor in a learned 2D subspace -> hand joint targets; tasks place the wrist."""
 
+    @classmethod
+    def views(cls, config: Any) -> list[Any]:
+        """Its points in the control space drawn small (labels once at their centre, trails),
+        the phase, the tasks' success and the phase changes."""
+        from sparsectl.blueprint import Style, control_space, series, state
+
+        return [
+            control_space(
+                "/embedding/**",
+                styles=[
+                    Style("/embedding/by_label/*", "Points2D", {"radii": -2.0}, label_leaf=True),
+                    Style("/embedding/targets/*", "Points2D", {"radii": -6.0}),
+                    Style("/embedding/sequence", "LineStrips2D", {"radii": -0.5}),
+                    Style("/embedding/cursor", "Points2D", {"radii": -4.0}, trail_s=3.0),
+                    Style("/embedding/robot", "Points2D", {"radii": -4.0}, trail_s=3.0),
+                ],
+            ),
+            series("Grasp phase", "phase_index", unit="phase index"),
+            series("Task success", "success/**", unit="1 = held"),
+            state("Phases", "phase"),
+        ]
+
     consumes = (CursorEvent,)
     requires = ("robot", "embedder")
 

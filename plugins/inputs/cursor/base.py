@@ -54,6 +54,25 @@ class CursorDevice(InputDevice[CursorConfigT]):
 
     produces = (CursorEvent,)
 
+    @classmethod
+    def views(cls, config: Any) -> list[Any]:
+        """In the control space: the cursor with its last seconds as a trail, the clicks of
+        the trial and where the person aims (``goal``), drawn small (constant on screen)."""
+        from sparsectl.blueprint import Style, control_space
+
+        return [
+            control_space(
+                "cursor",
+                "click",
+                "goal",
+                styles=[
+                    Style("cursor", "Points2D", {"radii": -3.0}, trail_s=3.0),
+                    Style("click", "Points2D", {"radii": -5.0}, trail_s=1e6),
+                    Style("goal", "Points2D", {"radii": -4.0}),
+                ],
+            )
+        ]
+
     def open(self) -> Any:
         super().open()
         self._n_events = 0

@@ -219,6 +219,22 @@ class SemgInput(InputDevice["SemgInput.Config"]):
 
     # ------------------------------------------------------------------ lifecycle
 
+    @classmethod
+    def views(cls, config: Any) -> list[Any]:
+        """The raw channels (in the source's units: volts, or counts for a Myo), the class
+        probabilities, the decided class and its confidence, the features, and the commands
+        decided as a state (text rows)."""
+        from sparsectl.blueprint import series, state
+
+        return [
+            series("sEMG channels", "raw/**"),
+            series("Class probabilities", "proba/**", unit="p"),
+            series("Decision", "decision", unit="class index, -1 none"),
+            series("Confidence", "confidence", unit="p"),
+            series("Features", "features"),
+            state("sEMG decisions", "decisions"),
+        ]
+
     def open(self) -> SemgInput:
         """Load or train the decoder, then open the source (read the recording or bind the port).
 

@@ -91,6 +91,18 @@ class BulletRobot(Robot[BulletConfigT]):
     :meth:`build_model`.
     """
 
+    @classmethod
+    def views(cls, config: Any) -> list[Any]:
+        """Geometry, contacts and scene objects in the framed Scene; joints (rad); contact
+        force (N)."""
+        from sparsectl.blueprint import scene, series
+
+        return [
+            scene("**", "/scene/**", frame=("**", "/scene/**")),
+            series("Joint angles", "joints/**", unit="rad"),
+            series("Contact force", "contact_force", unit="N"),
+        ]
+
     hand_link: str = ""
     scene: Scene
     """The table and objects (built in ``open()``)."""

@@ -1,0 +1,611 @@
+"""The layout a run's recording opens on, composed from what its plugins contribute.
+
+Each plugin class says which views show what it records (:meth:`sparsectl.plugin.Plugin.views`,
+with a default per family); the pipeline composes them into one layout per run. Views that
+share a kind and a name merge (the robot, the perception and the planner all draw into one
+``Scene``; the embedder and the input into one ``Control space``). The blueprint itself is built
+when the recording is closed, from what was recorded (:class:`Recorded`):
+
+- a view whose queries match no recorded entity of a kind it can show is left out (no empty
+  panels); a ``split`` series view becomes one view per recorded sub-tree;
+- the 3D scene's eye is set from the recorded extent of the entities it frames, so that the
+  robot and its objects are in the picture whatever the robot;
+- glob styles (``by_label/*``) are expanded to the recorded entities (Rerun's overrides take
+  exact paths only).
+
+This module imports nothing heavy (plugin modules stay cheap to import): ``rerun`` is imported
+only to build the blueprint.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+KINDS = {
+    "3d": "Spatial3DView",
+    "2d": "Spatial2DView",
+    "image": "Spatial2DView",
+    "series": "TimeSeriesView",
+    "state": "TextLogView",
+    "log": "TextLogView",
+    "document": "TextDocumentView",
+}
+"""View kinds a plugin can contribute -> the Rerun view class that shows them."""
+
+SHOWS = {
+    "3d": {
+        "Points3D",
+        "Boxes3D",
+        "Capsules3D",
+        "Cylinders3D",
+        "Ellipsoids3D",
+        "Arrows3D",
+        "LineStrips3D",
+        "Mesh3D",
+        "Asset3D",
+    },
+    "2d": {"Points2D", "LineStrips2D", "Boxes2D", "Arrows2D"},
+    "image": {"Image", "DepthImage", "SegmentationImage", "EncodedImage"},
+    "series": {"Scalars"},
+    "state": {"TextLog"},
+    "log": {"TextLog"},
+    "document": {"TextDocument"},
+}
+"""Which recorded archetypes give each kind of view something to show."""
+
+FOV_DEG = 55.0
+"""The vertical field of view the eye distance assumes (Rerun's own is not in its API). In the
+screenshots of ``benchmarks/screenshots.py``, with 45 assumed the quickstart's scene filled
+about 40 % of the view's height, with 70 the table's near edge ran out of the bottom of the
+view (in the quickstart and semg_hand); 55 keeps it in with a margin."""
+
+WINDOW_ASPECT = 1.6
+"""Width / height of the viewer's window assumed to set the 3-D view's horizontal field of
+view from its share of the window (a 16:9 window, less a margin for narrower ones)."""
+
+
+@dataclass(frozen=True)
+class Style:
+    """How a view draws some of its entities (a Rerun visualizer override).
+
+    ``query`` is an entity path or a one-level glob (``by_label/*``), relative to the plugin's
+    root unless absolute. ``fields`` are the archetype's fields to override (radii below 0 are
+    UI points, constant on screen whatever the zoom). ``label_leaf`` labels each matched entity
+    with its own last path part (drawn once, at the centre of its points: a legend in place).
+    ``trail_s`` shows the last seconds of ``sim_time`` instead of the latest row only.
+    """
+
+    query: str
+    archetype: str
+    fields: Mapping[str, Any] = field(default_factory=dict)
+    label_leaf: bool = False
+    trail_s: float | None = None
+
+
+@dataclass(frozen=True)
+class View:
+    """One view a plugin contributes. Paths are relative to the plugin's entity root unless
+    they start with ``/``; ``**`` is the whole sub-tree, ``/*`` one level (styles only), a
+    leading ``-`` excludes. ``unit`` (of a series) goes into the title; ``split`` makes one
+    series view per recorded sub-tree (when the units are not known); ``frame`` (3D) lists
+    the queries whose recorded extent the eye frames, ``eye`` the direction it looks from;
+    ``origin`` is the space the view is in (an image view's camera: its ``Pinhole`` entity)."""
+
+    kind: str
+    name: str
+    contents: tuple[str, ...]
+    unit: str = ""
+    split: bool = False
+    frame: tuple[str, ...] = ()
+    eye: tuple[float, float, float] = (1.0, -0.45, 0.6)
+    styles: tuple[Style, ...] = ()
+    origin: str = "/"
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"view {self.name!r}: kind {self.kind!r} is not one of {list(KINDS)}")
+        if not self.contents:
+            raise ValueError(f"view {self.name!r}: no contents")
+
+    @property
+    def title(self) -> str:
+        return f"{self.name} ({self.unit})" if self.unit else self.name
+
+    def rooted(self, root: str) -> View:
+        """The view with its relative paths made absolute under ``root``."""
+        return replace(
+            self,
+            contents=tuple(_rooted(root, q) for q in self.contents),
+            origin=_rooted(root, self.origin) if self.origin != "/" else "/",
+            frame=tuple(_rooted(root, q) for q in self.frame),
+            styles=tuple(replace(s, query=_rooted(root, s.query)) for s in self.styles),
+        )
+
+
+# ---------------------------------------------------------------- what plugins write
+
+
+def scene(*contents: str, frame: Sequence[str] = (), eye: Sequence[float] | None = None) -> View:
+    """A contribution to the run's 3D ``Scene`` (``frame``: what the eye must keep in view)."""
+    extra = {"eye": tuple(float(v) for v in eye)} if eye is not None else {}
+    return View("3d", "Scene", tuple(contents), frame=tuple(frame), **extra)  # type: ignore[arg-type]
+
+
+def control_space(*contents: str, styles: Sequence[Style] = ()) -> View:
+    """A contribution to the run's 2-D ``Control space``."""
+    return View("2d", "Control space", tuple(contents), styles=tuple(styles))
+
+
+def series(name: str, *contents: str, unit: str = "", split: bool = False) -> View:
+    """A time-series view of the scalars at ``contents`` (one unit per view)."""
+    return View("series", name, tuple(contents), unit=unit, split=split)
+
+
+def image(name: str, camera: str, *contents: str) -> View:
+    """A 2-D view of a camera's images and what is drawn on them (detections): ``camera`` is
+    the entity of its ``Pinhole``, ``contents`` what to show there (default: all of it)."""
+    return View("image", name, tuple(contents) or (f"{camera}/**",), origin=camera)
+
+
+def state(name: str, *contents: str) -> View:
+    """The state of a state machine, as its transitions (text rows)."""
+    return View("state", name, tuple(contents))
+
+
+def log(name: str, *contents: str) -> View:
+    """A text-log view."""
+    return View("log", name, tuple(contents))
+
+
+def document(name: str, *contents: str) -> View:
+    """A text document (a static summary)."""
+    return View("document", name, tuple(contents))
+
+
+# ---------------------------------------------------------------- entity queries
+
+
+def _rooted(root: str, query: str) -> str:
+    neg = query.startswith("-")
+    q = query.lstrip("+-").strip()
+    if not q.startswith("/"):
+        q = root.rstrip("/") + ("/" + q if q else "")
+    return ("- " if neg else "") + q
+
+
+def matches(query: str, path: str) -> bool:
+    """Whether entity ``path`` is selected by one query (``/a/**``, ``/a/*``, ``/a``)."""
+    q = query.lstrip("+-").strip()
+    if q.endswith("/**"):
+        base = q[:-3]
+        return path == base or path.startswith(base.rstrip("/") + "/") or base == ""
+    if q.endswith("/*"):
+        base = q[:-2]
+        return path.startswith(base + "/") and "/" not in path[len(base) + 1 :]
+    return path == q
+
+
+def selected(queries: Iterable[str], path: str) -> bool:
+    """Rerun's rule: the last matching query wins (``- /a/b`` after ``/a/**`` excludes)."""
+    hit = False
+    for q in queries:
+        if matches(q, path):
+            hit = not q.startswith("-")
+    return hit
+
+
+# ---------------------------------------------------------------- what was recorded
+
+_POSITIONS = {
+    "Points3D:positions",
+    "Boxes3D:centers",
+    "Capsules3D:translations",
+    "Cylinders3D:centers",
+    "Ellipsoids3D:centers",
+    "Arrows3D:origins",
+    "LineStrips3D:strips",
+    "Transform3D:translation",
+}
+_SIZES = {
+    "Boxes3D:half_sizes",
+    "Ellipsoids3D:half_sizes",
+    "Capsules3D:radii",
+    "Capsules3D:lengths",
+    "Cylinders3D:radii",
+    "Cylinders3D:lengths",
+    "Points3D:radii",
+}
+_ROTATIONS = {"Transform3D:quaternion", "Transform3D:mat3x3", "Transform3D:rotation_axis_angle"} | {
+    f"{shape}:{rot}"
+    for shape in ("Boxes3D", "Ellipsoids3D", "Capsules3D", "Cylinders3D")
+    for rot in ("quaternions", "rotation_axis_angles")
+}
+
+
+def _floats(values: Any) -> np.ndarray:
+    """A numpy array of the numbers in an Arrow array (nested lists flattened) or array-like."""
+    flatten = getattr(values, "flatten", None)
+    if flatten is not None and hasattr(values, "type"):  # pyarrow: unnest lists
+        while hasattr(values, "flatten") and hasattr(values.type, "value_type"):
+            values = values.flatten()
+        return np.asarray(values.to_numpy(zero_copy_only=False), float)
+    return np.asarray(values, float).reshape(-1)
+
+
+class Recorded:
+    """What a run recorded, as far as its layout cares: the archetypes at each entity, the
+    extent of 3-D positions (entity-local, with sizes as a margin) and which transforms
+    rotate. Fed by the recorder once per chunk of rows, not per row."""
+
+    def __init__(self) -> None:
+        self.archetypes: dict[str, set[str]] = {}
+        self.lo: dict[str, np.ndarray] = {}
+        self.hi: dict[str, np.ndarray] = {}
+        self.sizes: dict[str, dict[str, float]] = {}
+        self.half: dict[str, np.ndarray] = {}
+        self.rotates: set[str] = set()
+
+    @staticmethod
+    def wants(component: str) -> bool:
+        """Whether :meth:`add` reads the values of ``component`` (the rest: only its name)."""
+        return component in _POSITIONS or component in _SIZES or component in _ROTATIONS
+
+    def add(self, path: str, component: str, values: Any = None) -> None:
+        """Rows of ``component`` (``"Points3D:positions"``) at ``path``; ``values`` for the
+        components that tell extents (positions, sizes, rotations), else may be None."""
+        arch = component.split(":", 1)[0]
+        self.archetypes.setdefault(path, set()).add(arch)
+        if values is None or not self.wants(component):
+            return
+        a = _floats(values)
+        a = a[np.isfinite(a)]
+        if not a.size:
+            return
+        if component in _POSITIONS:
+            xyz = a.reshape(-1, 3)
+            lo, hi = xyz.min(0), xyz.max(0)
+            if path in self.lo:
+                lo, hi = np.minimum(lo, self.lo[path]), np.maximum(hi, self.hi[path])
+            self.lo[path], self.hi[path] = lo, hi
+        elif component in _SIZES:
+            if component.endswith("half_sizes"):  # per axis, and the half diagonal
+                halves = np.abs(a.reshape(-1, 3))
+                self.half[path] = np.maximum(self.half.get(path, np.zeros(3)), halves.max(0))
+                size = float(np.linalg.norm(halves, axis=1).max())
+            else:
+                size = float(np.abs(a).max())
+            sizes = self.sizes.setdefault(path, {})
+            key = component.split(":", 1)[1]
+            sizes[key] = max(sizes.get(key, 0.0), size)
+        elif component.endswith(("quaternion", "quaternions")):
+            q = a.reshape(-1, 4)
+            if np.any(np.abs(np.abs(q[:, 3]) - 1.0) > 1e-6):
+                self.rotates.add(path)
+        else:
+            self.rotates.add(path)
+
+    def paths(self, kind: str) -> list[str]:
+        """Recorded entities that a view of ``kind`` can show."""
+        shows = SHOWS[kind]
+        return sorted(p for p, a in self.archetypes.items() if a & shows)
+
+    def extent(self, queries: Sequence[str]) -> tuple[np.ndarray, np.ndarray] | None:
+        """World-space box of the 3-D content at the entities ``queries`` select, over the
+        whole run (the robot where it went, the objects where they were moved).
+
+        An entity's local extent is shifted by the range of its ancestors' translations. A
+        shape that never rotates (itself or through an ancestor) counts with its half sizes
+        per axis, one that does with the ball that holds it in any orientation (loose, never
+        too small).
+        """
+        chosen = [p for p in sorted(set(self.lo) | set(self.sizes)) if selected(queries, p)]
+        lo_all: np.ndarray | None = None
+        hi_all: np.ndarray | None = None
+        zero = np.zeros(3)
+        for path in chosen:
+            ancestors = _ancestors(path)
+            turned = any(a in self.rotates for a in ancestors)
+            lo, hi = self.lo.get(path, zero), self.hi.get(path, zero)
+            radius = self._radius(path)
+            if turned:  # any orientation: the ball around the local origin that holds it all
+                r = float(np.linalg.norm(np.maximum(np.abs(lo), np.abs(hi)))) + radius
+                lo, hi = np.full(3, -r), np.full(3, r)
+            else:
+                pad: Any = radius
+                if path in self.half and path not in self.rotates:
+                    pad = np.maximum(self.half[path], self._radius(path, halves=False))
+                # sizes without positions (a shape under its transform) centre on the origin
+                lo, hi = lo - pad, hi + pad
+            for a in ancestors:
+                if a in self.lo and "Transform3D" in self.archetypes.get(a, set()):
+                    lo, hi = lo + self.lo[a], hi + self.hi[a]
+            lo_all = lo if lo_all is None else np.minimum(lo_all, lo)
+            hi_all = hi if hi_all is None else np.maximum(hi_all, hi)
+        if lo_all is None or hi_all is None:
+            return None
+        return lo_all, hi_all
+
+    def _radius(self, path: str, halves: bool = True) -> float:
+        """The radius of a ball around each position that holds its shape in any rotation: a
+        capsule is placed by its start point, a cylinder by its centre (``halves``: count the
+        half sizes too)."""
+        s = self.sizes.get(path, {})
+        half = s.get("half_sizes", 0.0) if halves else 0.0
+        radius, length = s.get("radii", 0.0), s.get("lengths", 0.0)
+        if path in self.archetypes and "Capsules3D" in self.archetypes[path]:
+            return length + radius
+        return max(half, math.hypot(length / 2, radius))
+
+
+def _ancestors(path: str) -> list[str]:
+    parts = path.strip("/").split("/")
+    return ["/" + "/".join(parts[:k]) for k in range(1, len(parts))]
+
+
+def eye_for(
+    lo: np.ndarray, hi: np.ndarray, direction: Sequence[float], aspect: float = 1.0
+) -> dict[str, Any]:
+    """Where an orbital eye looks from so that the box ``lo``-``hi`` fills the view: at the
+    box's centre, from ``direction``, at the least distance at which every corner of the box
+    is inside a pinhole view of :data:`FOV_DEG` vertically and ``aspect`` times as wide."""
+    centre = (lo + hi) / 2
+    d = np.asarray(direction, float)
+    d = d / np.linalg.norm(d)
+    up = np.array([0.0, 0.0, 1.0])
+    right = np.cross(up, d)
+    right /= np.linalg.norm(right)
+    up_v = np.cross(d, right)
+    half = (hi - lo) / 2
+    corners = centre + half * np.array(
+        [[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
+    )
+    rel = corners - centre
+    tan_v = math.tan(math.radians(FOV_DEG / 2))
+    # a corner at depth rel.d (towards the eye) needs the eye lateral / tan beyond it
+    need = np.maximum(np.abs(rel @ up_v) / tan_v, np.abs(rel @ right) / (tan_v * aspect))
+    distance = float(np.max(rel @ d + need))
+    distance = max(distance, 0.1)
+    return {
+        "position": (centre + d * distance).tolist(),
+        "look_target": centre.tolist(),
+        "eye_up": up.tolist(),
+    }
+
+
+# ---------------------------------------------------------------- the layout
+
+
+class Layout:
+    """The views of one run, merged by kind and name, in the order they were contributed."""
+
+    def __init__(self, views: Iterable[View]) -> None:
+        merged: dict[tuple[str, str], View] = {}
+        for v in views:
+            key = (v.kind, v.name)
+            old = merged.get(key)
+            if old is None:
+                merged[key] = v
+                continue
+            merged[key] = replace(
+                old,
+                contents=old.contents + tuple(q for q in v.contents if q not in old.contents),
+                frame=old.frame + tuple(q for q in v.frame if q not in old.frame),
+                styles=old.styles + v.styles,
+                unit=old.unit or v.unit,
+            )
+        self.views = list(merged.values())
+
+    @classmethod
+    def compose(cls, contributions: Iterable[tuple[str, Sequence[View]]]) -> Layout:
+        """The layout of a run from each slot's views (slot, views), plus the framework's own:
+        the loop's tick time and every text log as ``Events``."""
+        from sparsectl.recording import METRICS_ENTITY, SLOT_ENTITY
+
+        views: list[View] = []
+        for slot, vs in contributions:
+            root = SLOT_ENTITY[slot]
+            views += [v.rooted(root) for v in vs]
+        views.append(series("Loop tick", f"{METRICS_ENTITY}/**", unit="ms"))
+        views.append(log("Events", "/**"))
+        return cls(views)
+
+    @classmethod
+    def for_slots(cls, slots: Iterable[str]) -> Layout:
+        """The family defaults of the slots (no plugin classes at hand)."""
+        from sparsectl.plugin import FAMILIES, PluginConfig
+
+        return cls.compose(
+            (slot, FAMILIES[slot].views(PluginConfig(type="")))
+            for slot in slots
+            if slot in FAMILIES
+        )
+
+    @classmethod
+    def for_run(cls, run: Any, registry: Any = None) -> Layout:
+        """The layout of a validated config: each configured plugin's :meth:`views`."""
+        from sparsectl.registry import GROUPS
+        from sparsectl.registry import registry as default_registry
+
+        reg = registry or default_registry
+        order = ("dataset", "embedder", "robot", "perception", "input", "grasp")
+        sections = run.slots()
+        return cls.compose(
+            (slot, reg.get(GROUPS[slot], sections[slot].type).views(sections[slot]))
+            for slot in order
+            if slot in sections
+        )
+
+    # -------------------------------------------------------------- resolving
+
+    def resolved(self, recorded: Recorded | None) -> list[View]:
+        """The views that have something to show (all of them when nothing is known yet),
+        split series expanded to one view per recorded sub-tree."""
+        if recorded is None:
+            return list(self.views)
+        out: list[View] = []
+        for v in self.views:
+            paths = [p for p in recorded.paths(v.kind) if selected(v.contents, p)]
+            if not paths:
+                continue
+            if v.kind == "series" and v.split:
+                out += _split(v, paths)
+            else:
+                out.append(v)
+        return out
+
+    def arrangement(self, recorded: Recorded | None = None) -> Any:
+        """The layout as a tree: ``(direction, shares, children)`` with direction ``"h"``
+        (side by side) or ``"v"`` (stacked), leaves are :class:`View` s. Spatial views (3D
+        scene, control space, images) on the left, signals (series grouped by unit, two
+        columns when there are many) then states and events on the right."""
+        views = self.resolved(recorded)
+        spatial = [v for v in views if v.kind in ("3d", "2d", "image")]
+        plots = [v for v in views if v.kind == "series"]
+        texts = [v for v in views if v.kind in ("state", "log", "document")]
+        right: list[Any] = []
+        if len(plots) >= 4:
+            cols = [plots[0::2], plots[1::2]]
+            right.append(("h", [1, 1], [("v", [1] * len(c), c) for c in cols]))
+        elif plots:
+            right.append(("v", [1] * len(plots), plots))
+        if texts:
+            right.append(("h", [1] * len(texts), texts))
+        columns: list[Any] = []
+        if spatial:
+            columns.append(("v", [1] * len(spatial), spatial))
+        if right:
+            columns.append(("v", [3, 1] if plots and texts else [1] * len(right), right))
+        return ("h", [3, 2] if len(columns) == 2 else [1] * len(columns), columns)
+
+    def blueprint(self, recorded: Recorded | None = None, *, timeline: str = "sim_time") -> Any:
+        """The Rerun blueprint of :meth:`arrangement`. The side panels start collapsed and
+        the time panel compact, so the views get the window (the top bar opens them)."""
+        import rerun.blueprint as rrb
+
+        aspects = {}
+        for r in self.regions(recorded):
+            x0, y0, x1, y1 = r["box"]
+            aspects[r["title"]] = WINDOW_ASPECT * (x1 - x0) / max(y1 - y0, 1e-6)
+
+        def build(node: Any) -> Any:
+            if isinstance(node, View):
+                return _rerun_view(node, recorded, aspects.get(node.title, 1.0))
+            direction, shares, children = node
+            if direction == "h":
+                return rrb.Horizontal(*map(build, children), column_shares=shares)
+            return rrb.Vertical(*map(build, children), row_shares=shares)
+
+        return rrb.Blueprint(
+            build(self.arrangement(recorded)),
+            rrb.BlueprintPanel(state="collapsed"),
+            rrb.SelectionPanel(state="collapsed"),
+            rrb.TimePanel(timeline=timeline, state="collapsed"),
+            auto_views=False,
+        )
+
+    def regions(self, recorded: Recorded | None = None) -> list[dict[str, Any]]:
+        """Where each view lands in the viewport, as fractions ``(x0, y0, x1, y1)`` of it
+        (containers share their space by their shares, as the viewer does): what the
+        screenshot checks look at."""
+        out: list[dict[str, Any]] = []
+
+        def place(node: Any, box: tuple[float, float, float, float]) -> None:
+            if isinstance(node, View):
+                out.append({"title": node.title, "kind": node.kind, "box": box})
+                return
+            direction, shares, children = node
+            x0, y0, x1, y1 = box
+            total = float(sum(shares)) or 1.0
+            at = 0.0
+            for share, child in zip(shares, children, strict=True):
+                lo, hi = at / total, (at + share) / total
+                at += share
+                if direction == "h":
+                    place(child, (x0 + (x1 - x0) * lo, y0, x0 + (x1 - x0) * hi, y1))
+                else:
+                    place(child, (x0, y0 + (y1 - y0) * lo, x1, y0 + (y1 - y0) * hi))
+
+        place(self.arrangement(recorded), (0.0, 0.0, 1.0, 1.0))
+        return out
+
+    def describe(self, recorded: Recorded | None = None) -> dict[str, str]:
+        """Title -> Rerun view class of the views the blueprint would hold."""
+        return {v.title: KINDS[v.kind] for v in self.resolved(recorded)}
+
+
+def _split(v: View, paths: Sequence[str]) -> list[View]:
+    """One series view per first-level sub-tree under the view's common root."""
+    roots = [q.lstrip("+").strip()[:-3] for q in v.contents if q.endswith("/**")]
+    groups: dict[str, list[str]] = {}
+    for p in paths:
+        base = next((r for r in roots if p.startswith(r.rstrip("/") + "/")), "")
+        rest = p[len(base) :].strip("/").split("/")
+        key = f"{base.rstrip('/')}/{rest[0]}" if base else p
+        groups.setdefault(key, []).append(p)
+    return [
+        replace(
+            v,
+            name=f"{v.name}: {key.rsplit('/', 1)[-1]}",
+            contents=(f"{key}/**" if any(p != key for p in ps) else key,),
+            split=False,
+        )
+        for key, ps in groups.items()
+    ]
+
+
+def _expand(query: str, recorded: Recorded | None) -> list[str]:
+    q = query.lstrip("+").strip()
+    if "*" not in q:
+        return [q]
+    if recorded is None:
+        return []
+    return [p for p in sorted(recorded.archetypes) if matches(q, p)]
+
+
+def _rerun_view(v: View, recorded: Recorded | None, aspect: float = 1.0) -> Any:
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+    overrides: dict[str, list[Any]] = {}
+    for s in v.styles:
+        arch = getattr(rr, s.archetype)
+        for path in _expand(s.query, recorded):
+            fields = dict(s.fields)
+            if s.label_leaf:
+                fields.update(labels=[path.rsplit("/", 1)[-1]], show_labels=True)
+            items = overrides.setdefault(path, [])
+            if fields:
+                items.append(arch.from_fields(**fields))
+            if s.trail_s is not None:
+                items.append(
+                    rrb.VisibleTimeRanges(
+                        timeline="sim_time",
+                        start=rrb.TimeRangeBoundary.cursor_relative(seconds=-s.trail_s),
+                        end=rrb.TimeRangeBoundary.cursor_relative(),
+                    )
+                )
+    common: dict[str, Any] = {"name": v.title, "origin": v.origin, "contents": list(v.contents)}
+    if overrides:
+        common["overrides"] = overrides
+    if v.kind == "3d":
+        extent = recorded.extent(v.frame or v.contents) if recorded is not None else None
+        eye = rrb.EyeControls3D(**eye_for(*extent, v.eye, aspect)) if extent is not None else None
+        # no floor grid: the table is the ground, and the content's extent stays measurable
+        return rrb.Spatial3DView(
+            **common,
+            eye_controls=eye,
+            line_grid=rrb.LineGrid3D(visible=False),
+            background=rrb.Background(kind="SolidColor", color=[250, 250, 250]),
+        )
+    if v.kind in ("2d", "image"):
+        return rrb.Spatial2DView(**common)
+    if v.kind == "series":
+        return rrb.TimeSeriesView(**common, plot_legend=rrb.PlotLegend(visible=True))
+    if v.kind == "document":
+        return rrb.TextDocumentView(**common)
+    return rrb.TextLogView(**common)

@@ -1,0 +1,286 @@
+"""Reviewing runs: ``sparsectl view`` and the run folder's ``summary.md`` and plots.
+
+``sparsectl view RUN_DIR|RRD ...`` opens the runs' recordings in one viewer: the native
+viewer where a display exists, otherwise (or with ``--web``) the web viewer bundled in
+rerun-sdk, served on 127.0.0.1 only, printing its URL. Each recording opens on its run's
+layout (written into the file by the recorder, :mod:`sparsectl.blueprint`); the runs'
+headline metrics are printed side by side.
+
+Every run folder with a recording also gets ``summary.md`` (the headline metrics) and
+``signals.png`` (each time-series view of the layout as a plot), readable without a viewer.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sparsectl.errors import UserError
+
+RECORDING = "recording.rrd"
+PLOT_POINTS = 2000
+
+
+@dataclass
+class Run:
+    """One run to review: a name, its recording and its metrics (None without metrics.json)."""
+
+    name: str
+    rrd: Path
+    metrics: dict[str, Any] | None
+
+
+def find_runs(paths: list[str]) -> list[Run]:
+    """Runs from run folders, ``.rrd`` files, or folders of run folders (a sweep)."""
+    import json
+
+    runs: list[Run] = []
+    for arg in paths:
+        p = Path(arg)
+        if p.is_file() and p.suffix == ".rrd":
+            rrds = [p]
+        elif p.is_dir() and (p / RECORDING).is_file():
+            rrds = [p / RECORDING]
+        elif p.is_dir():
+            rrds = sorted(p.glob(f"*/{RECORDING}")) or sorted(p.glob(f"*/*/{RECORDING}"))
+            if not rrds:
+                raise UserError(f"{arg}: no {RECORDING} in this folder or its run folders")
+        else:
+            raise UserError(f"{arg}: not a run folder nor an .rrd file")
+        for rrd in rrds:
+            mpath = rrd.parent / "metrics.json"
+            metrics = json.loads(mpath.read_text(encoding="utf-8")) if mpath.is_file() else None
+            name = rrd.parent.name if rrd.name == RECORDING else rrd.stem
+            runs.append(Run(name, rrd, metrics))
+    return runs
+
+
+# ---------------------------------------------------------------- headline metrics
+
+
+def headline(metrics: dict[str, Any]) -> dict[str, str]:
+    """The figures a reviewer looks at first: outcome, length, loop latency, and each
+    plugin's top-level numbers and summary line."""
+    out: dict[str, str] = {}
+    for key in ("status", "ended_by", "ticks", "sim_time_s", "wall_time_s", "error"):
+        if key in metrics:
+            out[key] = _fmt(metrics[key])
+    tick = metrics.get("latency_ms", {}).get("tick")
+    if tick:
+        out["tick p50 / p99 (ms)"] = f"{_fmt(tick['p50'])} / {_fmt(tick['p99'])}"
+    for slot in ("dataset", "embedder", "input", "robot", "perception", "grasp"):
+        facts = metrics.get(slot)
+        if not isinstance(facts, dict):
+            continue
+        for k, v in facts.items():
+            if isinstance(v, (int, float, str)) and not isinstance(v, bool):
+                out[f"{slot}.{k}"] = _fmt(v)
+    for slot, text in metrics.get("summary", {}).items():
+        out[f"{slot} summary"] = str(text).replace("\n", " ")
+    return out
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v).replace("|", "\\|")
+
+
+def compare_table(runs: list[Run]) -> str:
+    """The runs' headline metrics as one markdown table, a column per run."""
+    heads = [headline(r.metrics or {}) for r in runs]
+    keys: list[str] = []
+    for h in heads:
+        keys += [k for k in h if k not in keys]
+    lines = ["| | " + " | ".join(r.name for r in runs) + " |"]
+    lines.append("|---" * (len(runs) + 1) + "|")
+    for k in keys:
+        lines.append(f"| {k} | " + " | ".join(h.get(k, "") for h in heads) + " |")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------- the run folder's summary
+
+
+def read_recorded(rrd: Path) -> tuple[Any, dict[str, list[tuple[np.ndarray, np.ndarray]]]]:
+    """What a recording holds for its layout (:class:`sparsectl.blueprint.Recorded`) and its
+    scalar series: entity -> [(sim_time s, values rows x channels)] per chunk."""
+    from rerun.chunk import RrdReader
+
+    from sparsectl.blueprint import Recorded
+
+    recorded = Recorded()
+    scalars: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    for chunk in RrdReader(str(rrd)).stream().to_chunks():
+        path = str(chunk.entity_path)
+        batch = chunk.to_record_batch()
+        for name in batch.schema.names:
+            if ":" not in name:
+                continue
+            col = batch.column(name)
+            recorded.add(path, name, col if recorded.wants(name) else None)
+            if name == "Scalars:scalars" and "sim_time" in batch.schema.names:
+                t = np.asarray(batch.column("sim_time").cast("int64"), float) / 1e9
+                lens = np.asarray(col.value_lengths().fill_null(0))
+                width = int(lens.max()) if lens.size else 0
+                vals = np.full((len(t), width), np.nan)
+                flat = np.asarray(col.flatten(), float)
+                rows = np.repeat(np.arange(len(t)), lens)
+                cols = np.concatenate([np.arange(n) for n in lens]) if lens.size else rows
+                vals[rows, cols] = flat
+                scalars.setdefault(path, []).append((t, vals))
+    return recorded, scalars
+
+
+def write_summary(run_dir: Path, run: Any, metrics: dict[str, Any], registry: Any = None) -> None:
+    """``summary.md`` with the headline metrics and, when the run has a recording,
+    ``signals.png``: the layout's time-series views, one plot each, over ``sim_time``."""
+    from sparsectl.blueprint import Layout, selected
+
+    lines = [f"# {getattr(run, 'name', run_dir.name)}: {metrics.get('status', '?')}", ""]
+    lines += [f"- **{k}**: {v}" for k, v in headline(metrics).items()]
+    rrd = run_dir / RECORDING
+    if rrd.is_file() and metrics.get("recording", {}).get("rrd"):
+        recorded, scalars = read_recorded(rrd)
+        views = [v for v in Layout.for_run(run, registry).resolved(recorded) if v.kind == "series"]
+        if views and scalars:
+            _plot(run_dir / "signals.png", views, scalars, selected)
+            lines += ["", "![signals](signals.png)"]
+        lines += ["", f"Open the recording: `sparsectl view {run_dir}`"]
+    (run_dir / "summary.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def _plot(path: Path, views: list[Any], scalars: dict[str, Any], selected: Any) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(
+        len(views), 1, figsize=(9, 1.8 * len(views) + 0.6), sharex=True, squeeze=False
+    )
+    for ax, v in zip(axes[:, 0], views, strict=True):
+        for entity in sorted(p for p in scalars if selected(v.contents, p)):
+            t = np.concatenate([c[0] for c in scalars[entity]])
+            width = max(c[1].shape[1] for c in scalars[entity])
+            vals = np.concatenate(
+                [
+                    np.pad(c[1], ((0, 0), (0, width - c[1].shape[1])), constant_values=np.nan)
+                    for c in scalars[entity]
+                ]
+            )
+            order = np.argsort(t, kind="stable")
+            # a summary plot: at most PLOT_POINTS samples a line (a marker for lone samples)
+            order = order[:: max(1, len(order) // PLOT_POINTS)]
+            marker = "o" if len(order) < 3 else None
+            for k in range(width):
+                label = entity if width == 1 else f"{entity}[{k}]"
+                ax.plot(
+                    t[order], vals[order, k], lw=0.8, marker=marker, label=label if k < 8 else None
+                )
+        ax.set_title(v.title, fontsize=9, loc="left")
+        ax.tick_params(labelsize=7)
+        if len(ax.lines) <= 8:
+            ax.legend(fontsize=6, loc="upper right")
+    axes[-1, 0].set_xlabel("sim_time (s)")
+    # fixed margins: tight_layout draws the figure twice, the most of a summary's cost
+    h = fig.get_figheight()
+    fig.subplots_adjust(left=0.07, right=0.98, top=1 - 0.3 / h, bottom=0.5 / h, hspace=0.5)
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------- the viewer
+
+
+def free_port() -> int:
+    """A free TCP port on 127.0.0.1 (for the web viewer and its gRPC server)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def rerun_exe() -> str:
+    exe = shutil.which("rerun", path=os.path.dirname(sys.executable)) or shutil.which("rerun")
+    if exe is None:
+        raise UserError("the `rerun` viewer is not installed (pip install rerun-sdk)")
+    return exe
+
+
+@dataclass
+class WebViewer:
+    """The web viewer bundled in rerun-sdk serving recordings on 127.0.0.1."""
+
+    process: subprocess.Popen[bytes]
+    url: str
+
+    def stop(self) -> None:
+        """End the viewer and its child (the `rerun` script starts the binary as a child)."""
+        if self.process.poll() is None:
+            os.killpg(self.process.pid, signal.SIGTERM)
+            try:
+                self.process.wait(5)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.process.pid, signal.SIGKILL)
+                self.process.wait()
+
+
+def serve_web(rrds: list[Path], port: int | None = None, timeout_s: float = 30.0) -> WebViewer:
+    """Serve ``rrds`` with the web viewer on 127.0.0.1:``port`` (gRPC on a free port)."""
+    from urllib.parse import quote
+
+    web = port or free_port()
+    grpc = free_port()
+    cmd = [rerun_exe(), "--serve-web", "--bind", "127.0.0.1"]
+    cmd += ["--web-viewer-port", str(web), "--port", str(grpc), *map(str, rrds)]
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+    )
+    url = f"http://127.0.0.1:{web}/?url=" + quote(f"rerun+http://127.0.0.1:{grpc}/proxy", "")
+    viewer = WebViewer(proc, url)
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:  # up when both ports accept connections
+        if proc.poll() is not None:
+            raise UserError(f"the web viewer exited with code {proc.returncode}")
+        if all(_accepts(p) for p in (web, grpc)):
+            return viewer
+        time.sleep(0.1)
+    viewer.stop()
+    raise UserError(f"the web viewer did not start within {timeout_s:.0f} s")
+
+
+def _accepts(port: int) -> bool:
+    with socket.socket() as s:
+        s.settimeout(0.2)
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+def view(paths: list[str], *, web: bool = False, port: int | None = None) -> int:
+    """``sparsectl view``: print the runs' headline metrics, open them, wait for the viewer."""
+    from sparsectl.recording import viewer_available
+
+    runs = find_runs(paths)
+    print(compare_table(runs))
+    rrds = [r.rrd for r in runs]
+    if not web and viewer_available() is None:
+        return subprocess.call([rerun_exe(), *map(str, rrds)])
+    viewer = serve_web(rrds, port)
+    print(f"web viewer: {viewer.url}", flush=True)
+    print("(Ctrl-C to stop)", file=sys.stderr, flush=True)
+    try:
+        viewer.process.wait()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        viewer.stop()
+    return 0

@@ -1,0 +1,123 @@
+"""Reviewing runs: summary.md and signals.png in the run folder, `sparsectl view` (bad input,
+the web viewer on 127.0.0.1), and the quickstart's recording checked in headless Chromium."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import shutil
+import subprocess
+import sys
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sparsectl import config
+from sparsectl.cli import main
+from sparsectl.pipeline import execute
+from sparsectl.view import compare_table, find_runs, serve_web
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def quickstart_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The quickstart, headless, as a user runs it (the real plugins)."""
+    out = tmp_path_factory.mktemp("review") / "quickstart"
+    run = config.load(ROOT / "configs" / "quickstart.yaml")
+    assert execute(run, out).exit_code == 0
+    return out
+
+
+def test_a_run_folder_gets_a_summary_and_plots_that_need_no_viewer(quickstart_run):
+    from PIL import Image
+
+    text = (quickstart_run / "summary.md").read_text()
+    metrics = json.loads((quickstart_run / "metrics.json").read_text())
+    assert text.startswith("# quickstart: ok\n")
+    assert f"- **ticks**: {metrics['ticks']}" in text
+    assert f"- **grasp summary**: {metrics['summary']['grasp'].splitlines()[0]}" in text
+    assert "![signals](signals.png)" in text
+    img = np.asarray(Image.open(quickstart_run / "signals.png").convert("RGB"))
+    # one plot per time-series view (joints, contact force, phase, success, loop tick): tall,
+    # and with coloured lines drawn, not an empty figure
+    assert img.shape[0] > 5 * 100
+    coloured = (img.max(axis=2).astype(int) - img.min(axis=2)) > 80
+    assert coloured.mean() > 0.005
+
+
+def test_view_refuses_what_is_not_a_run_in_one_line(tmp_path, capsys):
+    assert main(["view", str(tmp_path / "missing")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"sparsectl: error: {tmp_path / 'missing'}: not a run folder nor an .rrd file"
+    (tmp_path / "empty").mkdir()
+    assert main(["view", str(tmp_path / "empty")]) == 2
+    assert "no recording.rrd in this folder" in capsys.readouterr().err
+
+
+def test_runs_of_a_sweep_are_found_and_compared_side_by_side(quickstart_run, tmp_path):
+    sweep = tmp_path / "sweep"
+    for name in ("seed-0", "seed-1"):
+        shutil.copytree(quickstart_run, sweep / name)
+    m = json.loads((sweep / "seed-1" / "metrics.json").read_text())
+    m["ticks"] = 7
+    (sweep / "seed-1" / "metrics.json").write_text(json.dumps(m))
+    runs = find_runs([str(sweep)])
+    assert [r.name for r in runs] == ["seed-0", "seed-1"]
+    table = compare_table(runs).splitlines()
+    assert table[0] == "| | seed-0 | seed-1 |"
+    ticks = next(line for line in table if line.startswith("| ticks |"))
+    assert (
+        ticks
+        == f"| ticks | {json.loads((sweep / 'seed-0' / 'metrics.json').read_text())['ticks']} | 7 |"
+    )
+
+
+def test_the_web_viewer_serves_on_loopback_only(quickstart_run):
+    from urllib.parse import unquote
+
+    viewer = serve_web([quickstart_run / "recording.rrd"])
+    try:
+        web = viewer.url.split("/?")[0]
+        grpc = unquote(viewer.url.split("url=")[1]).split("/proxy")[0]
+        assert web.startswith("http://127.0.0.1:") and grpc.startswith("rerun+http://127.0.0.1:")
+        assert b"<html" in urllib.request.urlopen(web, timeout=10).read().lower()
+        listening = subprocess.run(["ss", "-ltn"], capture_output=True, text=True).stdout.split()
+        for port in (web.rsplit(":", 1)[1], grpc.rsplit(":", 1)[1]):
+            bound = [a for a in listening if a.endswith(f":{port}")]
+            assert bound == [f"127.0.0.1:{port}"], bound
+    finally:
+        viewer.stop()
+    assert viewer.process.poll() is not None
+
+
+def _screenshots_module():
+    spec = importlib.util.spec_from_file_location(
+        "screenshots", ROOT / "benchmarks" / "screenshots.py"
+    )
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["screenshots"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.skipif(
+    shutil.which("chromium") is None, reason="no chromium (apt-get install chromium)"
+)
+def test_the_quickstart_opens_filled_and_framed_in_headless_chromium(quickstart_run, tmp_path):
+    shots = _screenshots_module()
+    browser = shots.Browser(shutil.which("chromium"))
+    try:
+        result = shots.shoot(browser, quickstart_run, tmp_path / "quickstart.png", timeout_s=180)
+    finally:
+        browser.stop()
+    failed = [v for v in result["views"] if not v["ok"]]
+    assert not failed, failed
+    kinds = {v["kind"] for v in result["views"]}
+    assert {"3d", "2d", "series", "log"} <= kinds
+    (scene,) = [v for v in result["views"] if v["kind"] == "3d"]
+    assert scene["framed"] and min(scene["margins"]) > 0.01
+    assert result["first_frame_s"] is not None
