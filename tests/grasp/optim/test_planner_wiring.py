@@ -14,7 +14,6 @@ from sparsectl.config import ConfigError
 from sparsectl.plugin import PluginConfig, Robot, Tick
 from sparsectl.plugins.grasp.optim import hybrid, motion_planner, planners
 from sparsectl.plugins.grasp.optim.hybrid import HybridMotionForcePlanner
-from sparsectl.plugins.grasp.optim.kinematics import bionic_arm_fk, bionic_arm_jacobian
 from sparsectl.plugins.grasp.optim.motion_planner import MotionQPPlanner
 from sparsectl.testing.doubles import doubles_registry
 from sparsectl.types import RobotCommand, RobotState
@@ -53,15 +52,9 @@ class KinematicOnlyArm(Robot[Any]):
     def base_pose(self) -> tuple[np.ndarray, np.ndarray]:
         return np.zeros(3), np.eye(3)
 
-    def forward_kinematics(self, link: str, q: np.ndarray) -> np.ndarray:
-        T = np.eye(4)
-        T[:3, 3] = bionic_arm_fk(q[:4])
-        return T
-
-    def jacobian(self, link: str, q: np.ndarray) -> np.ndarray:
-        J = np.zeros((6, 6))
-        J[:3, :4] = bionic_arm_jacobian(q[:4])
-        return J
+    # the same 4-joint arm model as test_planners' KinematicArm
+    forward_kinematics = KinematicArm.forward_kinematics
+    jacobian = KinematicArm.jacobian
 
 
 REG = doubles_registry(HybridMotionForcePlanner, ScriptedDecisions, KinematicOnlyArm)
