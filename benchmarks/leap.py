@@ -2,11 +2,15 @@
 
 Prints JSON with:
 
-- ``people``: leave-people-out on the shared multi-modal recordings (12 people, 16 shapes;
-  configs/leap_train.yaml's class map): train on 11 plus the synthetic frames, test on the
-  12th, all 12 folds (``--quick``: two). Per output class: frames, raw and debounced accuracy
-  (goal: every gesture >= 0.90 debounced, reject shapes >= 0.95 rejected); the state machine's
-  transitions and actions caused by replaying all reject shapes (goal: none).
+- ``people``: nested leave-people-out on the shared multi-modal recordings (12 people, 16
+  shapes; configs/leap_train.yaml's class map): train on 11 plus the synthetic frames, test on
+  the 12th, all 12 folds (``--quick``: two), the decision rule chosen per test person on the
+  other 11 (``training.leave_people_out``). Per output class, with Leap's tracking failures
+  decided as any frame (``without_check``) and as no decision (``with_check``): frames, frames
+  without a decision, raw and decided accuracy (goal: every gesture >= 0.90, reject shapes
+  >= 0.95 rejected); the state machine's transitions and actions caused by replaying all
+  reject shapes (goal: none); the rule chosen on all 12 (``selected_on_all``: the shipped one).
+  The fold models are cached (``--no-cache``: refit all 78).
 - ``synthetic``: gesture accuracy on a long seeded synthetic stream (9 gestures, transitions,
   no-hand periods, seed 004's jitter, dropped frames) with the shipped model: per frame on
   steady frames, and the leap input's debounced output (goal: at least 98% of frames).
@@ -38,7 +42,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 
 
-def people_out(data: Path, quick: bool) -> dict[str, Any]:
+def people_out(data: Path, quick: bool, use_cache: bool) -> dict[str, Any]:
+    from sparsectl.cache import Cache
     from sparsectl.plugins.inputs.leap.training import (
         collect_recordings,
         leave_people_out,
@@ -54,8 +59,16 @@ def people_out(data: Path, quick: bool) -> dict[str, Any]:
     assert cfg.synthetic is not None
     synth = synthetic_recordings(cfg.synthetic, info["features"])
     people = sorted({r.person for r in recs})
-    res = leave_people_out(recs, cfg, info["features"], synth, people[:2] if quick else None)
+    res = leave_people_out(
+        recs,
+        cfg,
+        info["features"],
+        synth,
+        people[:2] if quick else None,
+        cache=Cache("leap-folds", enabled=use_cache),
+    )
     res["config"] = "configs/leap_train.yaml"
+    res["shipped_decision"] = cfg.decision.model_dump()
     res["synthetic_frames"] = int(sum(len(r.X) for r in synth))
     return res
 
@@ -318,10 +331,16 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="smaller runs (one real-data fold)")
     ap.add_argument("--data", default=str(REPO.parent / "shared" / "data"))
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="refit every leave-people-out model (else they are kept in the model cache, "
+        "under their exact training data and settings)",
+    )
     args = ap.parse_args()
     out: dict[str, Any] = {}
     t0 = time.perf_counter()
-    out["people"] = people_out(Path(args.data), args.quick)
+    out["people"] = people_out(Path(args.data), args.quick, not args.no_cache)
     out["synthetic"] = synthetic_accuracy(40 if args.quick else 200, args.seed)
     out["filter"] = filter_jitter(args.seed)
     out["latency"] = latency(args.seed, 2000 if args.quick else 6000)
@@ -329,15 +348,18 @@ def main() -> None:
     out["latency_websocket"] = latency_websocket(args.seed, 2000 if args.quick else 6000)
     out["malformed"] = malformed(args.seed)
     out["real"] = real_accuracy(Path(args.data), args.quick)
-    people = out["people"].get("per_class", {})
-    gestures = {k: v["debounced"] for k, v in people.items() if k != "none"}
-    out["goals"] = {
-        "people_every_gesture_ge_0.90": bool(gestures) and min(gestures.values()) >= 0.90,
-        "people_reject_ge_0.95": people.get("none", {}).get("debounced", 0) >= 0.95,
-        "people_no_fsm_transition_from_reject": out["people"].get(
-            "fsm_transitions_from_reject_shapes", 1
+    goals: dict[str, bool] = {}
+    for variant in ("without_check", "with_check"):
+        res = out["people"].get(variant, {})
+        per = res.get("per_class", {})
+        gestures = [v["debounced"] for k, v in per.items() if k != "none"]
+        goals[f"people_every_gesture_ge_0.90_{variant}"] = bool(gestures) and min(gestures) >= 0.9
+        goals[f"people_reject_ge_0.95_{variant}"] = per.get("none", {}).get("debounced", 0) >= 0.95
+        goals[f"people_no_fsm_transition_from_reject_{variant}"] = (
+            res.get("fsm_transitions_from_reject_shapes", 1) == 0
         )
-        == 0,
+    out["goals"] = {
+        **goals,
         "websocket_p99_lt_1ms": out["latency_websocket"].get("p99_ms", 99) < 1.0,
         "synthetic_accuracy_ge_0.98": out["synthetic"]["input_debounced_accuracy"] >= 0.98,
         "real_accuracy_ge_0.90": out["real"].get("accuracy_smoothed_debounced", 0) >= 0.90,

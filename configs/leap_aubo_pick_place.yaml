@@ -27,7 +27,13 @@ input:
   send: synthetic
   send_mode: lockstep
   timeout_s: 0.25
+  # a scripted synthetic stream of 1 s segments: the decision of the model before v2 (react in
+  # 4 frames); the shipped rule (hold 0.5 s, smoothing 0.3 s: chosen on real hands, docs/leap.md)
+  # would add 0.65 s to every change
   debounce_frames: 4
+  smooth_s: 0.0
+  hold_s: 0.0
+  min_confidence: 0.6
   synthetic:
     rate_hz: 60
     drop_prob: 0.02

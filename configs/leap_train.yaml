@@ -1,6 +1,6 @@
-# The training of the shipped gesture model (plugins/inputs/leap/models/gestures-v1.json):
+# The training of the shipped gesture model (plugins/inputs/leap/models/gestures-v2.json):
 #   sparsectl leap-train ../shared/data/leap_multimodal_users01-12 --config configs/leap_train.yaml \
-#       --out plugins/inputs/leap/models/gestures-v1.json
+#       --out plugins/inputs/leap/models/gestures-v2.json
 # Recordings: ../shared/data/leap_multimodal_users01-12/user_NN/<split>/<shape>.jsonl.gz; the
 # person is the first folder (user_NN), the recorded label the file name (the shape). Which
 # shapes are which of seed 004's nine gestures (docs/leap.md) and which are none of them (the
@@ -30,3 +30,21 @@ synthetic:
   pose_range_deg: 30
   stride: 6
   seed: 0
+# When the input emits a gesture (shipped in the model file; gesture_mlp.DecisionRule): the rule
+# that the selection of benchmarks/leap.py (training.select_decision: fewest transitions caused
+# by reject shapes, then reject >= 0.95, then the best worst gesture) picks from decision_grid
+# on all 12 people's held-out predictions (people.with_check.selected_on_all). The nested
+# figures in docs/leap.md choose it again per test person from the other 11.
+decision:
+  smooth_s: 0.3
+  hold_s: 0.5
+  frames: 2
+  min_confidence: 0.85
+  reject_margin: 0.0
+  skip_tracking_failures: true
+decision_grid:
+  smooth_s: [0.0, 0.3]
+  hold_s: [0.1, 0.3, 0.5]
+  frames: [2]
+  min_confidence: [0.5, 0.7, 0.85]
+  reject_margin: [0.0, 0.3]

@@ -27,6 +27,7 @@ __all__ = [
     "N_SHAPE_FEATURES",
     "hand_axes",
     "shape_features",
+    "tracking_failure",
     "Gesture",
     "N_FEATURES",
     "bending_angles",
@@ -265,6 +266,22 @@ def shape_features(hand: LeapHand) -> NDArray[np.float64]:
         [mcp, pip_dip, curl, thumb_d, spread, thumb, flags, local_prox, local_tips]
     )
     return np.where(np.isfinite(out), out, 0.0)
+
+
+def tracking_failure(x: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Whether :func:`shape_features` rows (N, 67) or one row show Leap's occlusion failure.
+
+    When the fingers point at the device or hide each other, Leap rebuilds them bent at the
+    knuckle and straight beyond it (the "table-top" skeleton; in the shared data, e.g., a
+    pointing hand with the palm reported up and no finger extended). Three or more of the
+    index..little fingers bent over 0.9 rad at the mcp with less than 0.6 rad at pip + dip:
+    a real fist curls pip and dip too, and none of the nine gestures has that shape, so the
+    frame gives no decision instead of a guess (the input and the evaluation skip it).
+    """
+    x = np.asarray(x, dtype=np.float64)
+    mcp = x[..., 0:4]
+    pip_dip = x[..., 6:14].reshape(*x.shape[:-1], 4, 2).sum(axis=-1)
+    return np.asarray(((mcp > 0.9) & (pip_dip < 0.6)).sum(axis=-1) >= 3)
 
 
 FEATURE_SETS: dict[str, Callable[[LeapHand], NDArray[np.float64]]] = {

@@ -12,18 +12,69 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["GestureMLP", "Debouncer", "ProbabilitySmoother"]
+from sparsectl.plugins.inputs.leap.gesture_features import REJECT
+
+__all__ = ["DecisionRule", "GestureMLP", "Debouncer", "ProbabilitySmoother"]
 
 
 def _sigmoid(x: NDArray[np.float64]) -> NDArray[np.float64]:
     # clip: exp overflows for very negative inputs; sigmoid is flat there anyway
     return np.asarray(1.0 / (1.0 + np.exp(-np.clip(x, -60.0, 60.0))), dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class DecisionRule:
+    """When the input emits a gesture: the temporal part of the classifier, shipped with it.
+
+    Per frame the class probabilities are averaged over the last ``smooth_s`` seconds; the top
+    class is a *candidate* only if its probability is at least ``min_confidence`` and exceeds
+    the reject output's by ``reject_margin`` (a reject top class is always a candidate: moving
+    towards "none of the nine" is the safe direction). A candidate becomes the output after
+    ``frames`` consecutive frames spanning at least ``hold_s`` seconds; a frame that is no
+    candidate breaks the run, and so does one that shows Leap's occlusion failure when
+    ``skip_tracking_failures`` (:func:`~.gesture_features.tracking_failure`; shape features).
+    Seconds, not frames, because devices run at 10-120 frames/s. The values come from
+    leave-people-out (``leap-train``'s ``decision``, docs/leap.md).
+    """
+
+    smooth_s: float = 0.0
+    hold_s: float = 0.0
+    frames: int = 4
+    min_confidence: float = 0.6
+    reject_margin: float = 0.0
+    skip_tracking_failures: bool = False
+
+    def candidates(
+        self, P: NDArray[np.float64], classes: Sequence[str]
+    ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        """The candidate class index of each row of (smoothed) probabilities ``P`` (N, C), -1
+        when unsure, and the top probability."""
+        P = np.atleast_2d(P)
+        k = np.argmax(P, axis=1)
+        conf = P[np.arange(len(P)), k]
+        classes = list(classes)
+        if REJECT in classes:
+            r = classes.index(REJECT)
+            p_reject = P[:, r]
+        else:
+            r, p_reject = -1, np.zeros(len(P))
+        sure = (conf >= self.min_confidence) & (conf - p_reject >= self.reject_margin)
+        return np.where(sure | (k == r), k, -1), conf
+
+    def candidate(self, p: NDArray[np.float64], classes: Sequence[str]) -> tuple[str | None, float]:
+        """:meth:`candidates` of one frame: its label (None: unsure) and top probability."""
+        k, conf = self.candidates(p, classes)
+        return (classes[int(k[0])] if k[0] >= 0 else None), float(conf[0])
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
 
 
 class GestureMLP:
@@ -50,6 +101,7 @@ class GestureMLP:
         self.hidden = tuple(int(h) for h in hidden)
         self.features = str(features)
         self.provenance: dict[str, Any] = {}
+        self.decision: DecisionRule | None = None  # None: the input's defaults
         self.alpha = float(alpha)
         self.max_iter = int(max_iter)
         self.seed = int(seed)
@@ -127,6 +179,7 @@ class GestureMLP:
             "hidden": list(self.hidden),
             "features": self.features,
             "provenance": self.provenance,
+            **({"decision": self.decision.as_dict()} if self.decision else {}),
         }
 
     def save(self, path: str | Path) -> None:
@@ -179,6 +232,8 @@ class GestureMLP:
             obj = cls(hidden=meta["hidden"], features=features)
             obj.classes_ = tuple(str(c) for c in meta["classes"])
             obj.provenance = dict(meta.get("provenance", {}))
+            if meta.get("decision") is not None:
+                obj.decision = DecisionRule(**meta["decision"])
         except (KeyError, TypeError, OSError, ValueError) as exc:
             raise ValueError(f"{path}: {exc}") from None
         obj.mean_, obj.scale_ = mean, scale
@@ -222,17 +277,18 @@ class ProbabilitySmoother:
 
 
 class Debouncer:
-    """Accepts a new label only after it was seen in ``n`` consecutive frames.
+    """Accepts a new label only after ``n`` consecutive frames spanning ``hold_s`` seconds.
 
-    Frames below ``min_confidence`` count as "unsure" and break a run. The accepted label and the
-    mean confidence of the run that established it are reported.
+    A frame without a label (None: unsure) or below ``min_confidence`` breaks a run. The
+    accepted label and the mean confidence of the run that established it are reported.
     """
 
-    def __init__(self, n: int = 5, min_confidence: float = 0.6) -> None:
+    def __init__(self, n: int = 5, min_confidence: float = 0.6, hold_s: float = 0.0) -> None:
         if n < 1:
             raise ValueError("Debouncer needs n >= 1")
         self.n = int(n)
         self.min_confidence = float(min_confidence)
+        self.hold_s = float(hold_s)
         self.reset()
 
     def reset(self) -> None:
@@ -240,22 +296,25 @@ class Debouncer:
         self.confidence = 0.0
         self._cand: str | None = None
         self._run = 0
+        self._t0 = 0.0
         self._conf_sum = 0.0
 
-    def update(self, label: str, confidence: float) -> tuple[str | None, bool]:
-        """Feed one frame; returns (accepted label, whether it changed in this frame)."""
-        if confidence < self.min_confidence:
+    def update(
+        self, label: str | None, confidence: float, t: float = 0.0
+    ) -> tuple[str | None, bool]:
+        """Feed one frame at time t (s); returns (accepted label, whether it changed now)."""
+        if label is None or confidence < self.min_confidence:
             self._cand, self._run, self._conf_sum = None, 0, 0.0
             return self.current, False
         if label == self._cand:
             self._run += 1
             self._conf_sum += confidence
         else:
-            self._cand, self._run, self._conf_sum = label, 1, confidence
+            self._cand, self._run, self._conf_sum, self._t0 = label, 1, confidence, t
         if label == self.current:
             self.confidence = confidence
             return self.current, False
-        if self._run >= self.n:
+        if self._run >= self.n and t - self._t0 >= self.hold_s - 1e-9:
             self.current = label
             self.confidence = self._conf_sum / self._run
             return self.current, True

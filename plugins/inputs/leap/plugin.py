@@ -28,6 +28,7 @@ import time
 import warnings
 from collections import Counter
 from collections.abc import Iterator, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, ClassVar, Literal
 
@@ -49,8 +50,14 @@ from sparsectl.plugins.inputs.leap.gesture_features import (
     GESTURE_NAMES,
     NO_HAND,
     hand_features,
+    tracking_failure,
 )
-from sparsectl.plugins.inputs.leap.gesture_mlp import Debouncer, GestureMLP, ProbabilitySmoother
+from sparsectl.plugins.inputs.leap.gesture_mlp import (
+    Debouncer,
+    DecisionRule,
+    GestureMLP,
+    ProbabilitySmoother,
+)
 from sparsectl.plugins.inputs.leap.recordings import is_protocol_message, read_recording
 from sparsectl.plugins.inputs.leap.synth import SynthConfig, SyntheticLeap
 from sparsectl.plugins.inputs.leap.ws import LEAP_WS_URL
@@ -184,14 +191,39 @@ class LeapInput(InputDevice["LeapInput.Config"]):
             description="Deprecated: a model file says which features it reads; when given, "
             "it must match the model's.",
         )
-        smooth_s: float = Field(
-            0.0, ge=0, le=2, description="Average class probabilities over this window (s)."
+        smooth_s: float | None = Field(
+            None,
+            ge=0,
+            le=2,
+            description="Average class probabilities over this window (s); None: the model's "
+            "decision rule (models/README.md), else 0.",
         )
-        debounce_frames: int = Field(
-            4, ge=1, le=120, description="A new gesture needs this many consecutive frames."
+        debounce_frames: int | None = Field(
+            None,
+            ge=1,
+            le=120,
+            description="A new gesture needs this many consecutive frames; None: the model's.",
         )
-        min_confidence: float = Field(
-            0.6, ge=0, le=1, description="Frames with a lower top probability are 'unsure'."
+        hold_s: float | None = Field(
+            None, ge=0, le=5, description="... spanning this long (s); None: the model's."
+        )
+        min_confidence: float | None = Field(
+            None,
+            ge=0,
+            le=1,
+            description="Frames with a lower top probability are 'unsure'; None: the model's.",
+        )
+        reject_margin: float | None = Field(
+            None,
+            ge=0,
+            le=1,
+            description="A gesture's probability must exceed the reject output's by this; "
+            "None: the model's.",
+        )
+        skip_tracking_failures: bool | None = Field(
+            None,
+            description="Frames showing Leap's occlusion failure decide nothing (shape "
+            "features); None: the model's.",
         )
         loop: bool = Field(False, description="replay/synthetic: start again at the end.")
 
@@ -273,8 +305,22 @@ class LeapInput(InputDevice["LeapInput.Config"]):
                 stacklevel=2,
             )
         self._filter = HandFilter(cfg.jitter_mm, cfg.accel_std, cfg.coast_s)
-        self._deb = Debouncer(cfg.debounce_frames, cfg.min_confidence)
-        self._smooth = ProbabilitySmoother(cfg.smooth_s)
+        # the model's decision rule (chosen with it by leave-people-out), with what the config sets
+        overrides: dict[str, Any] = {
+            "smooth_s": cfg.smooth_s,
+            "frames": cfg.debounce_frames,
+            "hold_s": cfg.hold_s,
+            "min_confidence": cfg.min_confidence,
+            "reject_margin": cfg.reject_margin,
+            "skip_tracking_failures": cfg.skip_tracking_failures,
+        }
+        self._rule = replace(
+            self.model.decision or DecisionRule(),
+            **{k: v for k, v in overrides.items() if v is not None},
+        )
+        self._check_tracking = self._rule.skip_tracking_failures and self.model.features == "shape"
+        self._deb = Debouncer(self._rule.frames, 0.0, self._rule.hold_s)
+        self._smooth = ProbabilitySmoother(self._rule.smooth_s)
         self._featurize = FEATURE_SETS[self.model.features]
         self._deb.current = NO_HAND
         if cfg.source == "synthetic" or (cfg.source == "udp" and cfg.send == "synthetic"):
@@ -459,19 +505,24 @@ class LeapInput(InputDevice["LeapInput.Config"]):
             self.counts["no_hand_frames"] += 1
             self._filter.reset()
             self._smooth.reset()
-            label, changed = self._deb.update(NO_HAND, 1.0)
+            label, changed = self._deb.update(NO_HAND, 1.0, frame.timestamp)
             if changed:
                 self._set_label(NO_HAND, 1.0, t)
             self._score(frame, NO_HAND)
             return None
         feats = self._featurize(hand)
-        probs = self._smooth.update(frame.timestamp, self.model.predict_proba(feats))
-        k = int(np.argmax(probs))
-        label, changed = self._deb.update(self.model.classes_[k], float(probs[k]))
-        if changed and label is not None:
-            self._set_label(label, self._deb.confidence, t)
-        elif label == self.current:
-            self.confidence = self._deb.confidence
+        if self._check_tracking and tracking_failure(feats):
+            # no decision: as a frame not received, the held gesture stays (training.py scores
+            # these frames the same way)
+            self.counts["tracking_failures"] += 1
+        else:
+            probs = self._smooth.update(frame.timestamp, self.model.predict_proba(feats))
+            cand, conf = self._rule.candidate(probs, self.model.classes_)
+            label, changed = self._deb.update(cand, conf, frame.timestamp)
+            if changed and label is not None:
+                self._set_label(label, self._deb.confidence, t)
+            elif label == self.current:
+                self.confidence = self._deb.confidence
         palm, tips = hand.palm_position, hand.tips
         if self.config.filter:
             fp, ftips, live = self._filter.step(frame.timestamp, hand.palm_position, hand.tips)
@@ -550,6 +601,8 @@ class LeapInput(InputDevice["LeapInput.Config"]):
             "frame_gaps": int(self.counts["frame_gaps"]),
             "stale_frames": int(self.counts["stale"]),
             "no_hand_frames": int(self.counts["no_hand_frames"]),
+            "tracking_failures": int(self.counts["tracking_failures"]),
+            "decision": self._rule.as_dict() if self.model else {},
             "timeouts": int(self.counts["timeouts"]),
             "gesture_changes": len(self.transitions),
             "transitions": self.transitions[:200],

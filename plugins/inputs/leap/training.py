@@ -9,10 +9,11 @@ itself G1..G9 or ``none``, or an extension pattern such as ``01000`` / ``r01000`
 LeapGesture files), needs no entry. Labels the map does not know are skipped and listed.
 
 The person is the first folder under the path given (``person: top``; ``user_01/...``): the
-evaluation leaves whole people out (:func:`leave_people_out`), never frames. Files of the same
-person and recorded label are one sequence in time order, duplicate frames (same id and time)
-once: the shared data's ``train_pose`` and ``test_pose`` folders are interleaved parts of one
-recording.
+evaluation leaves whole people out (:func:`leave_people_out`), never frames, and chooses the
+decision rule (:class:`DecisionRule`) for a test person on the others only (nested). Files
+of the same person and recorded label are one sequence in time order, duplicate frames (same
+id and time) once: the shared data's ``train_pose`` and ``test_pose`` folders are interleaved
+parts of one recording.
 
 Training is deterministic: a fixed order (sorted paths, frames by time), fixed seeds, float64,
 one BLAS thread (:meth:`GestureMLP.fit`). The synthetic part (seeded :class:`SyntheticLeap`
@@ -22,35 +23,50 @@ streams of the nine gestures and of shapes that are none of them) is the same fo
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 from collections import Counter, defaultdict
 from collections.abc import Iterable, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from sparsectl.cache import Cache
 from sparsectl.errors import UserError
 from sparsectl.plugins.inputs.leap.frame import LeapFrame, MalformedFrame, pick_hand
 from sparsectl.plugins.inputs.leap.gesture_eval import Recording
 from sparsectl.plugins.inputs.leap.gesture_features import (
     FEATURE_SETS,
     GESTURES,
+    N_SHAPE_FEATURES,
     NO_HAND,
     REJECT,
     gesture_of_pattern,
+    tracking_failure,
 )
-from sparsectl.plugins.inputs.leap.gesture_mlp import Debouncer, GestureMLP
+from sparsectl.plugins.inputs.leap.gesture_mlp import (
+    Debouncer,
+    DecisionRule,
+    GestureMLP,
+    ProbabilitySmoother,
+)
 from sparsectl.plugins.inputs.leap.recordings import RECORDING_SUFFIXES, load_recording
 
 __all__ = [
+    "DecisionConfig",
+    "DecisionGrid",
     "SyntheticTraining",
     "TrainConfig",
     "collect_recordings",
     "fit_model",
+    "decided_labels",
     "leave_people_out",
     "load_train_config",
+    "select_decision",
     "synthetic_recordings",
     "train",
 ]
@@ -73,6 +89,42 @@ class SyntheticTraining(BaseModel):
     )
     stride: int = Field(6, ge=1, le=100, description="Use every n-th synthetic frame.")
     seed: int = Field(0, ge=0, description="Seed of the synthetic streams.")
+
+
+class DecisionConfig(BaseModel):
+    """The shipped model's decision rule (:class:`DecisionRule`, written into the model file)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    smooth_s: float = Field(0.0, ge=0, le=2, description="Probability averaging window (s).")
+    hold_s: float = Field(0.0, ge=0, le=5, description="A new gesture must hold this long (s).")
+    frames: int = Field(4, ge=1, le=120, description="... and for this many frames.")
+    min_confidence: float = Field(0.6, ge=0, le=1, description="Lowest top probability.")
+    reject_margin: float = Field(
+        0.0, ge=0, le=1, description="How far the top probability must exceed the reject one."
+    )
+    skip_tracking_failures: bool = Field(
+        True, description="Frames of Leap's occlusion failure (tracking_failure) decide nothing."
+    )
+
+    def rule(self) -> DecisionRule:
+        return DecisionRule(**self.model_dump())
+
+
+class DecisionGrid(BaseModel):
+    """The decision rules that nested leave-people-out chooses from (every combination)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    smooth_s: list[float] = Field([0.0, 0.3], min_length=1)
+    hold_s: list[float] = Field([0.1, 0.3, 0.5], min_length=1)
+    frames: list[int] = Field([2], min_length=1)
+    min_confidence: list[float] = Field([0.5, 0.7, 0.85], min_length=1)
+    reject_margin: list[float] = Field([0.0, 0.3], min_length=1)
+
+    def rules(self, skip_tracking_failures: bool) -> list[DecisionRule]:
+        axes = (self.smooth_s, self.hold_s, self.frames, self.min_confidence, self.reject_margin)
+        return [DecisionRule(*v, skip_tracking_failures) for v in itertools.product(*axes)]
 
 
 class TrainConfig(BaseModel):
@@ -106,8 +158,15 @@ class TrainConfig(BaseModel):
         default_factory=SyntheticTraining,
         description="Synthetic frames added to training (null: none).",
     )
-    debounce_frames: int = Field(4, ge=1, le=120, description="Evaluation: the input's default.")
-    min_confidence: float = Field(0.6, ge=0, le=1, description="Evaluation: the input's default.")
+    decision: DecisionConfig = Field(
+        default_factory=DecisionConfig,
+        description="The decision rule shipped in the model (configs/leap_train.yaml: chosen "
+        "by leave-people-out over decision_grid, benchmarks/leap.py).",
+    )
+    decision_grid: DecisionGrid = Field(
+        default_factory=DecisionGrid,
+        description="Evaluation: the rules nested leave-people-out chooses from.",
+    )
 
     @field_validator("classes")
     @classmethod
@@ -302,17 +361,45 @@ def synthetic_recordings(cfg: SyntheticTraining, features: str) -> list[Recordin
     return out
 
 
-def fit_model(recordings: Sequence[Recording], cfg: TrainConfig, features: str) -> GestureMLP:
-    """The MLP trained on the sequences (recorded ones every ``cfg.stride``-th frame)."""
+def fit_model(
+    recordings: Sequence[Recording],
+    cfg: TrainConfig,
+    features: str,
+    cache: Cache | None = None,
+) -> GestureMLP:
+    """The MLP trained on the sequences (recorded ones every ``cfg.stride``-th frame).
+
+    With a ``cache`` the fit is looked up under the exact training matrix, labels and network
+    settings (and the fitting code), so re-running an evaluation refits nothing.
+    """
     parts = [
         r.X if r.person == SYNTHETIC_PERSON else r.X[:: cfg.stride] for r in recordings if len(r.X)
     ]
     labels = [r.label for r in recordings if len(r.X)]
     y = np.concatenate([[lab] * len(p) for lab, p in zip(labels, parts, strict=True)])
+    X = np.vstack(parts)
     model = GestureMLP(
         hidden=cfg.hidden, alpha=cfg.alpha, max_iter=cfg.max_iter, seed=cfg.seed, features=features
     )
-    return model.fit(np.vstack(parts), y)
+    if cache is None:
+        return model.fit(X, y)
+    from sparsectl.cache import code_fingerprint
+
+    digest = hashlib.sha256(np.ascontiguousarray(X, dtype="<f8").tobytes())
+    digest.update("\0".join(y.tolist()).encode())
+    settings = {"hidden": cfg.hidden, "alpha": cfg.alpha, "max_iter": cfg.max_iter}
+    key = Cache.key(
+        data=digest.hexdigest(),
+        config={**settings, "seed": cfg.seed, "features": features},
+        code=code_fingerprint(GestureMLP.__module__),
+    )
+    path = cache.path("fold-mlp", key)
+    cached, _ = cache.load(path, GestureMLP.load)
+    if cached is not None:
+        return cached
+    model.fit(X, y)
+    cache.store(path, model.save, plugin="leap", frames=len(X))
+    return model
 
 
 def train(
@@ -337,6 +424,7 @@ def train(
         else []
     )
     model = fit_model(recs + synth, cfg, features)
+    model.decision = cfg.decision.rule()
     weights = hashlib.sha256()
     for a in (model.mean_, model.scale_, *model.weights_, *model.biases_):
         weights.update(np.ascontiguousarray(a, dtype="<f8").tobytes())
@@ -373,22 +461,116 @@ def _raw_accuracy(model: GestureMLP, recs: Sequence[Recording]) -> float:
     return round(ok / max(n, 1), 6)
 
 
-def debounced_labels(
-    model: GestureMLP, rec: Recording, cfg: TrainConfig, start: str | None = None
-) -> list[str | None]:
-    """The input's debounced output for each frame of a sequence (as the plugin's poll)."""
-    deb = Debouncer(cfg.debounce_frames, cfg.min_confidence)
+def decided_labels(
+    P: NDArray[np.float64],
+    rec: Recording,
+    classes: Sequence[str],
+    rule: DecisionRule,
+    start: str | None = None,
+    memo: dict[Any, Any] | None = None,
+) -> tuple[list[str | None], NDArray[np.bool_]]:
+    """The input's output after each frame of a sequence with class probabilities ``P`` (as
+    :meth:`LeapInput.process`): smoothing, candidates, debouncer, starting from ``start``; and
+    which frames gave no decision (tracking failures, when the rule skips them). ``memo``
+    keeps the smoothed probabilities for other rules with the same smoothing (a selection
+    tries many), under the array's identity: the caller keeps ``P`` alive meanwhile."""
+    key = (id(P), rule.smooth_s, rule.skip_tracking_failures)
+    if memo is not None and key in memo:
+        S, skipped = memo[key]
+    else:
+        skipped = (
+            tracking_failure(rec.X)
+            if rule.skip_tracking_failures and rec.X.shape[1:] == (N_SHAPE_FEATURES,)
+            else np.zeros(len(P), dtype=bool)
+        )
+        smooth = ProbabilitySmoother(rule.smooth_s)
+        S = np.asarray(P, dtype=np.float64).copy()
+        for i in np.flatnonzero(~skipped):
+            S[i] = smooth.update(float(rec.times[i]), P[i])
+        if memo is not None:
+            memo[key] = (S, skipped)
+    cand, conf = rule.candidates(S, classes)
+    deb = Debouncer(rule.frames, 0.0, rule.hold_s)
     deb.current = start
     out: list[str | None] = []
-    if not len(rec.X):
-        return out
-    P = model.predict_proba(rec.X)
-    classes = model.classes_
-    for p in P:
-        k = int(np.argmax(p))
-        label, _ = deb.update(classes[k], float(p[k]))
-        out.append(label)
-    return out
+    for k, c, t, skip in zip(
+        cand.tolist(), conf.tolist(), rec.times.tolist(), skipped.tolist(), strict=True
+    ):
+        if not skip:  # a skipped frame is as one not received: it neither breaks nor extends a run
+            deb.update(classes[k] if k >= 0 else None, c, t)
+        out.append(deb.current)
+    return out, skipped
+
+
+Predictions = list[tuple[Recording, NDArray[np.float64], tuple[str, ...]]]
+"""Held-out class probabilities: (sequence, P (N, C), the model's classes) per sequence."""
+
+
+def _score(
+    preds: Predictions, rule: DecisionRule, memo: dict[Any, Any] | None = None
+) -> dict[str, Any]:
+    """Per output class: frames, raw and decided hits, frames without a decision; and every
+    state-machine transition or action that replaying the reject shapes causes.
+
+    Frames before the first accepted label count as wrong for a gesture and as rejected for a
+    reject shape (no gesture was emitted). Reject shapes are replayed through seed 004's state
+    machine from each of its states (entered by G1, G2 or nothing held before).
+    """
+    from sparsectl.plugins.grasp.gestures.fsm import ModeFSM
+
+    counts: dict[str, Counter[str]] = defaultdict(Counter)
+    transitions: list[dict[str, Any]] = []
+    for rec, P, classes in preds:
+        if not len(P):
+            continue
+        labels, skipped = decided_labels(P, rec, classes, rule, memo=memo)
+        c = counts[rec.label]
+        c["frames"] += len(P)
+        c["raw"] += int(np.sum(np.asarray(classes)[np.argmax(P, axis=1)] == rec.label))
+        c["no_decision"] += int(skipped.sum())
+        right = (None, REJECT) if rec.label == REJECT else (rec.label,)
+        c["ok"] += sum(lab in right for lab, s in zip(labels, skipped, strict=True) if not s)
+    by_person: dict[str, Predictions] = defaultdict(list)
+    for item in preds:
+        if item[0].label == REJECT:
+            by_person[item[0].person].append(item)
+    for person, items in sorted(by_person.items()):
+        for start in (None, "G1", "G2"):
+            fsm = ModeFSM()
+            if start is not None:
+                fsm.step(0.0, start)
+            n0 = len(fsm.transitions)
+            t = 0.0
+            for rec, P, classes in items:
+                for lab in decided_labels(P, rec, classes, rule, start, memo)[0]:
+                    t += 1 / 60
+                    if lab is not None:
+                        fsm.step(t, lab)
+            for tr in fsm.transitions[n0:]:
+                transitions.append({"person": person, "start": start or "", **tr.as_dict()})
+    return {"counts": counts, "transitions": transitions}
+
+
+def _accuracy(c: Counter[str]) -> float:
+    """Share of the frames with a decision that were right."""
+    return c["ok"] / max(c["frames"] - c["no_decision"], 1)
+
+
+def select_decision(preds: Predictions, rules: Sequence[DecisionRule]) -> DecisionRule:
+    """The rule that does best on held-out predictions, safety first: the fewest transitions
+    caused by reject shapes, then reject shapes >= 0.95 rejected, then the highest accuracy
+    of the worst gesture (the goals of issue 17); ties go to the earlier rule."""
+
+    memo: dict[Any, Any] = {}
+
+    def key(rule: DecisionRule) -> tuple[int, bool, float]:
+        res = _score(preds, rule, memo)
+        counts = res["counts"]
+        worst = min((_accuracy(c) for lab, c in counts.items() if lab != REJECT), default=0.0)
+        reject_ok = REJECT not in counts or _accuracy(counts[REJECT]) >= 0.95
+        return len(res["transitions"]), not reject_ok, -worst
+
+    return min(rules, key=key)
 
 
 def leave_people_out(
@@ -397,77 +579,82 @@ def leave_people_out(
     features: str,
     synthetic: Sequence[Recording] = (),
     people: Sequence[str] | None = None,
+    nested: bool = True,
+    cache: Cache | None = None,
 ) -> dict[str, Any]:
     """Train on all people but one (plus ``synthetic``), test on that one; every person once.
 
-    Per test person, frame by frame: the raw top class and the debounced output (the input's
-    :class:`Debouncer`, starting with no gesture; frames before the first accepted label count
-    as wrong for a gesture, and as rejected for a reject shape, since no gesture was emitted).
-    Reject shapes are then replayed through seed 004's state machine from each of its states
-    (entered by G1, G2 or nothing held before) and every transition or action they cause is
-    counted.
+    The decision rule is chosen for each test person by an inner leave-people-out on the
+    others (``nested``; the models trained without the test person and one more, from
+    ``cfg.decision_grid``), never on the test person; ``nested=False`` uses ``cfg.decision``.
+    Both with Leap's tracking failures counted (``without_check``: the frames are decided as
+    any other) and as no decision (``with_check``: left out of the accuracies, counted).
+    With all people tested, ``selected_on_all`` is the rule the same selection makes on every
+    person's held-out predictions: the one to ship (``cfg.decision``). ``cache`` keeps the
+    fold models (:func:`fit_model`).
     """
-    from sparsectl.plugins.grasp.gestures.fsm import ModeFSM
-
     all_people = sorted({r.person for r in recordings})
     people = all_people if people is None else list(people)
-    per_class: dict[str, Counter[str]] = defaultdict(Counter)
-    per_fold: dict[str, dict[str, float]] = {}
-    fsm_transitions: list[dict[str, Any]] = []
-    for person in people:
-        train_set = [r for r in recordings if r.person != person] + list(synthetic)
-        test = [r for r in recordings if r.person == person]
-        model = fit_model(train_set, cfg, features)
-        fold: Counter[str] = Counter()
-        for r in test:
-            if not len(r.X):
-                continue
-            raw = model.predict(r.X)
-            deb = debounced_labels(model, r, cfg)
-            c = per_class[r.label]
-            c["frames"] += len(raw)
-            c["raw"] += int(np.sum(raw == r.label))
-            if r.label == REJECT:
-                ok = sum(lab in (None, REJECT) for lab in deb)
+    models: dict[frozenset[str], GestureMLP] = {}
+
+    def held_out(excluded: frozenset[str]) -> Predictions:
+        if excluded not in models:
+            train_set = [r for r in recordings if r.person not in excluded]
+            models[excluded] = fit_model(train_set + list(synthetic), cfg, features, cache)
+        m = models[excluded]
+        return [
+            (r, m.predict_proba(r.X), m.classes_)
+            for r in recordings
+            if r.person in excluded and len(r.X)
+        ]
+
+    variants = {"without_check": False, "with_check": True}
+    out: dict[str, Any] = {"people": people, "folds": len(people), "nested": nested}
+    outer: dict[str, Predictions] = {}
+    for name, check in variants.items():
+        counts: dict[str, Counter[str]] = defaultdict(Counter)
+        transitions: list[dict[str, Any]] = []
+        per_fold: dict[str, dict[str, Any]] = {}
+        for person in people:
+            if person not in outer:
+                outer[person] = held_out(frozenset([person]))
+            if nested:
+                inner = [
+                    item
+                    for q in all_people
+                    if q != person
+                    for item in held_out(frozenset([person, q]))
+                    if item[0].person == q
+                ]
+                rule = select_decision(inner, cfg.decision_grid.rules(check))
             else:
-                ok = sum(lab == r.label for lab in deb)
-            c["debounced"] += ok
-            fold[f"{r.label}:frames"] += len(raw)
-            fold[f"{r.label}:ok"] += ok
-        for start in (None, "G1", "G2"):
-            fsm = ModeFSM()
-            if start is not None:
-                fsm.step(0.0, start)
-            n0 = len(fsm.transitions)
-            t = 0.0
-            for r in test:
-                if r.label != REJECT:
-                    continue
-                for lab in debounced_labels(model, r, cfg, start=start):
-                    t += 1 / 60
-                    if lab is not None:
-                        fsm.step(t, lab)
-            for tr in fsm.transitions[n0:]:
-                fsm_transitions.append({"person": person, "start": start or "", **tr.as_dict()})
-        per_fold[person] = {
-            lab: round(fold[f"{lab}:ok"] / fold[f"{lab}:frames"], 4)
-            for lab in TARGETS
-            if fold[f"{lab}:frames"]
+                rule = replace(cfg.decision.rule(), skip_tracking_failures=check)
+            res = _score(outer[person], rule)
+            for lab, c in res["counts"].items():
+                counts[lab].update(c)
+            transitions += res["transitions"]
+            per_fold[person] = {
+                "rule": rule.as_dict(),
+                **{lab: round(_accuracy(c), 4) for lab, c in sorted(res["counts"].items())},
+            }
+        out[name] = {
+            "per_class": {
+                lab: {
+                    "frames": c["frames"],
+                    "no_decision": c["no_decision"],
+                    "raw": round(c["raw"] / c["frames"], 4),
+                    "debounced": round(_accuracy(c), 4),
+                }
+                for lab, c in sorted(counts.items())
+            },
+            "per_person": per_fold,
+            "fsm_transitions_from_reject_shapes": len(transitions),
+            "fsm_transitions_by_person": dict(Counter(t["person"] for t in transitions)),
+            "fsm_transition_examples": transitions[:10],
         }
-    summary = {
-        lab: {
-            "frames": c["frames"],
-            "raw": round(c["raw"] / c["frames"], 4),
-            "debounced": round(c["debounced"] / c["frames"], 4),
-        }
-        for lab, c in sorted(per_class.items())
-    }
-    return {
-        "people": people,
-        "folds": len(people),
-        "per_class": summary,
-        "per_person": per_fold,
-        "fsm_transitions_from_reject_shapes": len(fsm_transitions),
-        "fsm_transitions_by_person": dict(Counter(t["person"] for t in fsm_transitions)),
-        "fsm_transition_examples": fsm_transitions[:10],
-    }
+        if people == all_people:
+            every = [item for p in people for item in outer[p]]
+            out[name]["selected_on_all"] = select_decision(
+                every, cfg.decision_grid.rules(check)
+            ).as_dict()
+    return out

@@ -21,6 +21,10 @@ from sparsectl.plugins.inputs.leap.synth import Segment, SynthConfig, SyntheticL
 from sparsectl.plugins.inputs.leap.udp import LeapSender, encode_frame, record_stream
 
 SYNTH = {"n_segments": 30}
+# the decision before v2: a change within 4 frames. The shipped rule (hold 0.5 s, smoothing
+# 0.3 s; chosen on real hands for reject safety) adds 0.65 s to each of the synthetic stream's
+# frequent changes, which the accuracy below counts (docs/leap.md, "Measured")
+FAST = {"debounce_frames": 4, "smooth_s": 0.0, "hold_s": 0.0, "min_confidence": 0.6}
 
 
 _RECORDINGS: dict[Path, list[gesture_eval.Recording]] = {}
@@ -51,7 +55,7 @@ def test_the_old_kalman_choice_is_accepted_with_a_deprecation_warning() -> None:
 
 
 def test_synthetic_gestures_accuracy_and_jitter() -> None:
-    cfg = {"synthetic": SYNTH}
+    cfg = {"synthetic": SYNTH, **FAST}
     with LeapInput(cfg, rng=np.random.default_rng(0)) as leap:
         ticks = run_input(leap)
         m = leap.metrics()
@@ -166,7 +170,8 @@ def test_silent_stream_goes_to_hold_after_timeout() -> None:
     gen = SyntheticLeap(SynthConfig(script=[Segment(gesture="G2", duration_s=5)]), rng)
     frames = [s.frame for s in gen.samples() if s.frame is not None]
     planner = GestureMapping().open()
-    with LeapInput({"source": "udp", "timeout_s": 0.25}, rng=np.random.default_rng(0)) as leap:
+    cfg = {"source": "udp", "timeout_s": 0.25, **FAST}
+    with LeapInput(cfg, rng=np.random.default_rng(0)) as leap:
         tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             states = []
@@ -281,6 +286,7 @@ def test_thread_sender_at_wall_clock_rate() -> None:
         "send": "synthetic",
         "send_mode": "thread",
         "synthetic": {"script": [{"gesture": "G4", "duration_s": 0.5}], "drop_prob": 0.0},
+        **FAST,
     }
     with LeapInput(cfg, rng=np.random.default_rng(0)) as leap:
         start = time.perf_counter()

@@ -12,16 +12,24 @@ import pytest
 from sparsectl import GestureEvent, Tick
 from sparsectl.plugins.grasp.gestures.mapping import GestureMapping
 from sparsectl.plugins.inputs.leap.frame import LeapFrame, frame_to_json
-from sparsectl.plugins.inputs.leap.gesture_features import GESTURE_NAMES, REJECT, shape_features
-from sparsectl.plugins.inputs.leap.gesture_mlp import GestureMLP
+from sparsectl.plugins.inputs.leap.gesture_eval import Recording
+from sparsectl.plugins.inputs.leap.gesture_features import (
+    GESTURE_NAMES,
+    REJECT,
+    shape_features,
+    tracking_failure,
+)
+from sparsectl.plugins.inputs.leap.gesture_mlp import DecisionRule, GestureMLP
 from sparsectl.plugins.inputs.leap.model_store import DEFAULT_MODEL, load_model
 from sparsectl.plugins.inputs.leap.plugin import LeapInput
 from sparsectl.plugins.inputs.leap.synth import Segment, SynthConfig, SyntheticLeap
 from sparsectl.plugins.inputs.leap.training import (
     TrainConfig,
     collect_recordings,
+    decided_labels,
     leave_people_out,
     load_train_config,
+    select_decision,
     synthetic_recordings,
 )
 
@@ -179,7 +187,12 @@ def test_the_shipped_model_is_loaded_not_trained(monkeypatch: pytest.MonkeyPatch
     assert model.features == "shape" and model.classes_ == (*GESTURE_NAMES, REJECT)
     report = json.loads(DEFAULT_MODEL.with_suffix(".report.json").read_text())
     assert model.provenance["data_sha256"] == report["data_sha256"]
-    assert a.metrics()["model"]["file"] == "gestures-v1.json"
+    assert a.metrics()["model"]["file"] == DEFAULT_MODEL.name
+    # the input decides with the rule shipped in the model unless the config says otherwise
+    assert model.decision is not None
+    assert a.metrics()["decision"] == model.decision.as_dict()
+    with LeapInput({"synthetic": {"n_segments": 2}, "hold_s": 0.7}) as c:
+        assert c.metrics()["decision"] == {**model.decision.as_dict(), "hold_s": 0.7}
 
 
 def test_unknown_shapes_never_change_the_state_machine() -> None:
@@ -187,7 +200,8 @@ def test_unknown_shapes_never_change_the_state_machine() -> None:
     from each of its states: the reject output holds it where it is."""
     shapes = ["claw", "relaxed", "pinch", "ok", "tap", "x01001", "x00111", "x11110"]
     for lead in ("G5", "G1", "G2"):  # recognition, indicative, mapping
-        script = [{"gesture": lead, "duration_s": 0.5}] + [
+        # longer than the shipped rule's smoothing and hold, so the lead is accepted
+        script = [{"gesture": lead, "duration_s": 1.5}] + [
             {"gesture": s, "duration_s": 1.0, "motion": "circle", "yaw_rate_dps": 10}
             for s in shapes
         ]
@@ -200,9 +214,9 @@ def test_unknown_shapes_never_change_the_state_machine() -> None:
             while not leap.done():
                 events = list(leap.poll(t))
                 planner.step(Tick(i, t, 1 / 60, events=events))
-                if t >= 0.5 and n0 is None:
+                if t >= 1.5 and n0 is None:
                     n0 = len(planner.fsm.transitions)
-                if t >= 0.5:
+                if t >= 1.5:
                     labels += [e.gesture for e in events if isinstance(e, GestureEvent)]
                 t, i = t + 1 / 60, i + 1
         caused = planner.fsm.transitions[n0:]
@@ -213,7 +227,7 @@ def test_unknown_shapes_never_change_the_state_machine() -> None:
 def test_reproduces_the_shipped_model_bit_for_bit(shared_data: Path, tmp_path: Path) -> None:
     from sparsectl.cli import main
 
-    out = tmp_path / "gestures-v1.json"
+    out = tmp_path / "gestures-v2.json"
     args = [
         "leap-train",
         str(shared_data / "leap_multimodal_users01-12"),
@@ -237,7 +251,58 @@ def test_one_person_left_out(shared_data: Path) -> None:
     assert len({r.person for r in recs}) == 12
     assert cfg.synthetic is not None
     synth = synthetic_recordings(cfg.synthetic, info["features"])
-    res = leave_people_out(recs, cfg, info["features"], synth, people=["user_03"])
-    per = res["per_class"]
+    res = leave_people_out(recs, cfg, info["features"], synth, ["user_03"], nested=False)
+    per = res["without_check"]["per_class"]
     assert set(per) == {*GESTURE_NAMES, REJECT}
     assert all(v["debounced"] > 0.6 for v in per.values()), per
+
+
+def _seq(label: str, P: list[list[float]], person: str = "p") -> Recording:
+    n = len(P)
+    return Recording("s", label, np.zeros((n, 67)), np.arange(n) * 0.1, n, person, label)
+
+
+def test_the_decision_rule_holds_confident_non_reject_candidates() -> None:
+    classes = ("G1", "G2", REJECT)
+    rule = DecisionRule(hold_s=0.2, frames=2, min_confidence=0.6, reject_margin=0.3)
+    # confident, but the reject output is too close: no candidate
+    assert rule.candidate(np.array([0.62, 0.0, 0.38]), classes) == (None, 0.62)
+    assert rule.candidate(np.array([0.7, 0.1, 0.2]), classes)[0] == "G1"
+    assert rule.candidate(np.array([0.2, 0.3, 0.5]), classes)[0] == REJECT  # always
+    P = np.array([[0.7, 0.1, 0.2]] * 2 + [[0.5, 0.4, 0.1]] + [[0.7, 0.1, 0.2]] * 4)
+    labels, skipped = decided_labels(P, _seq("G1", P.tolist()), classes, rule)
+    # the unsure third frame breaks the run; G1 after three frames spanning 0.2 s
+    assert labels == [None, None, None, None, None, "G1", "G1"] and not skipped.any()
+
+
+def test_tracking_failures_decide_nothing() -> None:
+    fist = _frames("G2", 0.1, 3)[0].hands[0]
+    x = shape_features(fist)
+    assert not tracking_failure(x)
+    bad = x.copy()
+    bad[0:4] = 1.2  # bent at the knuckles ...
+    bad[6:14] = 0.1  # ... and straight beyond: Leap's occlusion failure
+    assert tracking_failure(bad) and tracking_failure(np.stack([x, bad])).tolist() == [0, 1]
+    rec = _seq("G1", [[0.9, 0.05, 0.05]] * 4)
+    rec.X[:] = x
+    rec.X[1] = bad
+    P = np.array([[0.9, 0.05, 0.05]] * 4)
+    rule = DecisionRule(frames=3, skip_tracking_failures=True)
+    labels, skipped = decided_labels(P, rec, ("G1", "G2", REJECT), rule)
+    # the failed frame is as one not received: the run goes on over it
+    assert skipped.tolist() == [False, True, False, False] and labels[-1] == "G1"
+    assert decided_labels(P, rec, ("G1", "G2", REJECT), DecisionRule(frames=4))[0][-1] == "G1"
+
+
+def test_the_selection_puts_reject_safety_first() -> None:
+    """A reject shape that flickers to G2 for two frames: a lax rule is more accurate on the
+    gesture but lets the flicker into the state machine; the selection takes the strict one."""
+    classes = ("G1", "G2", REJECT)
+    g1, g2, none = [0.8, 0.1, 0.1], [0.1, 0.8, 0.1], [0.1, 0.1, 0.8]
+    preds = [
+        (_seq(label, P), np.array(P), classes)
+        for label, P in (("G1", [g1] * 10), (REJECT, [none] * 3 + [g2] * 2 + [none] * 3))
+    ]
+    lax, strict = DecisionRule(frames=2), DecisionRule(frames=3)
+    assert select_decision(preds, [lax, strict]) == strict
+    assert select_decision(preds[:1], [lax, strict]) == lax  # without reject shapes: accuracy

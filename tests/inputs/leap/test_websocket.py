@@ -24,6 +24,8 @@ from sparsectl.plugins.inputs.leap.synth import Segment, SynthConfig, SyntheticL
 from sparsectl.plugins.inputs.leap.udp import encode_frame
 from sparsectl.plugins.inputs.leap.ws import LeapServer, WebSocketReceiver
 
+from .test_leap_input import FAST
+
 pytest.importorskip("websockets")
 
 
@@ -69,7 +71,7 @@ def raw_server(handler: Callable[[Any], None], port: int = 0) -> Iterator[int]:
 def test_handshake_and_frames_through_the_input(capsys: pytest.CaptureFixture[str]) -> None:
     frames = _frames("G4", 1.0)
     with LeapServer(lambda: frames, port=0) as server:
-        cfg = {"source": "websocket", "url": server.url}
+        cfg = {"source": "websocket", "url": server.url, **FAST}
         with LeapInput(cfg, rng=np.random.default_rng(0)) as leap:
             assert f"leap: listening on {server.url}" in capsys.readouterr().err
             events = _poll_until(leap, server.finished)
