@@ -49,6 +49,13 @@ FloatArray = NDArray[np.float64]
 class GestureMapping(GraspPlanner["GestureMapping.Config"]):
     """Seed 004's gesture state machine and hand-to-arm motion mapping (section 2.3)."""
 
+    @classmethod
+    def views(cls, config: Any) -> list[Any]:
+        """The mapped pose and pointing in the Scene, the FSM state over time and its changes."""
+        from sparsectl.blueprint import scene, series, state
+
+        return [scene("**"), series("FSM state", "state", unit="state index"), state("FSM", "fsm")]
+
     consumes: ClassVar[tuple[type[Event], ...]] = (HandFrameEvent, GestureEvent)
     requires: ClassVar[tuple[str, ...]] = ("robot",)
 

@@ -103,6 +103,13 @@ def pointing_offset(
 class GesturePickPlace(GestureMapping):
     """Seed 004's pick and place: indicate, autonomous PRM motions, mapped placing."""
 
+    @classmethod
+    def views(cls, config: Any) -> list[Any]:
+        """The mapping's views, the planned paths in the Scene and the procedure's phases."""
+        from sparsectl.blueprint import scene, state
+
+        return [*super().views(config), scene("plan/**"), state("Phases", "phase")]
+
     requires: ClassVar[tuple[str, ...]] = ("robot", "perception", "kinematics", "scene")
     _max_force: float
     _force_blocks: int

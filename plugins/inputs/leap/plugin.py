@@ -110,6 +110,17 @@ def train_default_classifier(
 class LeapInput(InputDevice["LeapInput.Config"]):
     """Leap-style hand stream with gesture classification (seed 004, section 2.1)."""
 
+    @classmethod
+    def views(cls, config: Any) -> list[Any]:
+        """The tracked hand in the Scene, the classifier's confidence and the gestures decided."""
+        from sparsectl.blueprint import scene, series, state
+
+        return [
+            scene("hand/**"),
+            series("Tracking confidence", "confidence", unit="p"),
+            state("Gestures", "gesture"),
+        ]
+
     produces: ClassVar[tuple[type[Event], ...]] = (HandFrameEvent, GestureEvent)
 
     class Config(PluginConfig):
