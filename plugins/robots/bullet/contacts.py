@@ -14,7 +14,15 @@ import numpy as np
 from sparsectl.geometry import quat_to_matrix
 from sparsectl.plugins.robots.bullet.scene import GraspMonitor, Scene
 
-__all__ = ["BodyContacts", "ContactMeter", "GraspWatch"]
+__all__ = ["BodyContacts", "ContactMeter", "GraspWatch", "contact_points"]
+
+
+def contact_points(client_id: int, body: int) -> list[Any]:
+    """PyBullet's contact point tuples of ``body`` with the other bodies of its client now
+    (self-contacts are the robot's own business)."""
+    import pybullet as pb
+
+    return [c for c in pb.getContactPoints(bodyA=body, physicsClientId=client_id) if c[2] != body]
 
 
 class BodyContacts:
@@ -48,16 +56,6 @@ class BodyContacts:
                 return finger
         return None
 
-    def _raw(self) -> list[Any]:
-        import pybullet as pb
-
-        body = self._body
-        return [
-            c
-            for c in pb.getContactPoints(bodyA=body, physicsClientId=self._cid)
-            if c[2] != body  # self-contacts are the robot's own business
-        ]
-
     def points(self) -> list[dict[str, Any]]:
         """Contact points now: ``link`` (robot link), ``other`` (scene label or body id),
         ``position`` (on the robot, world), ``normal`` (unit, from the robot into the other
@@ -77,7 +75,7 @@ class BodyContacts:
                 "normal": -np.array(c[7]),
                 "force": float(c[9]),
             }
-            for c in self._raw()
+            for c in contact_points(self._cid, self._body)
         ]
 
     def forces(self, other: str | None = None) -> dict[str, float]:
@@ -93,7 +91,7 @@ class BodyContacts:
         finger groups, per link; counted from the raw tuples without building :meth:`points`."""
         counts = dict.fromkeys(self.finger_groups, 0)
         keys = self._keys
-        for c in self._raw():
+        for c in contact_points(self._cid, self._body):
             link = c[3]
             if link not in keys:
                 name = self._link_names.get(link, str(link))
@@ -149,14 +147,9 @@ class ContactMeter:
 
     def measure(self) -> float:
         """Read the contacts of the step just taken; returns its peak contact force (N)."""
-        import pybullet as pb
-
-        body = self._body
         sums: dict[tuple[int, int], float] = {}
         strongest: dict[tuple[int, int], tuple[float, Any]] = {}
-        for c in pb.getContactPoints(bodyA=body, physicsClientId=self._cid):
-            if c[2] == body:  # self-contacts are the robot's own business
-                continue
+        for c in contact_points(self._cid, self._body):
             key, f = (c[3], c[2]), float(c[9])
             sums[key] = sums.get(key, 0.0) + f
             if f > strongest.get(key, (-1.0, None))[0]:

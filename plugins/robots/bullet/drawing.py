@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from sparsectl.geometry import canonical_quat, quat_from_rpy, quat_multiply, quat_to_matrix, rotate
+from sparsectl.plugins.robots.bullet.contacts import contact_points
 from sparsectl.plugins.robots.bullet.scene import Scene
 from sparsectl.plugins.robots.bullet.urdf import Model, Shape
 
@@ -196,7 +197,7 @@ class RobotDrawing:
             )
         else:  # no limit to draw: the second line stays empty
             rec.row("contact_force", rr.Scalars, scalars=np.array([contact_peak]))
-        pts = [c for c in pb.getContactPoints(bodyA=body, physicsClientId=cid) if c[2] != body]
+        pts = contact_points(cid, body)
         if pts:
             normals = -np.array([c[7] for c in pts])  # from the robot into the object
             force = np.minimum(np.array([float(c[9]) for c in pts]), _MAX_ARROW_N)

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from sparsectl.plugins.robots.bullet.contacts import contact_points
 from sparsectl.plugins.robots.bullet.scene import Scene
 
 __all__ = ["ApproachLimit", "Proximity"]
@@ -93,13 +94,11 @@ class Proximity:
 
     def held(self) -> set[int]:
         """Scene bodies touched by every holder link now."""
-        import pybullet as pb
-
         if not self._holders:
             return set()
         touching: dict[int, set[int]] = {}
-        for c in pb.getContactPoints(bodyA=self._body, physicsClientId=self._cid):
-            if c[2] != self._body and c[3] in self._holders:
+        for c in contact_points(self._cid, self._body):
+            if c[3] in self._holders:
                 touching.setdefault(c[2], set()).add(c[3])
         return {b for b, who in touching.items() if len(who) == len(self._holders)}
 
