@@ -398,11 +398,7 @@ def evaluate(
     t, decided, _raw, true_at, compute = stream(dec, test)
     delays = decision_delays(t, decided, t, list(true_at), rest=sc.rest_classes)
     return {
-        "classifier": cfg.classifier,
-        "features": list(cfg.features),
-        "normalise": cfg.normalise,
-        "window_ms": cfg.window_ms,
-        "increment_ms": cfg.increment_ms,
+        **_decoder_facts(cfg),
         "train_windows": dec.train_info_.get("windows"),
         "test_windows": int(scored.sum()),
         "skipped_nonfinite": {
@@ -424,6 +420,17 @@ def evaluate(
         "offline_windows_per_cpu_s": float(n_windows / best_cpu) if best_cpu > 0 else None,
         "fit_s": fit_s,
         "train_info": {k: v for k, v in dec.train_info_.items() if k != "classes"},
+    }
+
+
+def _decoder_facts(cfg: DecoderConfig) -> dict[str, Any]:
+    """What an evaluation's result says of the decoder it scored."""
+    return {
+        "classifier": cfg.classifier,
+        "features": list(cfg.features),
+        "normalise": cfg.normalise,
+        "window_ms": cfg.window_ms,
+        "increment_ms": cfg.increment_ms,
     }
 
 
@@ -449,11 +456,7 @@ def evaluate_folds(
         pooled[np.ix_(idx, idx)] += np.asarray(r["confusion"], dtype=np.int64)
     accs = [r["window_accuracy"] for r in per]
     return {
-        "classifier": cfg.classifier,
-        "features": list(cfg.features),
-        "normalise": cfg.normalise,
-        "window_ms": cfg.window_ms,
-        "increment_ms": cfg.increment_ms,
+        **_decoder_facts(cfg),
         "folds": per,
         "mean_accuracy": float(np.mean(accs)),
         "min_accuracy": float(np.min(accs)),
