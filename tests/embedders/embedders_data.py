@@ -101,3 +101,14 @@ def pillow_fingertip_poses(tsv) -> np.ndarray:
         }
     ).load()
     return seq.poses[seq.mask][::10]
+
+
+def embed_config(tmp_path, embedder: str = "isomap") -> str:
+    """A run config for `sparsectl embed`: seed 000's synthetic hand data and ``embedder``."""
+    p = tmp_path / "embed.yaml"
+    p.write_text(
+        "name: embed-test\nseed: 0\nloop: {rate_hz: 30, duration_s: 1.0}\n"
+        "dataset: {type: synthetic-hand, preset: rss2007}\n"
+        f"embedder: {{type: {embedder}, n_neighbors: 8}}\n"
+    )
+    return str(p)

@@ -6,25 +6,16 @@ import argparse
 import json
 
 import pytest
+from embedders_data import embed_config
 
 from sparsectl.errors import UserError
 from sparsectl.plugins.embedders.command import run
 
 
-def _config(tmp_path, embedder: str) -> str:
-    p = tmp_path / "embed.yaml"
-    p.write_text(
-        "name: embed-test\nseed: 0\nloop: {rate_hz: 30, duration_s: 1.0}\n"
-        "dataset: {type: synthetic-hand, preset: rss2007}\n"
-        f"embedder: {{type: {embedder}, n_neighbors: 8}}\n"
-    )
-    return str(p)
-
-
 def test_embed_writes_plot_recording_and_metrics(tmp_path, capsys):
     png, rrd = tmp_path / "e.png", tmp_path / "e.rrd"
     args = argparse.Namespace(
-        config=_config(tmp_path, "bp-isomap"), plot=str(png), rrd=str(rrd), json=True
+        config=embed_config(tmp_path, "bp-isomap"), plot=str(png), rrd=str(rrd), json=True
     )
     assert run(args) == 0
     out = json.loads(capsys.readouterr().out)

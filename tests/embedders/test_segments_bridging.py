@@ -9,7 +9,7 @@ import json
 
 import numpy as np
 import pytest
-from embedders_data import add_adjacent_bad_links, swiss_roll
+from embedders_data import add_adjacent_bad_links, embed_config, swiss_roll
 
 from sparsectl.plugins.embedders._base import temporal_runs
 from sparsectl.plugins.embedders._graph import connect_components, knn_graph
@@ -112,16 +112,6 @@ def test_patience_keeps_the_removals_with_fewer_sweeps():
         assert all(s >= 4 for s in quick.sweeps_)  # patience 3 after a first sweep
 
 
-def _config(tmp_path, embedder: str = "isomap") -> str:
-    p = tmp_path / "embed.yaml"
-    p.write_text(
-        "name: embed-test\nseed: 0\nloop: {rate_hz: 30, duration_s: 1.0}\n"
-        "dataset: {type: synthetic-hand, preset: rss2007}\n"
-        f"embedder: {{type: {embedder}, n_neighbors: 8}}\n"
-    )
-    return str(p)
-
-
 def _args(config: str, **kw) -> argparse.Namespace:
     base = dict(config=config, set=[], out=None, plot=None, rrd=None, json=False, metrics=True)
     return argparse.Namespace(**{**base, **kw})
@@ -130,7 +120,11 @@ def _args(config: str, **kw) -> argparse.Namespace:
 def test_embed_out_set_and_no_metrics(tmp_path, capsys):
     out = tmp_path / "out"
     args = _args(
-        _config(tmp_path), out=str(out), json=True, metrics=False, set=["embedder.n_neighbors=5"]
+        embed_config(tmp_path),
+        out=str(out),
+        json=True,
+        metrics=False,
+        set=["embedder.n_neighbors=5"],
     )
     assert run(args) == 0
     res = json.loads(capsys.readouterr().out)
@@ -146,14 +140,14 @@ def test_embed_out_set_and_no_metrics(tmp_path, capsys):
     assert [int(r["frame"]) for r in rows] == frame.tolist()
     assert (out / "embedding.png").read_bytes()[:4] == b"\x89PNG"
     # --set reached the embedder: k = 5 gives another graph than the config's k = 8
-    args8 = _args(_config(tmp_path), out=str(tmp_path / "o8"), json=True, metrics=False)
+    args8 = _args(embed_config(tmp_path), out=str(tmp_path / "o8"), json=True, metrics=False)
     assert run(args8) == 0
     res8 = json.loads(capsys.readouterr().out)
     assert res8["graph_edges"] > res["graph_edges"]
 
 
 def test_embed_text_reports_components_and_bridges(tmp_path, capsys):
-    assert run(_args(_config(tmp_path))) == 0
+    assert run(_args(embed_config(tmp_path))) == 0
     text = capsys.readouterr().out
     assert "fit " in text and "consistency_error" in text
     assert "graph connected" in text or "bridge edge(s)" in text
