@@ -28,8 +28,8 @@ input:
   send_mode: lockstep
   timeout_s: 0.25
   # a scripted synthetic stream of 1 s segments: the decision of the model before v2 (react in
-  # 4 frames); the shipped rule (hold 0.5 s, smoothing 0.3 s: chosen on real hands, docs/leap.md)
-  # would add 0.65 s to every change
+  # 4 frames at >= 0.6); the shipped rule (5 frames at >= 0.85, chosen on real hands, docs/leap.md)
+  # leaves more of this stream's frames unsure (0.956 of a random stream's frames against 0.993)
   debounce_frames: 4
   smooth_s: 0.0
   hold_s: 0.0

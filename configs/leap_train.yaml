@@ -1,6 +1,6 @@
-# The training of the shipped gesture model (plugins/inputs/leap/models/gestures-v2.json):
+# The training of the shipped gesture model (plugins/inputs/leap/models/gestures-v3.json):
 #   sparsectl leap-train ../shared/data/leap_multimodal_users01-12 --config configs/leap_train.yaml \
-#       --out plugins/inputs/leap/models/gestures-v2.json
+#       --out plugins/inputs/leap/models/gestures-v3.json
 # Recordings: ../shared/data/leap_multimodal_users01-12/user_NN/<split>/<shape>.jsonl.gz; the
 # person is the first folder (user_NN), the recorded label the file name (the shape). Which
 # shapes are which of seed 004's nine gestures (docs/leap.md) and which are none of them (the
@@ -22,6 +22,10 @@ features: shape
 hidden: [32, 32]
 alpha: 10.0
 max_iter: 200
+# Each output weighs the same in the loss: the open hand has four recorded shapes, so four times
+# the frames of a sign, and an unweighted fit reads thumb-up fists and unknown shapes as it
+# (leave-people-out, docs/leap.md: G5 0.728 -> 0.886, reject-shape events 9 -> 6).
+class_weight: balanced
 seed: 0
 stride: 2
 synthetic:
@@ -36,15 +40,21 @@ synthetic:
 # on all 12 people's held-out predictions (people.with_check.selected_on_all). The nested
 # figures in docs/leap.md choose it again per test person from the other 11.
 decision:
-  smooth_s: 0.3
-  hold_s: 0.5
-  frames: 2
+  smooth_s: 0.0
+  hold_s: 0.0
+  frames: 5
   min_confidence: 0.85
   reject_margin: 0.0
   skip_tracking_failures: true
+# Counted in frames, as seed 004 debounces (n consecutive frames), not in seconds: a hold or a
+# smoothing window in seconds delays every change by that long at any frame rate (the 60 Hz
+# synthetic stream's accuracy fell from 0.993 to 0.46 with 0.3 s + 0.5 s), while on the shared
+# recordings, sampled at about 8 frames/s, n frames already span n/8 s. No confidence floor
+# above 0.85: this network's L2 penalty keeps its top probabilities near 0.93-0.97, and at 0.95
+# 72% of a live synthetic pointing hand's frames are unsure, so G1 is not accepted in 1.5 s.
 decision_grid:
-  smooth_s: [0.0, 0.3]
-  hold_s: [0.1, 0.3, 0.5]
-  frames: [2]
-  min_confidence: [0.5, 0.7, 0.85]
+  smooth_s: [0.0]
+  hold_s: [0.0]
+  frames: [3, 4, 5, 6]
+  min_confidence: [0.7, 0.85]
   reject_margin: [0.0, 0.3]

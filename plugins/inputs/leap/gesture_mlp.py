@@ -115,8 +115,14 @@ class GestureMLP:
     def fitted(self) -> bool:
         return bool(self.weights_)
 
-    def fit(self, X: NDArray[np.float64], y: Sequence[str] | NDArray[Any]) -> GestureMLP:
-        """Train on features X (N, F) with labels y (N,). Returns self."""
+    def fit(
+        self,
+        X: NDArray[np.float64],
+        y: Sequence[str] | NDArray[Any],
+        sample_weight: NDArray[np.float64] | None = None,
+    ) -> GestureMLP:
+        """Train on features X (N, F) with labels y (N,), each row weighted by
+        ``sample_weight`` (None: all 1). Returns self."""
         import warnings
 
         from sklearn.exceptions import ConvergenceWarning
@@ -143,7 +149,7 @@ class GestureMLP:
         # one BLAS thread: a fixed summation order, so the same data give the same weights
         with warnings.catch_warnings(), threadpool_limits(1):
             warnings.simplefilter("ignore", ConvergenceWarning)
-            clf.fit((X - self.mean_) / self.scale_, y_arr)
+            clf.fit((X - self.mean_) / self.scale_, y_arr, sample_weight=sample_weight)
         self.classes_ = tuple(str(c) for c in clf.classes_)
         # scikit-learn stores W with inputs as rows (x @ W); keep that layout
         self.weights_ = [np.asarray(w, float) for w in clf.coefs_]

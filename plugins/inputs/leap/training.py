@@ -152,6 +152,11 @@ class TrainConfig(BaseModel):
         1e-3, ge=0, le=100, description="L2 penalty (configs/leap_train.yaml: 10, by people)."
     )
     max_iter: int = Field(200, ge=1, le=5000, description="L-BFGS iterations.")
+    class_weight: Literal["none", "balanced"] = Field(
+        "none",
+        description="balanced: every output class weighs the same in the loss, however many "
+        "frames and recorded shapes it has (configs/leap_train.yaml: balanced).",
+    )
     seed: int = Field(0, ge=0, description="Seed of the weight initialisation.")
     stride: int = Field(3, ge=1, le=100, description="Use every n-th recorded frame.")
     synthetic: SyntheticTraining | None = Field(
@@ -381,13 +386,19 @@ def fit_model(
     model = GestureMLP(
         hidden=cfg.hidden, alpha=cfg.alpha, max_iter=cfg.max_iter, seed=cfg.seed, features=features
     )
+    weight = _class_weights(y) if cfg.class_weight == "balanced" else None
     if cache is None:
-        return model.fit(X, y)
+        return model.fit(X, y, weight)
     from sparsectl.cache import code_fingerprint
 
     digest = hashlib.sha256(np.ascontiguousarray(X, dtype="<f8").tobytes())
     digest.update("\0".join(y.tolist()).encode())
-    settings = {"hidden": cfg.hidden, "alpha": cfg.alpha, "max_iter": cfg.max_iter}
+    settings = {
+        "hidden": cfg.hidden,
+        "alpha": cfg.alpha,
+        "max_iter": cfg.max_iter,
+        "class_weight": cfg.class_weight,
+    }
     key = Cache.key(
         data=digest.hexdigest(),
         config={**settings, "seed": cfg.seed, "features": features},
@@ -397,9 +408,20 @@ def fit_model(
     cached, _ = cache.load(path, GestureMLP.load)
     if cached is not None:
         return cached
-    model.fit(X, y)
+    model.fit(X, y, weight)
     cache.store(path, model.save, plugin="leap", frames=len(X))
     return model
+
+
+def _class_weights(y: NDArray[np.str_]) -> NDArray[np.float64]:
+    """Row weights that give every class the same total (the mean weight is 1).
+
+    The training set's class frequencies are the recording's, not the use's: the open hand
+    has four recorded shapes (five, palm, palm_m, palm_u) and so four times the frames of a
+    sign, which biases an unweighted fit towards it (and towards reading unknown shapes as it).
+    """
+    classes, inverse, counts = np.unique(y, return_inverse=True, return_counts=True)
+    return np.asarray(len(y) / (len(classes) * counts[inverse]), dtype=np.float64)
 
 
 def train(

@@ -21,9 +21,9 @@ from sparsectl.plugins.inputs.leap.synth import Segment, SynthConfig, SyntheticL
 from sparsectl.plugins.inputs.leap.udp import LeapSender, encode_frame, record_stream
 
 SYNTH = {"n_segments": 30}
-# the decision before v2: a change within 4 frames. The shipped rule (hold 0.5 s, smoothing
-# 0.3 s; chosen on real hands for reject safety) adds 0.65 s to each of the synthetic stream's
-# frequent changes, which the accuracy below counts (docs/leap.md, "Measured")
+# the decision before v2: a change within 4 frames at >= 0.6. The shipped rule (5 frames at
+# >= 0.85, chosen on real hands for reject safety) leaves some of the synthetic stream's frames
+# unsure, which the accuracy below counts (docs/leap.md, "Measured")
 FAST = {"debounce_frames": 4, "smooth_s": 0.0, "hold_s": 0.0, "min_confidence": 0.6}
 
 

@@ -200,7 +200,7 @@ def test_unknown_shapes_never_change_the_state_machine() -> None:
     from each of its states: the reject output holds it where it is."""
     shapes = ["claw", "relaxed", "pinch", "ok", "tap", "x01001", "x00111", "x11110"]
     for lead in ("G5", "G1", "G2"):  # recognition, indicative, mapping
-        # longer than the shipped rule's smoothing and hold, so the lead is accepted
+        # long enough for the shipped rule to accept the lead
         script = [{"gesture": lead, "duration_s": 1.5}] + [
             {"gesture": s, "duration_s": 1.0, "motion": "circle", "yaw_rate_dps": 10}
             for s in shapes
@@ -227,7 +227,7 @@ def test_unknown_shapes_never_change_the_state_machine() -> None:
 def test_reproduces_the_shipped_model_bit_for_bit(shared_data: Path, tmp_path: Path) -> None:
     from sparsectl.cli import main
 
-    out = tmp_path / "gestures-v2.json"
+    out = tmp_path / "gestures-v3.json"
     args = [
         "leap-train",
         str(shared_data / "leap_multimodal_users01-12"),
@@ -306,3 +306,22 @@ def test_the_selection_puts_reject_safety_first() -> None:
     lax, strict = DecisionRule(frames=2), DecisionRule(frames=3)
     assert select_decision(preds, [lax, strict]) == strict
     assert select_decision(preds[:1], [lax, strict]) == lax  # without reject shapes: accuracy
+
+
+def test_balanced_class_weights_move_the_boundary_off_the_frequent_class() -> None:
+    """Two overlapping classes, one ten times as frequent: unweighted, the fit reads the
+    overlap as the frequent class; balanced, each class weighs the same and the boundary sits
+    between the means."""
+    from sparsectl.plugins.inputs.leap.training import _class_weights
+
+    rng = np.random.default_rng(0)
+    X = np.concatenate([rng.normal(-1, 1, (2000, 1)), rng.normal(1, 1, (200, 1))])
+    y = np.array(["G4"] * 2000 + ["G1"] * 200)
+    w = _class_weights(y)
+    assert w[y == "G4"].sum() == pytest.approx(w[y == "G1"].sum())
+    assert w.mean() == pytest.approx(1.0)
+    middle = np.array([[0.3]])  # nearer the rare class's mean than the frequent one's
+    plain = GestureMLP(hidden=(4, 4), alpha=1e-3, max_iter=300).fit(X, y)
+    balanced = GestureMLP(hidden=(4, 4), alpha=1e-3, max_iter=300).fit(X, y, w)
+    assert plain.predict(middle)[0] == "G4"
+    assert balanced.predict(middle)[0] == "G1"
