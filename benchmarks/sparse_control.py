@@ -12,137 +12,158 @@ joint targets are the subspace planner's (default ``interpolate: joints``: the e
 of the retargeted training poses); ``smoothness_pose_blend`` is the same for ``interpolate:
 poses`` (the blended pose retargeted).
 
-The training data is the synthetic rss2007 set for run seed 0 (what the quickstart uses); the
-embedder is fitted once per kind, the user's generator is seeded per trial.
+The trials are a sweep (docs/sweeps.md): configs/sweeps/grasp_embedders_users.yaml (the
+quickstart's hand, scene, physics, loop and user with the four embedders, k = 8, and the two
+mappings) narrowed to ``--embedders``, ``--mappings`` and ``--seeds`` users, or with ``--config``
+that run config over ``--seeds`` users. The sweep engine runs them (one after another in this
+process; ``--workers N``: N at once on a local Ray instance) and its results table, one row per
+user, is what the figures are computed from. A run is one simulated user, the run's seed: the
+hand, the user and the planner each draw from ``default_rng(seed)``. The training data is the
+base config's (the quickstart's: the synthetic rss2007 set), drawn once from the base config's
+own seed (0) and shared by every user; each embedder is fitted on it once, as ``sparsectl run``
+fits it (``to_pose`` only maps after the fit, so the mappings share the fit). ``sparsectl sweep``
+of the same file instead draws each user's data from the user's seed.
 
     .venv/bin/python benchmarks/sparse_control.py --json            # 10 seeds, everything
     .venv/bin/python benchmarks/sparse_control.py --seeds 2 --embedders bp-isomap --json
     .venv/bin/python benchmarks/sparse_control.py --embedders bp-isomap \
         --user '{"target_width": 0.006}' --json                     # a more precise person
     .venv/bin/python benchmarks/sparse_control.py --config configs/dlr_hand_real_mocap.yaml
+    .venv/bin/python benchmarks/sparse_control.py --workers 2 --out sweeps   # on Ray, kept
 
 ``--config RUN.yaml`` takes the dataset, embedder (with its ``to_pose_method``), robot (with
-its scene), the simulated user's and the grasp planner's settings (tasks, knuckles) from a run
-config instead (``--robot`` and ``--user`` still override); ``--embedders``/``--mappings`` do
-not apply then.
+its scene), loop, the simulated user's and the grasp planner's settings (tasks, knuckles) from
+a run config instead (``--robot`` and ``--user`` still override, as ``--set robot.KEY=...`` and
+``input.KEY=...`` of every run); ``--embedders``/``--mappings`` do not apply then. ``--out
+ROOT`` keeps the sweep folder (plan, run folders, results.csv) under ROOT (default: a
+temporary folder, removed).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
-import time
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
-EMBEDDERS: dict[str, dict[str, Any]] = {
-    "pca": {"type": "pca"},
-    "isomap": {"type": "isomap", "n_neighbors": 8},
-    "windowed-isomap": {"type": "windowed-isomap", "n_neighbors": 8},
-    "bp-isomap": {"type": "bp-isomap", "n_neighbors": 8},
-}
-# the quickstart's robot settings (physics at 120 Hz); --robot overrides them
-ROBOT: dict[str, Any] = {"time_step": 1.0 / 120.0}
-SCENE = {
-    "objects": [
-        {"name": "water_bottle", "position": [0.3, -0.15]},
-        {"name": "eraser", "position": [0.3, 0.15], "yaw": 1.5707963, "stand": "side"},
-    ]
-}
+ROOT = Path(__file__).resolve().parents[1]
+SWEEP = ROOT / "configs" / "sweeps" / "grasp_embedders_users.yaml"
 
 
-def load_data() -> Any:
+def sweep_file() -> dict[str, Any]:
+    """The grasp sweep's file: its embedder axis is this benchmark's embedders."""
+    return yaml.safe_load(SWEEP.read_text(encoding="utf-8"))
+
+
+EMBEDDERS: list[str] = list(sweep_file()["grid"]["embedder"])
+
+
+def user_sweep(args: argparse.Namespace, folder: Path) -> Any:
+    """The runs: the grasp sweep narrowed to the options (or a sweep of ``--config``), users
+    0..seeds-1, ``--user`` and ``--robot`` as overrides of every run. The sweep file is written
+    to ``folder`` (the sweep folder keeps a copy, as of any sweep)."""
+    from sparsectl.sweep import load_sweep
+
+    if args.config:
+        doc: dict[str, Any] = {"name": "sparse_control", "base": str(Path(args.config).resolve())}
+    else:
+        doc = sweep_file()
+        doc.update(name="sparse_control", base=str((SWEEP.parent / doc["base"]).resolve()))
+        axis = doc["grid"]["embedder"]
+        doc["grid"]["embedder"] = {kind: axis[kind] for kind in args.embedders}
+        doc["grid"]["embedder.to_pose_method"] = list(args.mappings)
+    doc["seeds"] = args.seeds
+    path = folder / "sparse_control.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False), encoding="utf-8")
+    overrides = [f"input.{k}={json.dumps(v)}" for k, v in args.user.items()]
+    overrides += [f"robot.{k}={json.dumps(v)}" for k, v in args.robot.items()]
+    return load_sweep(path, overrides)
+
+
+def fit_key(run: Any) -> str:
+    """Runs with the same data and embedder share one fit; ``to_pose_method`` maps after it."""
+    embedder = run.embedder.model_dump(mode="json", exclude={"to_pose_method"})
+    return json.dumps([run.dataset.model_dump(mode="json"), embedder, run.base_dir], sort_keys=True)
+
+
+def fit_all(sweep: Any, data_seed: int) -> dict[str, tuple[Any, Any, float]]:
+    """fit_key -> (data, fitted embedder, fit seconds): each distinct data + embedder of the
+    sweep's runs loaded and fitted once, as ``sparsectl run`` would for seed ``data_seed``
+    (the model cache is not used: the fit is timed)."""
+    from sparsectl.pipeline import Pipeline
+    from sparsectl.sweep.engine import fit_config
+
+    fitted: dict[str, tuple[Any, Any, float]] = {}
+    for spec in sweep.runs:
+        key = fit_key(spec.config)
+        if key in fitted:
+            continue
+        run = fit_config(spec.config).model_copy(update={"seed": data_seed})
+        pipe = Pipeline(run, use_cache=False)
+        try:
+            pipe.build()
+        finally:
+            pipe.close()
+        fitted[key] = (pipe.data, pipe.plugins["embedder"], pipe.fit_info["fit_s"])
+    return fitted
+
+
+def trial(emb: Any, data: Any, run: Any) -> dict[str, Any]:
+    """One simulated user (the run's seed) doing the run's tasks with a fitted embedder: the
+    pipeline's loop and plugin metrics, without a recording; the hand, the user and the
+    planner each seeded with ``default_rng(seed)``. Returns the run's metrics."""
     from sparsectl import build
-    from sparsectl.pipeline import slot_rng
+    from sparsectl.pipeline import Pipeline
 
-    ds = build(
-        "datasets", {"type": "synthetic-hand", "preset": "rss2007"}, rng=slot_rng(0, "dataset")
-    )
-    with ds:
-        return ds.load()
-
-
-def fit(kind: str, data: Any) -> tuple[Any, float]:
-    from sparsectl import build
-
-    emb = build("embedders", {**EMBEDDERS[kind], "to_pose_method": "nearest"})
-    t0 = time.perf_counter()
-    emb.fit_sequence(data)
-    return emb, time.perf_counter() - t0
-
-
-def trial(
-    emb: Any,
-    data: Any,
-    seed: int,
-    rate: float = 60.0,
-    max_s: float = 40.0,
-    user_cfg: dict[str, Any] | None = None,
-    robot_cfg: dict[str, Any] | None = None,
-    grasp_cfg: dict[str, Any] | None = None,
-    robot_base: dict[str, Any] | None = None,
-) -> dict[str, Any]:
-    """One simulated user doing the tasks; the loop of the pipeline, without a recording.
-
-    ``robot_base`` (default: the quickstart's robot and scene) and ``grasp_cfg`` (default: the
-    subspace planner's defaults, both tasks) come from ``--config``.
-    """
-    from sparsectl import build
-    from sparsectl.plugin import Tick
-
-    base = robot_base if robot_base is not None else {"scene": SCENE, **ROBOT}
-    robot = build(
-        "robots",
-        {"type": "dlr-hit-hand", **base, **(robot_cfg or {})},
-        rng=np.random.default_rng(seed),
-    )
-    robot.open()
-    user = build(
-        "inputs",
-        {"type": "simulated-user", **(user_cfg or {})},
-        embedder=emb,
-        data=data,
-        rng=np.random.default_rng(seed),
-    )
-    planner = build(
-        "grasp",
-        {"type": "subspace", **(grasp_cfg or {})},
-        embedder=emb,
-        data=data,
-        robot=robot,
-        rng=np.random.default_rng(seed),
-    )
+    pipe = Pipeline(run)  # no run folder: no recording
+    rng = np.random.default_rng
+    robot = pipe.plugins["robot"] = build("robots", run.robot, rng=rng(run.seed))
     try:
+        robot.open()
+        user = pipe.plugins["input"] = build(
+            "inputs", run.input, embedder=emb, data=data, rng=rng(run.seed)
+        )
+        planner = pipe.plugins["grasp"] = build(
+            "grasp", run.grasp, embedder=emb, data=data, robot=robot, rng=rng(run.seed)
+        )
         user.open()
         planner.open()
-        dt = 1.0 / rate
-        wall = time.perf_counter()
-        for i in range(int(max_s * rate)):
-            t = i * dt
-            events = user.poll(t)
-            tick = Tick(i, t, dt, events, robot.state(), ())
-            cmd = planner.step(tick)
-            if cmd is not None:
-                robot.apply(cmd)
-            robot.step(dt)
-            user.feedback(tick)
-            if planner.done():
-                break
-        wall = time.perf_counter() - wall
-        m = planner.metrics()
-        return {
-            "tasks": m["tasks"],
-            "path_length": user.metrics()["path_length"] / user.extent,
-            "sim_s": (i + 1) * dt,
-            "wall_s": wall,
-            "event_to_targets_ms": m.get("event_to_targets_ms"),
-        }
+        metrics: dict[str, Any] = dict(pipe.loop())
+        metrics.update(pipe.plugin_metrics())
+        metrics["input"]["path_length_per_extent"] = metrics["input"]["path_length"] / user.extent
     finally:
-        planner.close()
-        user.close()
-        robot.close()
+        errors = pipe.close()
+    if errors:
+        raise RuntimeError(f"closing the plugins: {errors}")
+    return metrics
+
+
+@dataclass
+class UserTrials:
+    """The sweep's runner (:data:`sparsectl.sweep.engine.Runner`): each run is :func:`trial`
+    with the run's embedder, fitted once by :func:`fit_all`, set to the run's mapping."""
+
+    fitted: dict[str, tuple[Any, Any, float]]
+
+    def __call__(self, run: Any, run_dir: Path, use_cache: bool) -> dict[str, Any]:
+        data, emb, _ = mapped(self.fitted, run)
+        return trial(emb, data, run)
+
+
+def mapped(fitted: dict[str, tuple[Any, Any, float]], run: Any) -> tuple[Any, Any, float]:
+    """The run's (data, fitted embedder, fit seconds), the embedder set to the run's mapping."""
+    data, emb, fit_s = fitted[fit_key(run)]
+    if emb.to_pose_method != run.embedder.to_pose_method:
+        emb.set_params(to_pose_method=run.embedder.to_pose_method)
+        emb._clear_cache()  # as after any set_params: nothing built for the old one is reused
+    return data, emb, fit_s
 
 
 def smoothness(
@@ -151,7 +172,7 @@ def smoothness(
     n: int = 120,
     interpolate: str = "joints",
     grasp_cfg: dict[str, Any] | None = None,
-) -> dict[str, float]:
+) -> dict[str, Any]:
     """Joint-space jumps per unit of cursor movement over an n x n grid inside the hull.
 
     The joint targets are the subspace planner's own (``joint_targets_for``, before its
@@ -208,91 +229,83 @@ def smoothness(
     }
 
 
-def summarise(trials: list[dict[str, Any]]) -> dict[str, Any]:
+def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The figures of one embedder/mapping from its users' rows of the results table."""
     out: dict[str, Any] = {}
-    names = [r["task"] for r in trials[0]["tasks"]] if trials and trials[0]["tasks"] else []
-    for name in names:
-        rows = [
-            next(r for r in t["tasks"] if r["task"] == name)
-            for t in trials
-            if any(r["task"] == name for r in t["tasks"])
-        ]
-        ok = [r for r in rows if r["success"]]
-        ttg = [r["time_to_grasp_s"] for r in ok if r["time_to_grasp_s"] is not None]
+    tasks = [
+        k.removeprefix("grasp.tasks.").removesuffix(".outcome")
+        for k in (rows[0] if rows else {})
+        if k.startswith("grasp.tasks.") and k.endswith(".outcome")
+    ]
+    for name in tasks:
+        col = f"grasp.tasks.{name}."
+        done = [r for r in rows if r.get(col + "outcome") is not None]
+        ok = [r for r in done if r[col + "success"]]
+        ttg = [r[col + "time_to_grasp_s"] for r in ok if r[col + "time_to_grasp_s"] is not None]
         out[name] = {
-            "trials": len(rows),
-            "success_rate": round(len(ok) / len(rows), 4) if rows else None,
+            "trials": len(done),
+            "success_rate": round(len(ok) / len(done), 4) if done else None,
             "time_to_grasp_s_mean": round(float(np.mean(ttg)), 3) if ttg else None,
             "outcomes": {
-                o: sum(r["outcome"] == o for r in rows)
-                for o in sorted({r["outcome"] for r in rows})
+                o: sum(r[col + "outcome"] == o for r in done)
+                for o in sorted({r[col + "outcome"] for r in done})
             },
         }
     out["path_length_per_extent_mean"] = round(
-        float(np.mean([t["path_length"] for t in trials])), 3
+        float(np.mean([r["input.path_length_per_extent"] for r in rows])), 3
     )
-    lat = [t["event_to_targets_ms"]["p99"] for t in trials if t.get("event_to_targets_ms")]
+    lat = [r["grasp.event_to_targets_ms.p99"] for r in rows]
+    lat = [v for v in lat if v is not None]
     out["event_to_targets_p99_ms_median_over_trials"] = (
         round(float(np.median(lat)), 4) if lat else None
     )
-    sim = sum(t["sim_s"] for t in trials)
-    wall = sum(t["wall_s"] for t in trials)
+    sim = sum(r["sim_time_s"] for r in rows)
+    wall = sum(r["loop_wall_s"] for r in rows)
     out["realtime_factor"] = round(sim / wall, 2) if wall else None
     return out
 
 
-def _section(section: Any) -> dict[str, Any]:
-    """A validated plugin section as the dict ``build`` takes (without its type)."""
-    return {} if section is None else section.model_dump(exclude={"type"})
+def run_users(args: argparse.Namespace) -> tuple[Any, dict[str, Any], dict[int, list]]:
+    """Fit, run the sweep, read its table: (sweep, fits, point -> its rows in seed order)."""
+    from sparsectl import config as cfg
+    from sparsectl.sweep import results, run_sweep
+
+    with tempfile.TemporaryDirectory(prefix="sparse-control-") as tmp:
+        sweep = user_sweep(args, Path(tmp))
+        fitted = fit_all(sweep, data_seed=cfg.load(sweep.base).seed)
+        # the sweep's progress and summary on stderr: stdout is the benchmark's JSON
+        with contextlib.redirect_stdout(sys.stderr):
+            res = run_sweep(
+                sweep,
+                Path(args.out) if args.out else Path(tmp) / "sweeps",
+                workers=args.workers,
+                in_process=args.workers == 1,
+                runner=UserTrials(fitted),
+                use_cache=False,
+            )
+    bad = [o for o in res.outcomes if o.status != "ok"]
+    if bad:
+        raise SystemExit(f"{len(bad)} run(s) failed: {bad[0].metrics.get('error')}")
+    points: dict[int, list] = {}
+    for row in results.rows(sweep, res.outcomes):
+        points.setdefault(row["point"], []).append(row)
+    return sweep, fitted, points
+
+
+def _first(sweep: Any, point: int) -> Any:
+    return next(r for r in sweep.runs if r.point == point).config
 
 
 def config_run(args: argparse.Namespace) -> int:
-    """``--config``: the run config's own data, embedder, robot, user and tasks."""
-    from pathlib import Path
-
-    from sparsectl import build
-    from sparsectl import config as cfg
-    from sparsectl.pipeline import slot_rng
-
-    run = cfg.load(args.config)
-    if run.dataset is None or run.embedder is None:
-        raise SystemExit(f"{args.config}: needs a dataset and an embedder section")
-    base_dir = Path(run.base_dir) if run.base_dir else None
-    ds = build(
-        "datasets",
-        {"type": run.dataset.type, **_section(run.dataset)},
-        rng=slot_rng(run.seed, "dataset"),
-        base_dir=base_dir,
-    )
-    with ds:
-        data = ds.load()
-    emb = build(
-        "embedders",
-        {"type": run.embedder.type, **_section(run.embedder)},
-        rng=slot_rng(run.seed, "embedder"),
-    )
-    t0 = time.perf_counter()
-    emb.fit_sequence(data)
-    fit_s = time.perf_counter() - t0
-    robot_base = _section(run.robot)
-    grasp_cfg = _section(run.grasp)
-    user_cfg = {**_section(run.input), **args.user}
-    trials = [
-        trial(
-            emb,
-            data,
-            seed,
-            max_s=run.loop.duration_s,
-            user_cfg=user_cfg,
-            robot_cfg=args.robot,
-            grasp_cfg=grasp_cfg,
-            robot_base=robot_base,
-        )
-        for seed in range(args.seeds)
-    ]
-    key = f"{run.name}: {run.embedder.type}/{emb.to_pose_method}"
-    summary = summarise(trials)
+    """``--config``: the run config's own data, embedder, robot, loop, user and tasks."""
+    sweep, fitted, points = run_users(args)
+    (rows,) = points.values()
+    run = _first(sweep, 0)
+    data, emb, fit_s = mapped(fitted, run)
+    key = f"{run.name}: {run.embedder.type}/{run.embedder.to_pose_method}"
+    summary = summarise(rows)
     tasks = {k: v for k, v in summary.items() if isinstance(v, dict) and "success_rate" in v}
+    grasp_cfg = _section(run.grasp)
     results = {
         "config": args.config,
         "seeds": args.seeds,
@@ -302,7 +315,7 @@ def config_run(args: argparse.Namespace) -> int:
                 "fit_s": round(fit_s, 3),
                 **summary,
                 "smoothness": smoothness(emb, data, args.grid, grasp_cfg=grasp_cfg),
-                "per_user": [{r["task"]: r["outcome"] for r in t["tasks"]} for t in trials],
+                "per_user": [{t: r[f"grasp.tasks.{t}.outcome"] for t in tasks} for r in rows],
             }
         },
         "goals": {
@@ -318,10 +331,15 @@ def config_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _section(section: Any) -> dict[str, Any]:
+    """A validated plugin section as the dict ``build`` takes (without its type)."""
+    return {} if section is None else section.model_dump(exclude={"type"})
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", type=int, default=10, help="simulated users per combination")
-    ap.add_argument("--embedders", nargs="*", default=list(EMBEDDERS), choices=list(EMBEDDERS))
+    ap.add_argument("--embedders", nargs="*", default=EMBEDDERS, choices=EMBEDDERS)
     ap.add_argument("--mappings", nargs="*", default=["nearest", "barycentric"])
     ap.add_argument("--grid", type=int, default=120, help="smoothness grid size per axis")
     ap.add_argument(
@@ -341,10 +359,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--config", metavar="RUN.yaml", help="dataset, embedder, robot, user and tasks from here"
     )
+    ap.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        metavar="N",
+        help="users at once: 1 (default) one after another in this process, else N on a local "
+        "Ray instance",
+    )
+    ap.add_argument("--out", metavar="ROOT", help="keep the sweep folder under ROOT")
     args = ap.parse_args(argv)
+    if args.workers < 1:
+        ap.error(f"--workers {args.workers}: must be at least 1")
     if args.config:
         return config_run(args)
-    data = load_data()
+    sweep, fitted, points = run_users(args)
+    data = next(iter(fitted.values()))[0]
     results: dict[str, Any] = {
         "user": args.user,
         "robot": args.robot,
@@ -352,24 +382,19 @@ def main(argv: list[str] | None = None) -> int:
         "frames": int(np.count_nonzero(data.mask)),
         "runs": {},
     }
-    for kind in args.embedders:
-        emb, fit_s = fit(kind, data)
-        for mapping in args.mappings:
-            emb.set_params(to_pose_method=mapping)
-            emb._clear_cache()
-            key = f"{kind}/{mapping}"
-            trials = [
-                trial(emb, data, seed, user_cfg=args.user, robot_cfg=args.robot)
-                for seed in range(args.seeds)
-            ]
-            results["runs"][key] = {
-                "fit_s": round(fit_s, 3),
-                **summarise(trials),
-                "smoothness": smoothness(emb, data, args.grid),
-                # the alternative: retargeting the blended pose (planner interpolate: poses)
-                "smoothness_pose_blend": smoothness(emb, data, args.grid, "poses"),
-            }
-            print(f"{key}: done", file=sys.stderr)
+    for point, rows in points.items():
+        run = _first(sweep, point)
+        data, emb, fit_s = mapped(fitted, run)
+        labels = next(r for r in sweep.runs if r.point == point).labels()
+        key = f"{labels['embedder']}/{labels['embedder.to_pose_method']}"
+        results["runs"][key] = {
+            "fit_s": round(fit_s, 3),
+            **summarise(rows),
+            "smoothness": smoothness(emb, data, args.grid),
+            # the alternative: retargeting the blended pose (planner interpolate: poses)
+            "smoothness_pose_blend": smoothness(emb, data, args.grid, "poses"),
+        }
+        print(f"{key}: done", file=sys.stderr)
     runs = results["runs"]
     goals: dict[str, Any] = {}
     bp = runs.get("bp-isomap/barycentric")

@@ -3,13 +3,14 @@
 # hand power-grasps the bottle and precision-grasps the eraser).
 #   sparsectl sweep configs/sweeps/grasp_embedders_users.yaml --dry-run
 #   sparsectl sweep configs/sweeps/grasp_embedders_users.yaml            # all cores of this machine
-# benchmarks/sparse_control.py's table (success rate and time to grasp per task, path length)
-# as runs: the same embedders (k = 8), mappings, 10 users, hand, scene, physics, loop and user.
-# A simulated user is a run seed, and a run draws everything from it: the user's noise and also
-# the synthetic training data (sparse_control.py keeps the data of seed 0 for every user and
-# seeds the user, hand and planner with default_rng(seed), not the run's slot generators), so
-# the users differ from the benchmark's ones: success rates and times compare, per-user
-# outcomes do not (docs/sweeps.md). The benchmark's smoothness figures are not run metrics.
+# benchmarks/sparse_control.py runs this file's runs (narrowed by its --embedders, --mappings,
+# --seeds) through the sweep engine with a runner of its own: the training data drawn once from
+# the base's seed (0) for every user, each embedder fitted once, the user, hand and planner
+# seeded with default_rng(seed); its success rates, times to grasp and path lengths come from
+# that sweep's results table. `sparsectl sweep` of this file runs ordinary runs instead: a run
+# draws everything from its seed, the synthetic training data too, and each slot from its own
+# generator, so its users differ from the benchmark's: success rates and times compare,
+# per-user outcomes do not (docs/sweeps.md). The smoothness figures are not run metrics.
 name: grasp_embedders_users
 base: ../quickstart.yaml
 set:

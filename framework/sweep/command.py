@@ -21,7 +21,14 @@ from typing import Any
 
 from sparsectl.config import _display
 from sparsectl.errors import UserError
-from sparsectl.sweep.engine import Progress, RunOutcome, execute_runs, ray_session
+from sparsectl.sweep.engine import (
+    Progress,
+    Runner,
+    RunOutcome,
+    execute_runs,
+    execute_serial,
+    ray_session,
+)
 from sparsectl.sweep.spec import Sweep, load_sweep
 
 __all__ = ["SweepResult", "register", "run_sweep", "sweep_folder"]
@@ -114,11 +121,16 @@ def run_sweep(
     resume: str | None = None,
     use_cache: bool = True,
     show: bool = True,
+    in_process: bool = False,
+    runner: Runner | None = None,
 ) -> SweepResult:
     """Run a loaded sweep on Ray and write its results (see the module's docstring).
 
     ``resume``: a sweep folder, or ``latest``; its runs that finished ok are kept, the others
-    run (again). ``show``: print the progress and the summary.
+    run (again). ``show``: print the progress and the summary. ``in_process``: the runs one
+    after another in this process, without Ray (``address`` and ``workers`` do not apply).
+    ``runner``: what one run is (default: ``sparsectl run``, see
+    :data:`sparsectl.sweep.engine.Runner`).
     """
     import time
 
@@ -147,17 +159,25 @@ def run_sweep(
     startup = 0.0
     interrupted = False
     ran: list[RunOutcome] = []
-    if todo:
+
+    def progress() -> Progress | None:  # made when the runs start: its ETA is their pace
+        return Progress(len(sweep.runs), sweep.name, skipped=len(kept)) if show else None
+
+    if todo and in_process:
+        ran, interrupted = execute_serial(
+            todo, folder, use_cache=use_cache, progress=progress(), runner=runner
+        )
+    elif todo:
         with ray_session(address, workers, res.num_cpus) as session:
             startup = session.startup_s
-            progress = Progress(len(sweep.runs), sweep.name, skipped=len(kept)) if show else None
             ran, interrupted = execute_runs(
                 todo,
                 folder,
                 slots=session.slots,
                 resources=resources,
                 use_cache=use_cache,
-                progress=progress,
+                progress=progress(),
+                runner=runner,
             )
     by_index = {o.spec.index: o for o in [*kept, *ran]}
     outcomes = [by_index[r.index] for r in sweep.runs if r.index in by_index]

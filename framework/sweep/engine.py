@@ -17,6 +17,11 @@ size, or the instance a process is already connected to) Ray would start them at
 there the driver keeps only ``slots`` tasks in flight. Ctrl-C cancels the runs in flight (Ray
 raises KeyboardInterrupt in the task: the pipeline's own stop, so each writes
 ``status: interrupted``), submits nothing more, and keeps every finished run.
+
+:func:`execute_serial` runs the same runs one after another in this process, without Ray
+(a benchmark's loop, a debugger). A run is :func:`pipeline_run` (``sparsectl run``) unless the
+caller brings its own :data:`Runner`: a benchmark whose trials seed their plugins its own way
+still gets the plan, the run folders, the table and the engine.
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ import os
 import socket
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -38,7 +43,17 @@ from sparsectl.config import RunConfig
 from sparsectl.errors import UserError
 from sparsectl.sweep.spec import RunSpec
 
-__all__ = ["Progress", "RunOutcome", "execute_runs", "fit_groups", "ray_session", "start_local"]
+__all__ = [
+    "Progress",
+    "RunOutcome",
+    "Runner",
+    "execute_runs",
+    "execute_serial",
+    "fit_groups",
+    "pipeline_run",
+    "ray_session",
+    "start_local",
+]
 
 CANCEL_GRACE_S = 15.0
 """How long, after Ctrl-C, the runs in flight have to write ``status: interrupted``."""
@@ -61,6 +76,26 @@ class RunOutcome:
     metrics: dict[str, Any] = field(default_factory=dict)
     wall_s: float | None = None
     node: str | None = None
+    worker: int | None = None
+    """The process id that ran it (a Ray worker, or this process)."""
+    cpu_s: float | None = None
+    """CPU time of that process during the run, all its threads: about ``wall_s`` for a run
+    on one core, more when its libraries used several."""
+
+
+Runner = Callable[[RunConfig, Path, bool], dict[str, Any] | None]
+"""One run: (its validated config, its run folder, whether to use the model cache) -> None when
+it wrote the folder's ``config.yaml`` and ``metrics.json`` itself (:func:`pipeline_run`), else
+its metrics, which the engine writes there (``status`` defaults to ``ok``, ``wall_time_s`` to
+the runner's time). A runner that raises is a run with ``status: error``. Under Ray it is sent
+to the workers, so it must pickle (a module's function, or an object whose fields do)."""
+
+
+def pipeline_run(run: RunConfig, run_dir: Path, use_cache: bool) -> None:
+    """The default :data:`Runner`: ``sparsectl run`` of the config into the folder."""
+    from sparsectl.pipeline import execute
+
+    execute(run, run_dir, use_cache=use_cache)
 
 
 def start_local(num_cpus: int) -> Any:
@@ -71,6 +106,12 @@ def start_local(num_cpus: int) -> Any:
     os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
     already = "ray" in sys.modules
     os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+    # Read by the raylet it starts: Ray runs its workers at niceness 15, so beside any other
+    # busy process of the same priority group (the user's session, or the whole machine
+    # without autogroups) a run got a fraction of what `sparsectl run` gets (12.7 s against
+    # 5.7 s beside one busy process, docs/sweeps.md). The runs are ordinary runs, at the
+    # priority of the command that started the sweep.
+    os.environ.setdefault("RAY_worker_niceness", "0")
     import ray
     from ray._private import ray_constants
 
@@ -173,14 +214,25 @@ def _fit_task(run: RunConfig, fit_dir: str, use_cache: bool) -> str:
     return execute(fit_config(run), Path(fit_dir), use_cache=use_cache, fit_only=True).status
 
 
-def _run_task(run: RunConfig, run_dir: str, use_cache: bool) -> dict[str, Any]:
-    """The body of one Ray task: one ordinary run; returns its metrics.json and its node."""
-    from sparsectl.pipeline import execute
+def _run_task(
+    run: RunConfig, run_dir: str, use_cache: bool, runner: Runner | None = None
+) -> dict[str, Any]:
+    """The body of one Ray task (and of each run of :func:`execute_serial`): one run; returns
+    its metrics.json, its node, the process and its CPU time."""
+    from sparsectl.pipeline import _write_json
 
     folder = Path(run_dir)
-    execute(run, folder, use_cache=use_cache)
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    metrics = (runner or pipeline_run)(run, folder, use_cache)
+    cpu = time.process_time() - cpu0
+    if metrics is not None:
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "config.yaml").write_text(run.to_yaml(), encoding="utf-8")
+        metrics = {"status": "ok", "wall_time_s": time.perf_counter() - wall0, **metrics}
+        _write_json(folder / "metrics.json", metrics)
+    # read back: what the table gets is what the folder says, in JSON's types
     metrics = json.loads((folder / "metrics.json").read_text(encoding="utf-8"))
-    return {"metrics": metrics, "node": socket.gethostname()}
+    return {"metrics": metrics, "node": socket.gethostname(), "worker": os.getpid(), "cpu_s": cpu}
 
 
 class Progress:
@@ -258,9 +310,10 @@ def _finish(
     (its worker died, or it ran on another node: the folder there keeps the recording)."""
     from sparsectl.pipeline import _write_json
 
+    worker = cpu = None
     if result is not None:
         metrics = result["metrics"]
-        node = result.get("node")
+        node, worker, cpu = result.get("node"), result.get("worker"), result.get("cpu_s")
     else:
         metrics = _read_metrics(run_dir)  # a cancelled run wrote `interrupted` before it ended
         node = None
@@ -272,7 +325,20 @@ def _finish(
             (run_dir / "config.yaml").write_text(spec.config.to_yaml(), encoding="utf-8")
         _write_json(run_dir / "metrics.json", {**metrics, "node": node})
     status = str(metrics.get("status", "error"))
-    return RunOutcome(spec, status, metrics, metrics.get("wall_time_s", wall), node)
+    return RunOutcome(spec, status, metrics, metrics.get("wall_time_s", wall), node, worker, cpu)
+
+
+def _error_text(exc: BaseException) -> str:
+    """An exception as one line of a run's ``error``."""
+    return " ".join(f"{type(exc).__name__}: {exc}".split())[:2000]
+
+
+def _fresh(folder: Path, spec: RunSpec) -> Path:
+    """The run's folder, without a resumed run's old metrics.json: it must not stand for this
+    attempt if the attempt crashes."""
+    run_dir = folder / spec.run_id
+    (run_dir / "metrics.json").unlink(missing_ok=True)
+    return run_dir
 
 
 def execute_runs(
@@ -283,17 +349,23 @@ def execute_runs(
     resources: dict[str, Any],
     use_cache: bool = True,
     progress: Progress | None = None,
+    runner: Runner | None = None,
 ) -> tuple[list[RunOutcome], bool]:
     """Run ``runs`` as Ray tasks (``slots`` at once, as many queued when the instance has no
     more CPUs than that) on the connected instance; returns their outcomes in plan order and
-    whether the sweep was interrupted (Ctrl-C)."""
+    whether the sweep was interrupted (Ctrl-C). ``runner``: what a run is (default
+    :func:`pipeline_run`)."""
     import ray
     from ray.exceptions import RayError, TaskCancelledError
 
     task = ray.remote(max_retries=0, **resources)(_run_task)
     fit = ray.remote(max_retries=0, **resources)(_fit_task)
-    # nothing is shared without the cache, so nothing waits for a fit then
-    pending = [(spec, fit_groups(spec.config) if use_cache else ()) for spec in runs]
+    # sent to the object store once, not with every task (a runner may carry fitted models)
+    body = None if runner is None else ray.put(runner)
+    # nothing is shared without the cache, so nothing waits for a fit then; the fit tasks fit
+    # what the pipeline would, so another runner's runs do not wait for them either
+    shared = use_cache and runner is None
+    pending = [(spec, fit_groups(spec.config) if shared else ()) for spec in runs]
     led: set[str] = set()  # keys whose fit (or first run) was submitted
     settled: set[str] = set()  # keys whose fit (or first run) has finished: it is in the cache
     in_flight: dict[Any, tuple[RunSpec, tuple[str, ...], float]] = {}
@@ -309,11 +381,10 @@ def execute_runs(
 
     def start(i: int) -> None:
         spec, keys = pending.pop(i)
-        # a resumed run's old metrics.json must not stand for this attempt if it crashes
-        (folder / spec.run_id / "metrics.json").unlink(missing_ok=True)
+        run_dir = _fresh(folder, spec)
         leads = tuple(k for k in keys if k not in led)
         led.update(leads)
-        ref = task.remote(spec.config, str(folder / spec.run_id), use_cache)
+        ref = task.remote(spec.config, str(run_dir), use_cache, body)
         in_flight[ref] = (spec, leads, time.perf_counter())
 
     def submit() -> None:
@@ -351,7 +422,7 @@ def execute_runs(
         except TaskCancelledError:
             error, cancelled = "cancelled (Ctrl-C)", True
         except RayError as exc:  # the worker died, or the task raised outside the pipeline
-            error = " ".join(f"{type(exc).__name__}: {exc}".split())[:2000]
+            error = _error_text(exc)
         run_dir = folder / spec.run_id
         if cancelled and not (run_dir / "metrics.json").is_file():
             out = RunOutcome(spec, "cancelled")  # cancelled before it started: nothing to keep
@@ -409,3 +480,52 @@ def execute_runs(
     for spec, _ in pending:
         outcomes[spec.index] = RunOutcome(spec, "cancelled")
     return [outcomes[s.index] for s in runs if s.index in outcomes], interrupted
+
+
+def execute_serial(
+    runs: Sequence[RunSpec],
+    folder: Path,
+    *,
+    use_cache: bool = True,
+    progress: Progress | None = None,
+    runner: Runner | None = None,
+) -> tuple[list[RunOutcome], bool]:
+    """Run ``runs`` one after another in this process, without Ray; returns their outcomes
+    in plan order and whether the sweep was interrupted. A run that raises is ``status:
+    error`` and the others go on, as on Ray. Ctrl-C stops the run in progress (the pipeline
+    finishes its tick and writes ``status: interrupted``) and starts no more. The runs share
+    this process's thread pools (BLAS, OpenMP), which a Ray task limits to its CPUs."""
+    outcomes: list[RunOutcome] = []
+    interrupted = False
+    try:
+        for spec in runs:
+            if progress is not None:
+                progress.running = 1
+                progress.update()
+            run_dir = _fresh(folder, spec)
+            t0 = time.perf_counter()
+            result, error = None, None
+            try:
+                result = _run_task(spec.config, str(run_dir), use_cache, runner)
+            except KeyboardInterrupt:  # a runner of its own, without the pipeline's stop
+                interrupted = True
+                result = {"metrics": _read_metrics(run_dir) or {"status": "interrupted"}}
+            except Exception as exc:  # noqa: BLE001 - one run's failure, as a task's on Ray
+                error = _error_text(exc)
+            out = _finish(spec, run_dir, result, error, time.perf_counter() - t0)
+            outcomes.append(out)
+            if progress is not None:
+                progress.running = 0
+                progress.update(out)
+            if interrupted or out.status == "interrupted":
+                interrupted = True
+                break
+    except KeyboardInterrupt:  # between two runs
+        interrupted = True
+    finally:
+        if progress is not None:
+            progress.close()
+    ran = {o.spec.index for o in outcomes}
+    outcomes += [RunOutcome(s, "cancelled") for s in runs if s.index not in ran]
+    order = {s.index: i for i, s in enumerate(runs)}
+    return sorted(outcomes, key=lambda o: order[o.spec.index]), interrupted

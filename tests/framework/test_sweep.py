@@ -6,9 +6,12 @@ from __future__ import annotations
 import csv
 import json
 import os
+import sys
 import threading
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -316,3 +319,108 @@ def test_the_seeds_experiments_validate() -> None:
     for r in table1.runs:
         k = getattr(r.config.embedder, "n_neighbors", None)
         assert k in (None, r.config.dataset.n_neighbors), r.labels()
+
+
+# --------------------------------------------------------------------------- runners, serial
+
+
+@dataclass(frozen=True)
+class Echo:
+    """A runner of its own (no pipeline): its metrics are the run's noise times ``factor``;
+    seed 1 raises, and with ``interrupt_at`` that seed is a Ctrl-C."""
+
+    factor: float
+    interrupt_at: int | None = None
+
+    def __call__(self, run: Any, run_dir: Path, use_cache: bool) -> dict[str, Any]:
+        if run.seed == self.interrupt_at:
+            raise KeyboardInterrupt
+        if run.seed == 1:
+            raise ValueError("seed 1 fails on purpose")
+        return {"echo": run.input.noise * self.factor, "seed_seen": run.seed, "nice": os.nice(0)}
+
+
+ECHO_SWEEP = "base: base.yaml\ngrid:\n  input.noise: [0.01, 0.02]\nseeds: 3\n"
+
+
+def _check_echo(outcomes: list[Any], folder: Path) -> None:
+    assert [(o.spec.point, o.spec.seed) for o in outcomes] == [
+        (p, s) for p in (0, 1) for s in (0, 1, 2)
+    ]
+    for o in outcomes:
+        written = json.loads((folder / o.spec.run_id / "metrics.json").read_text())
+        assert written["status"] == o.status
+        assert (folder / o.spec.run_id / "config.yaml").is_file()
+        if o.spec.seed == 1:
+            assert o.status == "error" and "ValueError: seed 1 fails on purpose" in written["error"]
+        else:
+            assert o.status == "ok" and written["seed_seen"] == o.spec.seed
+            assert written["echo"] == pytest.approx(o.spec.config.input.noise * 3.0)
+            assert written["wall_time_s"] >= 0 and o.cpu_s is not None and o.cpu_s >= 0
+    assert not (folder / "fits").exists()  # the pipeline's shared fits are not another runner's
+
+
+def test_a_runner_of_its_own_on_ray(ray_instance: None, tmp_path: Path) -> None:
+    import ray.cloudpickle
+
+    from sparsectl.sweep.engine import execute_runs
+
+    # the workers cannot import this test module: send the runner's class by value
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    try:
+        sweep = load_sweep(_files(tmp_path, ECHO_SWEEP))
+        outcomes, interrupted = execute_runs(
+            sweep.runs, tmp_path / "out", slots=2, resources={"num_cpus": 1}, runner=Echo(3.0)
+        )
+    finally:
+        ray.cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+    assert not interrupted
+    _check_echo(outcomes, tmp_path / "out")
+    assert all(o.worker != os.getpid() for o in outcomes if o.status == "ok")
+    # the workers run at this process's priority, not Ray's niceness 15 for workers
+    assert {o.metrics["nice"] for o in outcomes if o.status == "ok"} == {os.nice(0)}
+
+
+def test_the_serial_path_runs_here_without_ray(
+    doubles_site: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from sparsectl.sweep import command
+
+    def no_ray(*args: Any, **kwargs: Any) -> None:
+        raise AssertionError("the serial path started Ray")
+
+    monkeypatch.setattr(command, "ray_session", no_ray)
+    sweep = load_sweep(_files(tmp_path, ECHO_SWEEP))
+    res = run_sweep(sweep, tmp_path / "sweeps", in_process=True, runner=Echo(3.0), show=False)
+    _check_echo(res.outcomes, res.folder)
+    assert res.exit_code == 1
+    assert all(o.worker == os.getpid() for o in res.outcomes if o.status == "ok")
+    rows = _table(res.folder)
+    assert [r["status"] for r in rows] == ["ok", "error", "ok"] * 2
+    assert {r["echo"] for r in rows if r["status"] == "ok"} == {"0.03", "0.06"}
+    # the pipeline's own runs, resumed in this process: only the failed ones run again
+    first = {o.spec.run_id: o.status for o in res.outcomes}
+    again = run_sweep(sweep, tmp_path / "sweeps", in_process=True, resume="latest", show=False)
+    assert again.folder == res.folder
+    assert [o.status for o in again.outcomes] == ["ok"] * 6
+    for o in again.outcomes:
+        ran = o.worker is not None  # kept runs are read back from their folders
+        assert ran == (first[o.spec.run_id] == "error")
+        metrics = json.loads((res.folder / o.spec.run_id / "metrics.json").read_text())
+        assert ("ticks" in metrics) == ran and metrics.get("ticks", 20) == 20
+
+
+def test_ctrl_c_in_the_serial_path_keeps_the_finished_runs(
+    doubles_site: Path, tmp_path: Path
+) -> None:
+    from sparsectl.sweep.engine import execute_serial
+
+    sweep = load_sweep(_files(tmp_path, ECHO_SWEEP))
+    outcomes, interrupted = execute_serial(
+        sweep.runs, tmp_path / "out", runner=Echo(3.0, interrupt_at=2)
+    )
+    assert interrupted
+    assert [o.status for o in outcomes] == ["ok", "error", "interrupted", *["cancelled"] * 3]
+    stopped = json.loads((tmp_path / "out" / outcomes[2].spec.run_id / "metrics.json").read_text())
+    assert stopped["status"] == "interrupted"
+    assert not any((tmp_path / "out" / o.spec.run_id).exists() for o in outcomes[3:])
