@@ -18,8 +18,9 @@ Goals: peak contact force <= 10 N in every substep and 0 ms above it; the tool e
 than docs/leap.md's 2.7 mm, measured there on the noisy synthetic stream).
 
 ``hands``: each hand link's peak contact force against its robot's documented limit in the
-quickstart's two grasps (DLR/HIT hand, with the wrist's clearance governor's counts) and the
-bionic-arm bottle run (reported, not a goal met yet: see docs/robots.md).
+quickstart's two grasps (DLR/HIT hand, with the wrist's clearance governor's counts; goal: both
+held with 0 ms above the limit, the hand's grip, docs/robots.md) and the bionic-arm bottle run
+(reported, not a goal met yet: see docs/robots.md).
 
     .venv/bin/python benchmarks/contact_safety.py --json [--quick] [--hands-only]
 """
@@ -284,6 +285,10 @@ def main() -> None:
         and out["box_pushed"]["admittance"]["force_stops"] == 0,
     }
     out["hands"] = hands()
+    dlr = [out["hands"][t] for t in ("power-bottle", "precision-eraser")]
+    out["goals"]["dlr_grasps_held_within_limits"] = all(
+        t["success"] and t["time_above_limit_ms"] == 0 for t in dlr
+    )
     print(json.dumps(out, indent=2))
 
 

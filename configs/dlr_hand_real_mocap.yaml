@@ -23,6 +23,7 @@ embedder:
   to_pose_method: barycentric
 robot:
   type: dlr-hit-hand
+  time_step: 0.008333333333333333  # physics at 120 Hz, as the quickstart's
   record_every: 6
   scene:
     objects:
@@ -44,10 +45,10 @@ grasp:
       object: water_bottle
       target: most-closed
       wrist:
-        # 190 mm along the hand: this recording's fingers close only half way, so they hold the
-        # bottle where it sits far along them (8 of 10 simulated users; 0 of 10 at 140 mm:
-        # benchmarks/sparse_control.py --config this file, docs/sparse-control.md)
-        grasp_point: [0.19, 0.013, -0.062]
+        # the synthetic task's grasp point: with the hand's grip (torque by the contact levers,
+        # docs/robots.md) this recording's half-closed fingers hold the bottle there for 10 of
+        # 10 simulated users (benchmarks/sparse_control.py --config this file)
+        grasp_point: [0.14, 0.013, -0.062]
         rpy: [1.5707963, 0.0, 0.0]
         approach: [0.0, 0.0, 0.2]
         approach_s: 1.2

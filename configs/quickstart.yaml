@@ -17,8 +17,9 @@ embedder:
   to_pose_method: barycentric
 robot:
   type: dlr-hit-hand
-  time_step: 0.008333333333333333  # physics at 120 Hz, 2 steps per tick: the demo runs >= 10x
-                                   # real time; both grasps held for 20 of 20 simulated users
+  time_step: 0.008333333333333333  # physics at 120 Hz, 2 steps per tick, half the physics
+                                   # cost; both grasps held for 10 of 10 simulated users, no
+                                   # finger link above 10 N (docs/robots.md, the grip)
   record_every: 6       # log the 3-D hand and its joints at 10 Hz
   scene:
     objects:

@@ -28,6 +28,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field
 
+from sparsectl.plugins.robots.bullet.proximity import ApproachLimit, SolidClearance
 from sparsectl.plugins.robots.bullet.robot import BulletRobot, BulletRobotConfig
 from sparsectl.plugins.robots.bullet.urdf import Coupling, Joint, Link, Model, Shape
 
@@ -200,7 +201,7 @@ def bionic_model(name: str = "bionic_arm") -> Model:
     return model
 
 
-class BionicArm(BulletRobot["BionicArm.Config"]):
+class BionicArm(SolidClearance, BulletRobot["BionicArm.Config"]):
     """Seed 003's bionic arm and hand (see the module docstring).
 
     Commands: ``joint_targets`` (11,) = 5 arm joints then thumb roll, thumb, index, middle, ring,
@@ -216,6 +217,11 @@ class BionicArm(BulletRobot["BionicArm.Config"]):
         )
         finger_position_gain: float = Field(
             0.3, gt=0, le=2, description="PD position gain of the finger motors."
+        )
+        approach: ApproachLimit = Field(
+            default_factory=ApproachLimit,
+            description="How fast the arm and hand may approach a known surface, by its "
+            "distance (the limit curve the planners apply; docs/robots.md).",
         )
 
     hand_link = "palm_center"
@@ -240,6 +246,9 @@ class BionicArm(BulletRobot["BionicArm.Config"]):
 
     def _base_pose(self) -> tuple[np.ndarray, np.ndarray]:
         return np.array(self.config.base_position), np.array([0.0, 0.0, 0.0, 1.0])
+
+    def _after_reset(self) -> None:
+        self._track_clearance()  # the arm's links, the palm and every phalanx
 
     # ------------------------------------------------------------------ kinematics API
 

@@ -29,7 +29,8 @@ import numpy as np
 from pydantic import Field
 
 from sparsectl.geometry import axis_angle_matrix, quat_from_rpy, quat_to_matrix
-from sparsectl.plugins.robots.bullet.proximity import ApproachLimit, Proximity
+from sparsectl.plugins.robots.bullet.grip import FingerGrip, GripLimit
+from sparsectl.plugins.robots.bullet.proximity import ApproachLimit, SolidClearance
 from sparsectl.plugins.robots.bullet.robot import BulletRobot, BulletRobotConfig, finite_pose
 from sparsectl.plugins.robots.bullet.urdf import Coupling, Joint, Link, Model, Shape
 from sparsectl.types import Pose, RobotCommand
@@ -48,6 +49,14 @@ OPP_RANGE = (0.0, 90 * DEG)
 # Thumb mount: the thumb lies in the palm plane pointing 65 deg outwards at opposition 0 and
 # swings about the hand's x axis under the palm at 90 deg.
 THUMB_YAW = 65 * DEG
+# Every link's principal inertias are at least this (kg m^2): the reflected inertia of the
+# geared motors (an armature; the DLR hands drive every joint through a 100:1 Harmonic Drive,
+# so even a 1e-7 kg m^2 rotor reflects about 1e-3 kg m^2). Below it PyBullet does not hold the
+# joint limits: with the motors off the phalanges (5e-6 to 5e-5 kg m^2) and the shapeless
+# knuckle frames (1e-6) passed their limits by up to 0.3 rad, the opposition joint spun freely,
+# and a finger with a weak motor chattered on a contact with 50-270 N impulses; at 1e-5 the
+# limits still gave 0.1-0.25 rad, at 1e-4 none (docs/robots.md).
+ARMATURE = 1e-4
 
 
 def _geometry(scale: float) -> dict[str, Any]:
@@ -74,7 +83,8 @@ def hand_model(scale: float = 1.5, name: str = "dlr_hit_hand") -> Model:
     """The hand's :class:`Model` (links, joints, the four 1:1 distal couplings).
 
     Masses: palm 1.2 kg at scale 1.5 (the DLR/HIT hands carry their motors in the palm and
-    fingers; about 2 kg in all), phalanges 80/40/30 g, all scaled by mass ~ scale^3.
+    fingers; about 2 kg in all), phalanges 80/40/30 g, all scaled by mass ~ scale^3; every
+    inertia at least :data:`ARMATURE`.
     """
     g = _geometry(scale)
     l1, l2, l3 = g["l"]
@@ -202,7 +212,7 @@ def hand_model(scale: float = 1.5, name: str = "dlr_hit_hand") -> Model:
             ),
         ]
         couplings.append(Coupling(f"{finger}_mid", f"{finger}_dist", 1.0))
-    return Model(name, "palm", links, joints, couplings)
+    return Model(name, "palm", links, joints, couplings, min_inertia=ARMATURE)
 
 
 class FingertipIK:
@@ -431,7 +441,7 @@ _POSTURES: dict[str, dict[str, float]] = {
 }
 
 
-class DlrHitHand(BulletRobot["DlrHitHand.Config"]):
+class DlrHitHand(SolidClearance, BulletRobot["DlrHitHand.Config"]):
     """The 13-DOF DLR/HIT-style hand on a commanded wrist (see the module docstring).
 
     Commands: ``joint_targets`` (13,) in ``joint_names`` order; ``wrist`` a world pose of the
@@ -470,10 +480,30 @@ class DlrHitHand(BulletRobot["DlrHitHand.Config"]):
             description="How fast the hand may approach a known surface, by its distance (the "
             "limit curve the planners apply to the wrist and the fingertips; docs/robots.md).",
         )
+        grip: GripLimit = Field(
+            # each link carries its own push and the reaction to the other side's: a finger
+            # link up to 3 N + the thumb's, which presses 3 N per opposing finger up to 5 N
+            # (docs/robots.md, the grip)
+            default_factory=lambda: GripLimit(
+                force=3.0, finger_force={"thumb": 4.0}, opposing={"thumb": 5.0}
+            ),
+            description="The fingers' flexion motors by what they touch: torque limits from "
+            "the contact levers, speed from the distance (docs/robots.md, the grip).",
+        )
 
     hand_link = "palm"
     fixed_base = False
-    _proximity: Proximity  # the palm's and phalanges' clearance (per reset)
+    # the distal joints follow the middle ones through gear constraints: the middle motor
+    # drives both within its one torque limit, as the hand's coupling linkage does
+    coupled_by = "gear"
+    grip_joints = ("thumb_opp", "thumb_abd") + tuple(
+        f"{f}_{j}" for f in FINGERS for j in ("prox", "mid")
+    )
+    """The joints the grip limits: the flexion motors, which press the fingers onto what they
+    hold, and the thumb's opposition and abduction, which swing it onto the object the fingers
+    press against it. The fingers' abductions only spread them and keep their rating (limited
+    too, a finger pushed sideways gave way: more force on its neighbours, docs/robots.md)."""
+    _grip: FingerGrip | None = None
     finger_groups = {f: (f"{f}_",) for f in FINGERS}
     POSTURES: typing.ClassVar[dict[str, dict[str, float]]] = _POSTURES
 
@@ -505,21 +535,8 @@ class DlrHitHand(BulletRobot["DlrHitHand.Config"]):
             if any(link.name.startswith(f"{f}_") for f in FINGERS)
         }
 
-    @property
-    def approach(self) -> ApproachLimit:
-        """The limit curve of the hand's approach speed (config ``approach``)."""
-        return self.config.approach
-
-    def clearance(self) -> list[dict[str, Any]]:
-        """The palm's and every phalanx's nearest points to each scene body within
-        ``approach.radius`` (see :meth:`Proximity.points`)."""
-        return self._proximity.points(self.config.approach.radius)
-
     def _after_reset(self) -> None:
-        # what moves with the wrist and the fingers: the palm and every phalanx (not the
-        # shapeless knuckle and tip frames)
-        solid = tuple(link.name for link in self.model.links if link.shapes)
-        self._proximity = Proximity(self.client_id, self.body, self._link_ids, self.scene, solid)
+        self._track_clearance()  # the palm and every phalanx
         pos, orn = self._base_pose()
         self._wrist = self.sim.createConstraint(
             self.body,
@@ -534,6 +551,51 @@ class DlrHitHand(BulletRobot["DlrHitHand.Config"]):
         )
         self.sim.changeConstraint(self._wrist, maxForce=self.config.wrist_max_force)
         self._wrist_target = Pose(pos, orn)
+        grip = self.config.grip
+        self._grip = None
+        if grip.enabled:
+            self._grip = FingerGrip(
+                grip,
+                self.client_id,
+                self.body,
+                self.model,
+                self._link_ids,
+                list(self.joint_names),
+                {
+                    j: (finger, grip.finger_force.get(finger, grip.force))
+                    for j in self.grip_joints
+                    for finger in [self.finger_of(j) or ""]
+                },
+                {
+                    lid: finger
+                    for name, lid in self._link_ids.items()
+                    if (finger := self.finger_of(name)) is not None
+                },
+                self._efforts,
+                self._vmax,
+                {self._link_ids[n]: f for n, f in self.link_contact_limits().items()},
+                self.config.time_step,
+                list(dict.fromkeys(self.scene.bodies.values())),
+            )
+
+    def _after_substep(self, dt: float) -> None:
+        grip = self._grip
+        if grip is None:
+            return
+        pb, cid, body = self._pb
+        q = np.array([s[0] for s in pb.getJointStates(body, self._act_ids, physicsClientId=cid)])
+        changed = grip.update(q, self._targets)
+        if changed:
+            for k in changed:
+                self._efforts[k] = grip.efforts[k]
+                self._vmax[k] = grip.speeds[k]
+            self._drive(changed)
+
+    def metrics(self) -> dict[str, Any]:
+        out = super().metrics()
+        if self._grip is not None:
+            out.update(self._grip.metrics(list(self.joint_names)))
+        return out
 
     def set_wrist_pose(self, pose: Pose) -> None:
         """Move the wrist constraint's target to a world pose of the hand frame."""

@@ -47,7 +47,10 @@ def squeezing(tmp_path):
             rec.set_time(k, hand.time)
             hand.set_joint_targets(q_open + (k + 1) / 20 * (q - q_open))
             hand.step(1 / 30)
-        rec.set_time(20, hand.time)
+        for k in range(20, 35):  # the last millimetres at the grip's touch speed, then held
+            rec.set_time(k, hand.time)
+            hand.step(1 / 30)
+        rec.set_time(35, hand.time)
         yield hand, rec
     rec.close()
 

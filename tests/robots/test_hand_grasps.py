@@ -1,8 +1,9 @@
 """Scripted grasps of seed 000's two tasks with the DLR/HIT hand: they must really hold.
 
 Power grasp of the water bottle (65 mm x 200 mm, 0.5 kg) standing on the table, and a thumb-index
-pinch of the eraser (40 x 20 x 10 mm, 20 g) lying on it. Each: close, lift the wrist 10 cm, hold
-2.2 s; the grasp monitor must report success (lifted >= 5 cm, held 2 s, slip < 1 cm).
+pinch of the eraser (40 x 20 x 10 mm, 20 g) standing on its long side. Each: close, lift the wrist
+10 cm, hold 2.2 s; the grasp monitor must report success (lifted >= 5 cm, held 2 s, slip < 1 cm),
+with no finger link above its 10 N contact limit in any physics step (the hand's grip).
 """
 
 from __future__ import annotations
@@ -29,8 +30,9 @@ def _close_lift_hold(hand: DlrHitHand, q_open: np.ndarray, q_closed: np.ndarray)
     hand.step(0.3)
     contacts = hand.state().contacts
     start = hand.wrist_target
-    for k in range(60):  # lift 10 cm over 1 s
-        up = start.position + [0.0, 0.0, 0.1 * (k + 1) / 60]
+    for k in range(60):  # lift 10 cm over 1 s, minimum-jerk as the planners do
+        s = (k + 1) / 60
+        up = start.position + [0.0, 0.0, 0.1 * s * s * s * (10 - 15 * s + 6 * s * s)]
         hand.apply(RobotCommand(wrist=Pose(up, start.orientation)))
         hand.step(1 / 60)
     hand.step(2.2)
@@ -71,6 +73,8 @@ def test_power_grasp_lifts_and_holds_the_bottle() -> None:
     assert out["contacts"]["thumb"] > 0
     assert sum(out["contacts"][f] > 0 for f in ("index", "middle", "ring")) >= 2
     assert out["clipped_commands"] == 0
+    # every flexion joint is driven to its limit, yet no finger link presses above its 10 N
+    assert out["time_above_limit_ms"] == 0, out["link_contact_peaks_n"]
 
 
 def test_simulation_is_deterministic_for_a_seed() -> None:
@@ -102,16 +106,25 @@ def test_simulation_is_deterministic_for_a_seed() -> None:
     assert np.abs(oa - oc).max() > 1e-3
 
 
-@pytest.mark.parametrize("squeeze", [0.003, 0.005])
+@pytest.mark.parametrize("squeeze", [-0.002, 0.001])
 def test_pinch_lifts_the_eraser(squeeze: float) -> None:
-    """Targets ``squeeze`` m from the pinch point: 5-7 mm inside the eraser's 10 mm half-width."""
-    eraser = np.array([0.3, 0.0, 0.725])  # centre of the 10 mm eraser on the 0.72 m table
+    """The eraser standing on its long side (20 mm tall, 10 mm across the pinch, as in the
+    sparse-control configs); thumb and index targets ``squeeze`` m from the pinch point, i.e.
+    4-7 mm inside its faces. The pinch point is 2 mm above the eraser's centre: the fingertip
+    capsules (11 mm radius) then clear the table by 1 mm. Lying flat (10 mm tall) the eraser
+    was held only by squeezing its top edges with 20-56 N per fingertip; within the 10 N limit
+    it slips out (docs/robots.md)."""
+    eraser = np.array([0.3, 0.0, 0.73 + 0.002])  # 2 mm above the standing eraser's centre
     pinch = np.array([0.183, 0.05, -0.09])  # a pinch point the thumb and index share (hand frame)
     hand = DlrHitHand(
         {
             "wrist_position": tuple(eraser - pinch),
             "initial_joints": {"thumb_opp": 90 * DEG},
-            "scene": {"objects": [{"name": "eraser", "position": (0.3, 0.0), "yaw": math.pi / 2}]},
+            "scene": {
+                "objects": [
+                    {"name": "eraser", "position": (0.3, 0.0), "yaw": math.pi / 2, "stand": "side"}
+                ]
+            },
             "monitor": "eraser",
         }
     )
@@ -136,6 +149,7 @@ def test_pinch_lifts_the_eraser(squeeze: float) -> None:
     assert grasp["success"], grasp
     assert {"thumb_distal", "index_distal"} <= set(forces)
     assert out["contacts"]["middle"] == 0 and out["contacts"]["ring"] == 0
+    assert out["time_above_limit_ms"] == 0, out["link_contact_peaks_n"]
 
 
 def test_wrist_follows_commanded_pose() -> None:

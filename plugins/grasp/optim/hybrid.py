@@ -19,7 +19,7 @@ from typing import Any, ClassVar, Literal, Protocol, cast, runtime_checkable
 import numpy as np
 from pydantic import Field
 
-from sparsectl.capabilities import ArmAndHand, ContactSensing, SceneAware
+from sparsectl.capabilities import ArmAndHand, ContactSensing, ProximitySensing, SceneAware
 from sparsectl.geometry import quat_to_matrix
 from sparsectl.plugin import GraspPlanner, Robot, Tick
 from sparsectl.plugins.grasp.optim.arm import ArmConfig, ArmMotion, IntArray, arm_capabilities
@@ -31,6 +31,7 @@ from sparsectl.plugins.grasp.optim.grasp_force import (
     contact_jacobian,
     gravity_wrench,
 )
+from sparsectl.plugins.grasp.roadmap.clearance import ClearanceGovernor
 from sparsectl.types import DecisionEvent, Event, FloatArray, RobotCommand
 
 __all__ = ["HybridMotionForcePlanner", "Phase", "friction_cone_strips"]
@@ -214,6 +215,15 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
             "contacts every this many ticks and, when feasible, press with those forces "
             "(0: only once, at the grasp).",
         )
+        clearance: Literal["robot", "off"] = Field(
+            "robot",
+            description="Speed that knows the distance: in the reach (and while ready), no "
+            "link of the arm or hand approaches a surface the robot knows faster than its "
+            "limit curve allows (the robot's 'proximity' capability; the arm's joint "
+            "velocities are scaled down together), or 'off'. With kinematics: built-in there "
+            "is no robot model to move, and it is off. The close is the hand's: its fingers "
+            "touch by their own limits.",
+        )
 
     # The run's state, all set by _start() (open() calls it).
     _robot: Robot[Any] | None
@@ -238,6 +248,8 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
     _held_for: float
     _forces: GraspForceResult | None
     """The latest force solve, feasible or not."""
+    _governor: ClearanceGovernor | None
+    """The reach's and close's clearance limit (None: ``clearance: off``)."""
     _last_feasible: GraspForceResult | None
     _contact_source: str
     """Where the latest force problem's contacts came from."""
@@ -261,7 +273,14 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
         needs = arm_capabilities(config)
         if config.object_name is not None and config.kinematics == "robot":
             needs += ("contacts", "scene")
+        if cls._governed(config):
+            needs += ("proximity",)
         return needs
+
+    @staticmethod
+    def _governed(config: Any) -> bool:
+        """The reach is limited by the robot's clearance."""
+        return bool(config.clearance == "robot" and config.kinematics == "robot")
 
     def __init__(self, config: Any = None, **context: Any) -> None:
         super().__init__(config, **context)
@@ -286,6 +305,14 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
         cfg = self.config
         self._robot = robot = self.context.get("robot")
         self._arm = arm = ArmMotion(cfg, robot, self.recorder)
+        self._governor = None
+        if self._governed(cfg):
+            if not isinstance(robot, ProximitySensing):
+                raise ValueError(
+                    "clearance: robot needs a robot with the 'proximity' capability "
+                    "(clearance(), approach); set clearance: off for one without"
+                )
+            self._governor = ClearanceGovernor(robot)
         names = arm.joint_names
         if cfg.hand_joints is not None:
             missing = [j for j in cfg.hand_joints if j not in names]
@@ -589,10 +616,28 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
         return self._phase_steps[self.phase](tick, q)
 
     def _track_target(self, tick: Tick, q: FloatArray) -> tuple[FloatArray, float]:
-        """Reach and ready: one motion-QP period toward the object; joint targets, EE error."""
+        """Reach and ready: one motion-QP period toward the object (slowed by the clearance);
+        joint targets, EE error."""
         target = self._target(tick, self._arm.fk(q))
         qt, chi = self._arm.step(tick, target, use_axis="reach" in self.config.axis_phases)
+        arm = self._arm.arm_idx
+        qt[arm] = self._governed_step(tick, q, arm, q[arm], qt[arm])
         return qt, float(np.linalg.norm(target - chi))
+
+    def _governed_step(
+        self, tick: Tick, q: FloatArray, joints: IntArray, start: FloatArray, goal: FloatArray
+    ) -> FloatArray:
+        """``goal`` for ``joints`` (from ``start`` this tick), the step scaled by the clearance
+        governor so that no link approaches a surface faster than the robot's curve allows at
+        its distance (the commanded step is the links' motion: the servo follows it within a
+        tick or two)."""
+        gov = self._governor
+        if gov is None or tick.dt <= 0:
+            return goal
+        qdot = np.zeros_like(q)
+        qdot[joints] = (goal - start) / tick.dt
+        scale = gov.joint_scale(q, qdot)
+        return np.asarray(start + scale * (goal - start), dtype=np.float64)
 
     def _grasp_on_decision(self, tick: Tick) -> None:
         cfg = self.config
@@ -753,6 +798,8 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
         out.update(
             phase=self.phase, transitions=list(self._events), held_s=round(self._held_for, 4)
         )
+        if self._governor is not None:
+            out.update(self._governor.metrics())
         if self._touching is not None:
             out["fingers_touching_at_close"] = int(self._touching)
         if self._force_statuses:

@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from sparsectl.plugins.robots.bullet.contacts import contact_points
 from sparsectl.plugins.robots.bullet.scene import Scene
 
-__all__ = ["ApproachLimit", "Proximity"]
+__all__ = ["ApproachLimit", "Proximity", "SolidClearance"]
 
 
 class ApproachLimit(BaseModel):
@@ -137,3 +137,34 @@ class Proximity:
                     }
                 )
         return out
+
+
+class SolidClearance:
+    """The ``proximity`` capability of a robot all of whose solid links move with the hand (a
+    hand on a commanded wrist, an arm carrying its hand): :attr:`approach` is the config's limit
+    curve, :meth:`clearance` the nearest points of every link with shapes. A PyBullet robot
+    mixes it in before :class:`~sparsectl.plugins.robots.bullet.robot.BulletRobot` and calls
+    :meth:`_track_clearance` after each reset (the bodies change)."""
+
+    config: Any
+    scene: Scene
+    model: Any
+    client_id: int
+    body: int
+    _link_ids: dict[str, int]
+    _proximity: Proximity
+
+    @property
+    def approach(self) -> ApproachLimit:
+        """The limit curve of the robot's approach speed (config ``approach``)."""
+        return self.config.approach
+
+    def clearance(self) -> list[dict[str, Any]]:
+        """Every solid link's nearest points to each scene body within ``approach.radius``
+        (see :meth:`Proximity.points`)."""
+        return self._proximity.points(self.config.approach.radius)
+
+    def _track_clearance(self) -> None:
+        # what moves: every link with shapes (not shapeless frames such as knuckles and tips)
+        solid = tuple(link.name for link in self.model.links if link.shapes)
+        self._proximity = Proximity(self.client_id, self.body, self._link_ids, self.scene, solid)

@@ -22,7 +22,7 @@ import sys
 import tempfile
 from functools import cached_property
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, Literal, TypeVar
 
 import numpy as np
 from pydantic import Field
@@ -104,6 +104,12 @@ class BulletRobot(Robot[BulletConfigT]):
         ]
 
     hand_link: str = ""
+    coupled_by: Literal["servo", "gear"] = "servo"
+    """How the model's couplings are enforced: ``servo``, a position servo on each follower
+    aimed at ratio x its leader's angle and velocity before every physics step, with the
+    follower's own torque limit; ``gear``, a PyBullet ``JOINT_GEAR`` constraint between leader
+    and follower with position correction (``erp`` 1), so that the leader's motor drives both
+    joints through the coupling as a linkage does, within its one torque limit."""
     scene: Scene
     """The table and objects (built in ``open()``)."""
     finger_groups: dict[str, tuple[str, ...]] = {}
@@ -290,15 +296,24 @@ class BulletRobot(Robot[BulletConfigT]):
                 sim.setJointMotorControl2(
                     self._body, names[joint.name], sim.VELOCITY_CONTROL, force=0
                 )
-        # Couplings are enforced by the controller: before every physics step each follower is
-        # servoed to ratio x its leader's angle and velocity. (PyBullet's JOINT_GEAR constraint
-        # alone drifted 0.1-1.3 deg under gravity, and combined with this servo it went unstable.)
-        self._set_followers(
-            [
-                (names[c.leader], names[c.follower], c.ratio, self.model.joint(c.follower).effort)
-                for c in self.model.couplings
-            ]
-        )
+        # Couplings (see ``coupled_by``): a follower servo before every physics step, or gear
+        # constraints. (A gear constraint without position correction drifted 0.1-1.3 deg
+        # under gravity; with erp 1 and link inertias above the floor the DLR/HIT hand's holds
+        # within 2 mrad, tests/robots/test_dlr_hit_hand.py.)
+        follow = [
+            (names[c.leader], names[c.follower], c.ratio, self.model.joint(c.follower).effort)
+            for c in self.model.couplings
+        ]
+        if self.coupled_by == "gear":
+            for leader, follower, ratio, _ in follow:
+                gear = sim.createConstraint(
+                    self._body, leader, self._body, follower, sim.JOINT_GEAR,
+                    [0, 1, 0], [0, 0, 0], [0, 0, 0],
+                )  # fmt: skip
+                # PyBullet's gear keeps v_leader + gearRatio v_follower = 0
+                sim.changeConstraint(gear, gearRatio=-1.0 / ratio, maxForce=1e4, erp=1.0)
+            follow = []
+        self._set_followers(follow)
         self._efforts = np.array([j.effort for j in self.model.actuated_joints])
         self._vmax = np.array(
             [j.velocity if j.velocity > 0 else 1e3 for j in self.model.actuated_joints]
@@ -420,32 +435,33 @@ class BulletRobot(Robot[BulletConfigT]):
         if np.any(np.abs(clipped - q) > 1e-12):
             self._clipped += 1
         self._targets = clipped
+        self._drive(range(len(clipped)))
+        return clipped.copy()
+
+    def _drive(self, joints: Any) -> None:
+        """Send the position motors of the actuated ``joints`` (indices) their current target,
+        torque limit (``_efforts``) and velocity limit (``_vmax``)."""
         cfg = self.config
         pb, cid, body = self._pb
         control, mode = pb.setJointMotorControl2, pb.POSITION_CONTROL
         kp, kd = cfg.position_gain, cfg.velocity_gain
+        ids, targets = self._act_ids, self._targets
+        efforts, vmax = self._efforts, self._vmax
         # one call per joint: only setJointMotorControl2 takes maxVelocity, which is how the
         # URDF's velocity limits are respected (the array call ignores them)
-        for jid, target, effort, vmax in zip(
-            self._act_ids,
-            clipped.tolist(),
-            self._efforts.tolist(),
-            self._vmax.tolist(),
-            strict=True,
-        ):
+        for k in joints:
             control(
                 body,
-                jid,
+                ids[k],
                 mode,
-                targetPosition=target,
+                targetPosition=float(targets[k]),
                 targetVelocity=0.0,
-                force=effort,
+                force=float(efforts[k]),
                 positionGain=kp,
                 velocityGain=kd,
-                maxVelocity=vmax,
+                maxVelocity=float(vmax[k]),
                 physicsClientId=cid,
             )
-        return clipped.copy()
 
     def apply(self, command: RobotCommand) -> None:
         """Joint targets go to :meth:`set_joint_targets`; wrist/gripper to the subclass."""

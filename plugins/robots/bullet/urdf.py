@@ -212,8 +212,9 @@ class Joint:
 class Coupling:
     """A passive joint that follows an actuated one: ``q_follower = ratio * q_leader``.
 
-    PyBullet has no URDF mimic joints; the robot enforces this with a follower servo, and the
-    numpy kinematics apply it when mapping actuated coordinates to all joints.
+    PyBullet has no URDF mimic joints; the robot enforces this with a follower servo or a gear
+    constraint (``BulletRobot.coupled_by``), and the numpy kinematics apply it when mapping
+    actuated coordinates to all joints.
     """
 
     leader: str

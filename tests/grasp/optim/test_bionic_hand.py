@@ -138,7 +138,8 @@ def _bionic_run(tmp_path, **grasp):
     reg = doubles_registry(HybridMotionForcePlanner, ScriptedDecisions, bionic.BionicArm)
     path = Path(__file__).resolve().parents[3] / "configs" / "bionic_arm_grasp.yaml"
     doc = yaml.safe_load(path.read_text())
-    doc["input"] = {"type": "scripted-decisions", "script": [[1.5, "power"]]}
+    # the decision after the reach (its last centimetres are slowed by the clearance)
+    doc["input"] = {"type": "scripted-decisions", "script": [[3.0, "power"]]}
     doc["record"] = {"rrd": False}
     doc["loop"]["duration_s"] = 15.0
     doc["grasp"].update(grasp)
@@ -166,9 +167,52 @@ def test_bionic_arm_bottle_is_refused_at_planning_time_with_what_would_hold_it(t
     assert refused["rated_torque_Nm"] == pytest.approx(0.13)
     assert refused["torque_scale"] > 1 and g["torque_scale_at_grasp"] > 1
     assert refused["needed_torque_Nm"] == pytest.approx(0.13 * refused["torque_scale"], 1e-3)
-    assert refused["max_mass_kg"] == pytest.approx(0.5 / refused["torque_scale"], 1e-3)
+    # reported to 0.1 g (4 decimals in kg)
+    assert refused["max_mass_kg"] == pytest.approx(0.5 / refused["torque_scale"], abs=5e-5)
     assert refused["max_mass_kg"] < 0.5 and "grasp refused" in refused["reason"]
     assert refused["mu_needed"] > 0.8  # more friction than the config's mu would hold it
     assert "grasp refused" in m["summary"]["grasp"]
     outcome = m["robot"]["grasp"]
     assert not outcome["success"] and outcome["max_lift_m"] < 0.01
+
+
+@pytest.mark.parametrize("clearance", ["robot", "off"])
+def test_the_reach_approaches_the_object_no_faster_than_the_limit_curve(clearance):
+    """configs/bionic_arm_grasp.yaml's arm, its reach aimed at the bottle's centre (the palm
+    would be driven into it): governed by the arm's clearance, the hand's nearest point never
+    approaches the bottle faster than the arm's limit curve allows at its distance, and the
+    touch stays light; ungoverned the motion QP presses the palm into the bottle."""
+    from pathlib import Path
+
+    import yaml
+
+    from sparsectl.plugin import Tick
+    from sparsectl.plugins.grasp.optim.hybrid import HybridMotionForcePlanner
+
+    path = Path(__file__).resolve().parents[3] / "configs" / "bionic_arm_grasp.yaml"
+    doc = yaml.safe_load(path.read_text())
+    robot_cfg = {k: v for k, v in doc["robot"].items() if k != "type"}
+    grasp = {k: v for k, v in doc["grasp"].items() if k != "type"}
+    with bionic.BionicArm(robot_cfg) as arm:
+        bottle = arm.scene.pose("water_bottle")[0]
+        cfg = {**grasp, "clearance": clearance, "target": bottle.tolist(), "max_task_speed": 0.05}
+        planner = HybridMotionForcePlanner(cfg, robot=arm).open()
+        dt, prev, excess = 0.05, None, 0.0
+        for i in range(80):
+            cmd = planner.step(Tick(i, i * dt, dt, [], arm.state()))
+            assert cmd is not None and planner.phase in ("reach", "ready")
+            arm.apply(cmd)
+            arm.step(dt)
+            gap = min(c["distance"] for c in arm.clearance() if c["other"] == "water_bottle")
+            if prev is not None:  # this tick's approach against what the curve allowed
+                excess = max(excess, (prev - gap) / dt - arm.approach.speed(prev))
+            prev = gap
+        peak = arm.metrics()["max_contact_force_n"]
+        m = planner.metrics()
+        planner.close()
+    if clearance == "robot":
+        assert excess <= 1e-3 and peak < 5.0, (excess, peak)
+        assert m["clearance_limited_steps"] > 0 and m["min_clearance_m"] < 0.002
+    else:
+        assert excess > 0.01 and peak > 10.0, (excess, peak)
+        assert "clearance_limited_steps" not in m

@@ -76,8 +76,10 @@ def test_the_old_planners_module_serves_its_names_with_a_warning_and_entry_point
 @pytest.mark.parametrize(
     "fields, needs",
     [
-        ({}, ("kinematics",)),
-        ({"object_name": "cup"}, ("kinematics", "contacts", "scene")),
+        # the reach governed by the robot's clearance (the default)
+        ({}, ("kinematics", "proximity")),
+        ({"object_name": "cup"}, ("kinematics", "contacts", "scene", "proximity")),
+        ({"clearance": "off"}, ("kinematics",)),
         ({"kinematics": "built-in"}, ()),
         # the built-in models throughout: the seed's grasp model, not the robot's contacts
         ({"kinematics": "built-in", "object_name": "cup"}, ()),
@@ -89,6 +91,11 @@ def test_the_config_declares_what_it_needs_of_the_robot(fields, needs):
     assert MotionQPPlanner.robot_capabilities(cfg) == needs[:1]
 
 
+def test_a_governed_reach_needs_a_robot_that_knows_its_clearance():
+    with pytest.raises(ValueError, match="clearance: robot needs a robot with the 'proximity'"):
+        HybridMotionForcePlanner({"target": [0.55, 0.25, 1.05]}, robot=KinematicArm()).open()
+
+
 def test_a_named_object_needs_a_robot_that_senses_its_contacts():
     doc = {
         "input": {"type": "scripted-decisions"},
@@ -98,10 +105,12 @@ def test_a_named_object_needs_a_robot_that_senses_its_contacts():
     with pytest.raises(ConfigError) as info:
         config.validate(doc, source="c.yaml", registry=REG)
     messages = sorted(p.message for p in info.value.problems)
-    assert len(messages) == 2
+    assert len(messages) == 3
     assert "needs a robot with contacts (contact_forces, contacts)" in messages[0]
-    assert "needs a robot with scene (scene)" in messages[1]
+    assert "needs a robot with proximity" in messages[1]  # the governed reach's
+    assert "needs a robot with scene (scene)" in messages[2]
     del doc["grasp"]["object_name"]  # no object to sense: the seed's grasp model
+    doc["grasp"]["clearance"] = "off"  # and no clearance to govern the reach by
     config.validate(doc, source="c.yaml", registry=REG)
 
 
@@ -120,7 +129,12 @@ def _drive(planner: Any, ticks: int) -> list[np.ndarray]:
 
 
 def test_open_again_starts_a_fresh_run():
-    cfg = {"target": [0.55, 0.25, 1.05], "auto_grasp": True, "close_timeout": 0.2}
+    cfg = {
+        "target": [0.55, 0.25, 1.05],
+        "auto_grasp": True,
+        "close_timeout": 0.2,
+        "clearance": "off",
+    }
     fresh = _drive(HybridMotionForcePlanner(cfg, robot=KinematicArm()).open(), 60)
     planner = HybridMotionForcePlanner(cfg, robot=KinematicArm()).open()
     _drive(planner, 60)
@@ -133,7 +147,9 @@ def test_open_again_starts_a_fresh_run():
 
 
 def test_before_open_there_is_nothing_to_report_and_step_sets_the_run_up():
-    planner = HybridMotionForcePlanner({"target": [0.55, 0.25, 1.05]}, robot=KinematicArm())
+    planner = HybridMotionForcePlanner(
+        {"target": [0.55, 0.25, 1.05], "clearance": "off"}, robot=KinematicArm()
+    )
     assert planner.metrics() == {} and planner.summary() is None and not planner.done()
     assert len(_drive(planner, 3)) == 3
     assert sum(planner.metrics()["motion_qp_status"].values()) == 3

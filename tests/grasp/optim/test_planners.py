@@ -210,7 +210,10 @@ def test_non_finite_state_never_gives_a_bad_command():
     cmd = planner.step(Tick(0, 0.0, 0.02, state=RobotState(t=0.0, q=q, qd=0 * q)))
     assert cmd is None  # no command rather than one with NaN in it: the robot keeps its last
     assert planner.metrics()["motion_qp_status"] == {"hold": 1}
-    hybrid = HybridMotionForcePlanner({"target": [0.4, 0.1, 0.3]}, robot=KinematicArm()).open()
+    # a kinematic double without the proximity capability: no clearance governor
+    hybrid = HybridMotionForcePlanner(
+        {"target": [0.4, 0.1, 0.3], "clearance": "off"}, robot=KinematicArm()
+    ).open()
     assert hybrid.step(Tick(0, 0.0, 0.02, state=RobotState(t=0.0, q=q, qd=0 * q))) is None
     planner.close()
     hybrid.close()
@@ -277,7 +280,9 @@ class ContactRobot(KinematicArm):
 
 def test_forces_come_from_the_robots_measured_contacts(rng):
     robot = ContactRobot(rng)
-    planner = HybridMotionForcePlanner({"object_name": "cup", "mass": 0.1}, robot=robot).open()
+    planner = HybridMotionForcePlanner(
+        {"object_name": "cup", "mass": 0.1, "clearance": "off"}, robot=robot
+    ).open()
     q = np.array([0.3, 0.3, 0.3, 0.0, 0.2, 0.4])
     prob, down = planner._measured_grasp(q)
     assert prob.l == 3  # the table contact is not the object's
