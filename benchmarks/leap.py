@@ -171,7 +171,13 @@ def _stream_120hz(seed: int, n: int) -> list[bytes]:
 
 def _chain(messages: Any) -> dict[str, Any]:
     """Time parse + filter + classify + debounce + FSM/mapping for each message (bytes or str)
-    that ``messages`` yields (the time spent waiting for it is not counted)."""
+    that ``messages`` yields (the time spent waiting for it is not counted).
+
+    Also what the percentiles are made of: the garbage collector's runs during timed frames
+    (a full collection of this process takes hundreds of ms, so one of them is the max), and
+    the CPU time by the state the planner was in (mapping moves the arm every frame)."""
+    import gc
+
     from sparsectl import GestureEvent, Tick
     from sparsectl.plugins.grasp.gestures.mapping import GestureMapping
     from sparsectl.plugins.inputs.leap.frame import parse_datagram
@@ -180,21 +186,40 @@ def _chain(messages: Any) -> dict[str, Any]:
     leap = LeapInput(rng=np.random.default_rng(0))
     leap.open()
     planner = GestureMapping().open()
-    times, cpu, sizes = [], [], []
-    for i, d in enumerate(messages):
-        c0 = time.thread_time()
-        t0 = time.perf_counter()
-        frame = parse_datagram(d)
-        ev = leap.process(frame, frame.timestamp)
-        events: list[Any] = [ev] if ev is not None else []
-        events.append(GestureEvent(t=frame.timestamp, gesture=leap.current))
-        planner.step(Tick(i, frame.timestamp, 1 / 120, events=events))
-        times.append(time.perf_counter() - t0)
-        cpu.append(time.thread_time() - c0)
-        sizes.append(len(d))
+    times, cpu, sizes, states = [], [], [], []
+    collections: list[tuple[int, int, float]] = []  # (frame, generation, pause in s)
+    started = [0.0]
+    timing = [False]  # within a frame's timed span
+
+    def on_gc(phase: str, info: dict[str, Any]) -> None:
+        if phase == "start":
+            started[0] = time.perf_counter()
+        elif timing[0]:
+            collections.append((len(times), info["generation"], time.perf_counter() - started[0]))
+
+    gc.callbacks.append(on_gc)
+    try:
+        for i, d in enumerate(messages):
+            timing[0] = True
+            c0 = time.thread_time()
+            t0 = time.perf_counter()
+            frame = parse_datagram(d)
+            ev = leap.process(frame, frame.timestamp)
+            events: list[Any] = [ev] if ev is not None else []
+            events.append(GestureEvent(t=frame.timestamp, gesture=leap.current))
+            planner.step(Tick(i, frame.timestamp, 1 / 120, events=events))
+            times.append(time.perf_counter() - t0)
+            cpu.append(time.thread_time() - c0)
+            timing[0] = False
+            sizes.append(len(d))
+            states.append(planner.fsm.state)
+    finally:
+        gc.callbacks.remove(on_gc)
     leap.close()
     ms = np.asarray(times[50:]) * 1e3  # skip warm-up
     cpu_ms = np.asarray(cpu[50:]) * 1e3
+    state = np.asarray(states[50:])
+    timed = [(g, pause) for f, g, pause in collections if f >= 50]
     return {
         "frames": int(len(ms)),
         "rate_hz": 120,
@@ -204,6 +229,20 @@ def _chain(messages: Any) -> dict[str, Any]:
         "max_ms": round(float(ms.max()), 4),
         "cpu_p50_ms": round(float(np.percentile(cpu_ms, 50)), 4),
         "cpu_p99_ms": round(float(np.percentile(cpu_ms, 99)), 4),
+        "cpu_ms_by_planner_state": {
+            str(k): {
+                "frames": int((state == k).sum()),
+                "p50": round(float(np.percentile(cpu_ms[state == k], 50)), 4),
+                "p99": round(float(np.percentile(cpu_ms[state == k], 99)), 4),
+            }
+            for k in sorted(set(state.tolist()))
+        },
+        "gc_during_frames": {
+            "collections_by_generation": {
+                str(g): sum(1 for x, _ in timed if x == g) for g in range(3)
+            },
+            "longest_pause_ms": round(max((p for _, p in timed), default=0.0) * 1e3, 3),
+        },
         "note": "wall-clock percentiles include time the process was preempted; on a shared, "
         "overloaded machine compare cpu_* (thread CPU time) and the load average below",
         "chain": "parse_datagram + LeapInput.process (Kalman, features, MLP, debounce) + "

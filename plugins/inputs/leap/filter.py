@@ -11,13 +11,14 @@ transition matrices are rebuilt from the actual dt of every frame.
 A point that is not measured in a frame is predicted ("coasted") for at most ``coast_s``; after
 that its track is dropped and restarted from the next measurement.
 
-The 18 (point, axis) two-state filters are independent, so :class:`HandFilter` runs them as
-arrays in closed form (filterpy's predict and Joseph-form update); the tests check it against
-filterpy's ``KalmanFilter``, one per point, to 1e-12.
+The 18 (point, axis) two-state filters are independent, so :class:`HandFilter` runs them in
+closed form (filterpy's predict and Joseph-form update); the tests check it against filterpy's
+``KalmanFilter``, one per point, to 1e-12.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -27,20 +28,20 @@ from sparsectl.plugins.inputs.leap.frame import JITTER_MM
 
 __all__ = ["HandFilter"]
 
-# state order (x, vx, y, vy, z, vz): filterpy's order_by_dim convention
-_POS = np.array([0, 2, 4])
-_VEL = np.array([1, 3, 5])
+_NAN3 = [math.nan] * 3  # the estimate of a point without a track
 
 
 class HandFilter:
-    """Filters one hand: palm centre and five fingertips, 18 independent axis filters at once.
+    """Filters one hand: palm centre and five fingertips, 18 independent axis filters.
 
     Each of the six points has a constant-velocity model (the state above), and the three
     axes of a point do not interact (diagonal R, per-axis process noise), so the
     6-state filter of a point splits exactly into three 2-state (position, velocity) filters.
-    This class runs those 18 two-state filters as arrays in closed form: the same numbers as
-    filterpy's (the tests compare them to six filterpy ``KalmanFilter`` objects), in a few
-    microseconds per frame instead of six filterpy predict/update calls.
+    This class runs those 18 two-state filters in closed form on plain floats: the same
+    numbers as filterpy's (the tests compare them to six filterpy ``KalmanFilter`` objects).
+    Floats, not arrays: for 2 x 2 problems the per-call cost of array operations (some 40 of
+    them per frame, however the 18 filters were grouped) was the filter's whole cost, and a
+    point that is not tracked costs nothing here.
 
     Parameters
     ----------
@@ -57,22 +58,23 @@ class HandFilter:
         accel_std: float = 1.0,
         coast_s: float = 0.1,
     ) -> None:
-        n = self.N
-        self.r = np.tile((np.asarray(jitter_mm, float) * 1e-3) ** 2, (n, 1))  # (6, 3)
+        std = [float(j) * 1e-3 for j in jitter_mm]
+        self.r = [v * v for v in std]  # measurement variance per axis
         self.q = float(accel_std) ** 2
         self.coast_s = float(coast_s)
-        # per point and axis: position, velocity and the symmetric 2 x 2 covariance
-        self.pos = np.zeros((n, 3))
-        self.vel = np.zeros((n, 3))
-        self.p00 = np.zeros((n, 3))
-        self.p01 = np.zeros((n, 3))
-        self.p11 = np.zeros((n, 3))
-        self.t_state = np.zeros(n)  # time each point's state refers to
-        self.t_last = np.full(n, -np.inf)  # time of each point's last measurement
-        self.live = np.zeros(n, bool)
+        # per point: position, velocity and the symmetric 2 x 2 covariance (p00, p01, p11),
+        # each per axis; the time its state refers to and the time of its last measurement
+        self.pos = [[0.0] * 3 for _ in range(self.N)]
+        self.vel = [[0.0] * 3 for _ in range(self.N)]
+        self.p00 = [[0.0] * 3 for _ in range(self.N)]
+        self.p01 = [[0.0] * 3 for _ in range(self.N)]
+        self.p11 = [[0.0] * 3 for _ in range(self.N)]
+        self.t_state = [0.0] * self.N
+        self.t_last = [-math.inf] * self.N
+        self.live = [False] * self.N
 
     def reset(self) -> None:
-        self.live[:] = False
+        self.live = [False] * self.N
 
     def step(
         self,
@@ -85,49 +87,59 @@ class HandFilter:
         Returns the filtered palm (or None), the filtered tips (5, 3) (NaN where no track) and
         which tips have a live track (measured now or coasting).
         """
-        z = np.empty((self.N, 3))
-        z[0] = np.nan if palm is None else palm
-        z[1:] = np.nan if tips is None else tips
-        seen = np.isfinite(z).all(axis=1)
-        # a track ends after coasting too long, or when time jumps back / more than 1 s ahead
-        dt = t - self.t_state
-        live = self.live & (seen | (t - self.t_last <= self.coast_s)) & (dt >= 0) & (dt <= 1.0)
-        # masked updates on whole arrays: a zero dt or a zero gain leaves a state unchanged
-        d = np.where(live, dt, 0.0)[:, None]
-        q = self.q
-        p00, p01, p11 = self.p00, self.p01, self.p11
-        # P <- F P F^T + Q with F = [[1, dt], [0, 1]], Q = q [[dt^4/4, dt^3/2], [dt^3/2, dt^2]]
-        d2 = d * d
-        p00 = p00 + 2 * d * p01 + d2 * p11 + 0.25 * d2 * d2 * q
-        p01 = p01 + d * p11 + 0.5 * d2 * d * q
-        p11 = p11 + d2 * q
-        pos = self.pos + d * self.vel
-        upd = (seen & live)[:, None]
-        r = self.r
-        s = p00 + r  # innovation variance per axis
-        k0 = np.where(upd, p00 / s, 0.0)
-        k1 = np.where(upd, p01 / s, 0.0)
-        y = np.where(upd, z - pos, 0.0)
-        pos = pos + k0 * y
-        vel = self.vel + k1 * y
-        # Joseph form, as filterpy: P <- (I - K H) P (I - K H)^T + K R K^T
-        c = 1 - k0
-        m00 = c * c * p00 + k0 * k0 * r
-        m01 = c * (p01 - k1 * p00) + k0 * k1 * r
-        m11 = p11 - 2 * k1 * p01 + k1 * k1 * (p00 + r)
-        # start tracks: position measured, velocity unknown (a hand moves at up to ~1 m/s)
-        new = (seen & ~live)[:, None]
-        self.pos = np.where(new, z, pos)
-        self.vel = np.where(new, 0.0, vel)
-        self.p00 = np.where(new, r, m00)
-        self.p01 = np.where(new, 0.0, m01)
-        self.p11 = np.where(new, 0.25, m11)
-        live |= seen
-        self.live = live
-        self.t_state = np.where(live, t, self.t_state)
-        self.t_last = np.where(seen, t, self.t_last)
-        est = np.where(live[:, None], self.pos, np.nan)
-        return (est[0] if live[0] else None), est[1:], live[1:].copy()
+        t = float(t)
+        points: list[list[float] | None] = [None if palm is None else palm.tolist()]
+        points += [None] * 5 if tips is None else tips.tolist()
+        q, r, est = self.q, self.r, []
+        for i, point in enumerate(points):
+            z = _NAN3 if point is None else point
+            seen = all(map(math.isfinite, z))
+            dt = t - self.t_state[i]
+            # a track ends after coasting too long, or when time jumps back / more than 1 s ahead
+            live = (
+                self.live[i] and (seen or t - self.t_last[i] <= self.coast_s) and 0.0 <= dt <= 1.0
+            )
+            pos, vel = self.pos[i], self.vel[i]
+            if live:
+                p00, p01, p11 = self.p00[i], self.p01[i], self.p11[i]
+                d2 = dt * dt
+                # P <- F P F^T + Q, F = [[1, dt], [0, 1]], Q = q [[dt^4/4, dt^3/2], [dt^3/2, dt^2]]
+                for a in range(3):
+                    a00 = p00[a] + 2 * dt * p01[a] + d2 * p11[a] + 0.25 * d2 * d2 * q
+                    a01 = p01[a] + dt * p11[a] + 0.5 * d2 * dt * q
+                    a11 = p11[a] + d2 * q
+                    x = pos[a] + dt * vel[a]
+                    if seen:
+                        ra = r[a]
+                        s = a00 + ra  # innovation variance
+                        k0, k1 = a00 / s, a01 / s
+                        y = z[a] - x
+                        x = x + k0 * y
+                        vel[a] = vel[a] + k1 * y
+                        # Joseph form, as filterpy: P <- (I - K H) P (I - K H)^T + K R K^T
+                        c = 1 - k0
+                        p00[a] = c * c * a00 + k0 * k0 * ra
+                        p01[a] = c * (a01 - k1 * a00) + k0 * k1 * ra
+                        p11[a] = a11 - 2 * k1 * a01 + k1 * k1 * (a00 + ra)
+                    else:
+                        p00[a], p01[a], p11[a] = a00, a01, a11
+                    pos[a] = x
+            elif seen:
+                # a new track: position measured, velocity unknown (a hand moves at up to ~1 m/s)
+                self.pos[i], self.vel[i] = list(z), [0.0] * 3
+                self.p00[i], self.p01[i], self.p11[i] = list(r), [0.0] * 3, [0.25] * 3
+                live = True
+            self.live[i] = live
+            if live:
+                self.t_state[i] = t
+            if seen:
+                self.t_last[i] = t
+            est.append(self.pos[i] if live else _NAN3)
+        return (
+            np.array(est[0]) if self.live[0] else None,
+            np.array(est[1:]),
+            np.array(self.live[1:]),
+        )
 
     def state(self) -> dict[str, Any]:
-        return {"palm_velocity": self.vel[0].tolist() if self.live[0] else None}
+        return {"palm_velocity": list(self.vel[0]) if self.live[0] else None}

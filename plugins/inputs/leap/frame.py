@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from pydantic_core import from_json
 
 __all__ = [
     "FINGERS",
@@ -65,7 +66,6 @@ MAX_ABS_MM = 5000.0
 """Any coordinate beyond 5 m from the sensor is not a hand (the device sees about 0.6 m)."""
 
 MAX_HANDS = 4
-_ZERO3 = np.zeros(3)
 MAX_POINTABLES = 40
 
 
@@ -135,6 +135,8 @@ def pick_hand(hands: Sequence[LeapHand]) -> LeapHand | None:
 
 def _int(obj: Mapping[str, Any], key: str, where: str) -> int:
     v = obj.get(key)
+    if type(v) is int and -(2**63) <= v <= 2**63:  # every valid frame's case, first
+        return v
     # bool is an int subclass in Python but never a valid id
     if isinstance(v, bool) or not isinstance(v, int):
         if isinstance(v, float) and v.is_integer() and abs(v) < 2**53:
@@ -156,14 +158,9 @@ def _vec(obj: Mapping[str, Any], key: str, where: str, scale: float = MM) -> NDA
     a, b, c = v
     if type(a) in _NUMBER and type(b) in _NUMBER and type(c) in _NUMBER:
         # the fast path of every valid frame: three finite numbers of sane size
-        if (
-            math.isfinite(a)
-            and math.isfinite(b)
-            and math.isfinite(c)
-            and abs(a) <= MAX_ABS_MM
-            and abs(b) <= MAX_ABS_MM
-            and abs(c) <= MAX_ABS_MM
-        ):
+        # (NaN and inf compare false; an int of any size compares exactly, where
+        # math.isfinite would raise OverflowError converting a huge one)
+        if abs(a) <= MAX_ABS_MM and abs(b) <= MAX_ABS_MM and abs(c) <= MAX_ABS_MM:
             return np.array((a * scale, b * scale, c * scale))
     for i, x in enumerate(v):
         if type(x) not in _NUMBER:
@@ -176,56 +173,51 @@ def _vec(obj: Mapping[str, Any], key: str, where: str, scale: float = MM) -> NDA
 
 
 class _Retry(Exception):
-    """A vector failed the batch check: parse again one vector at a time to name it."""
+    """The fast path found a problem: parse again checking one vector at a time, to name it."""
 
 
-class _Vectors:
-    """Collects a frame's vectors, then checks and converts them all at once.
+# Each hand's vectors are rows of one block, so that after one conversion of the whole frame
+# every array of a hand is a view of its block: first the unit vectors (palm normal, direction,
+# five tip directions), then the positions (palm position, palm velocity, five tips, 25 joints,
+# finger-major in JOINTS order). An absent vector is a NaN row (the documented default), the
+# velocity 0.
+_NORMAL, _DIRECTION, _TIP_DIRS, _PALM, _VELOCITY, _TIPS, _JOINTS = 0, 1, 2, 7, 8, 9, 14
+_UNIT_ROWS = 7
+_HAND_ROWS = 39
+_FINGER_ROWS = tuple(
+    (_TIPS + f, _TIP_DIRS + f, *range(_JOINTS + 5 * f, _JOINTS + 5 * f + 5)) for f in range(5)
+)
+_NAN_ROW = [math.nan] * 3  # an absent vector (told from given ones by identity)
+_NAN_JOINTS = (_NAN_ROW,) * len(JOINTS)
+_ZERO_ROW = [0.0] * 3
+_EMPTY_BLOCK = [_NAN_ROW] * _HAND_ROWS
+_EMPTY_BLOCK[_VELOCITY] = _ZERO_ROW
 
-    Valid frames have about 40 vectors; checking them one by one in Python was most of the
-    parsing time. The structure (a list of three) is checked on collection; types, finiteness,
-    size and unit length on the whole array. When that finds a problem, :func:`parse_frame`
-    parses the frame again with ``slow=True``, which checks every vector as it is collected
-    and so names the culprit in the error.
-    """
 
-    __slots__ = ("raw", "units", "slow")
+def _spare_block(
+    blocks: list[list[Any]],
+    present: list[list[bool]],
+    extended: list[list[bool]],
+    info: list[Any],
+) -> int:
+    """A new, empty block for vectors that are checked but belong to no hand; its index."""
+    blocks.append(_EMPTY_BLOCK.copy())
+    present.append([False] * 5)
+    extended.append([False] * 5)
+    info.append(None)
+    return len(blocks) - 1
 
-    def __init__(self, slow: bool = False) -> None:
-        self.raw: list[list[Any]] = []
-        self.units: list[bool] = []
-        self.slow = slow
 
-    def add(self, obj: Mapping[str, Any], key: str, where: str, unit: bool = False) -> int:
-        v = obj.get(key)
-        if type(v) is not list or len(v) != 3:
-            raise MalformedFrame("wrong_type", f"{where}.{key} must be a list of 3 numbers")
-        if self.slow:
-            (_unit if unit else _vec)(obj, key, where)
-        self.raw.append(v)
-        self.units.append(unit)
-        return len(self.raw) - 1
-
-    def finish(self) -> NDArray[np.float64]:
-        if not self.raw:
-            return np.zeros((0, 3))
-        types = set(map(type, chain.from_iterable(self.raw)))
-        if not types <= _NUMBER_SET:
-            raise _Retry
-        try:
-            arr = np.array(self.raw, dtype=np.float64)
-        except OverflowError:
-            raise _Retry from None
-        if not np.isfinite(arr).all() or np.abs(arr).max() > MAX_ABS_MM:
-            raise _Retry
-        units = np.array(self.units)
-        u = arr[units]
-        norms = np.sqrt(np.einsum("ij,ij->i", u, u))
-        if ((norms <= 0.5) | (norms >= 1.5)).any():
-            raise _Retry
-        arr[units] = u / norms[:, None]
-        arr[~units] *= MM
-        return arr
+def _take(obj: Mapping[str, Any], key: str, where: str, unit: bool = False) -> Any:
+    """``obj[key]`` checked on its own (the slow path): a list of three finite numbers of sane
+    size (and near unit length), else the MalformedFrame naming it; NaN row when absent."""
+    if key not in obj:
+        return _NAN_ROW
+    v = obj[key]
+    if type(v) is not list or len(v) != 3:
+        raise MalformedFrame("wrong_type", f"{where}.{key} must be a list of 3 numbers")
+    (_unit if unit else _vec)(obj, key, where)
+    return v
 
 
 def _unit(obj: Mapping[str, Any], key: str, where: str) -> NDArray[np.float64]:
@@ -237,9 +229,20 @@ def _unit(obj: Mapping[str, Any], key: str, where: str) -> NDArray[np.float64]:
     return v / n
 
 
+def _finite_number(v: Any) -> bool:
+    """An int or a finite float, not a bool. An int is finite whatever its size (JSON allows
+    400 digits; ``math.isfinite`` would raise OverflowError converting it): the range checks
+    after this reject it as ``out_of_range``."""
+    if isinstance(v, float):
+        return math.isfinite(v)
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
 def _unit_interval(obj: Mapping[str, Any], key: str, where: str) -> float:
     v = obj.get(key, 0.0)
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+    if type(v) is float and 0.0 <= v <= 1.0:  # every valid frame's case, first
+        return v
+    if not _finite_number(v):
         raise MalformedFrame("wrong_type", f"{where}.{key} must be a finite number")
     if not -1e-6 <= v <= 1.0 + 1e-6:
         raise MalformedFrame("out_of_range", f"{where}.{key} = {v} is outside [0, 1]")
@@ -260,11 +263,11 @@ def parse_frame(obj: Any) -> LeapFrame:
     ------
     MalformedFrame
         with a ``reason`` of ``not_object``, ``missing``, ``wrong_type``, ``not_finite``,
-        ``out_of_range`` or ``too_many``.
+        ``out_of_range`` or ``too_many``: the frame's first problem, in document order.
     """
     try:
         return _parse_frame(obj, slow=False)
-    except _Retry:
+    except (_Retry, MalformedFrame):
         pass
     try:
         return _parse_frame(obj, slow=True)
@@ -273,6 +276,14 @@ def parse_frame(obj: Any) -> LeapFrame:
 
 
 def _parse_frame(obj: Any, slow: bool) -> LeapFrame:
+    """Two passes share this code. The fast one (``slow`` False) checks everything but the
+    vectors as it goes and collects the vectors unchecked into their hands' blocks; then it
+    checks all of them at once, their types in C-level passes, their numbers in one loop that
+    also converts them (a valid frame has about 40 vectors: checking them one at a time was
+    most of the parsing time). Any problem there raises :class:`_Retry`, and a MalformedFrame
+    of the fast pass may not be the first problem of the document (an unchecked vector can
+    come before it), so :func:`parse_frame` parses again with ``slow``, which checks each
+    vector where it stands and so raises the first problem, naming it."""
     if not isinstance(obj, dict):
         raise MalformedFrame("not_object", f"frame is a {type(obj).__name__}")
     for key in ("id", "timestamp", "hands"):
@@ -280,18 +291,23 @@ def _parse_frame(obj: Any, slow: bool) -> LeapFrame:
             raise MalformedFrame("missing", f"frame.{key}")
     fid = _int(obj, "id", "frame")
     ts = obj["timestamp"]
-    if isinstance(ts, bool) or not isinstance(ts, (int, float)) or not math.isfinite(ts):
+    if not _finite_number(ts):
         raise MalformedFrame("wrong_type", "frame.timestamp must be a finite number (µs)")
     if not 0 <= ts < 1e17:
-        raise MalformedFrame("out_of_range", f"frame.timestamp = {ts:.3g}")
+        shown = f"{ts:.3g}" if isinstance(ts, float) or abs(ts) < 1e300 else "beyond float range"
+        raise MalformedFrame("out_of_range", f"frame.timestamp = {shown}")
     raw_hands = obj["hands"]
     if not isinstance(raw_hands, list):
         raise MalformedFrame("wrong_type", "frame.hands must be a list")
     if len(raw_hands) > MAX_HANDS:
         raise MalformedFrame("too_many", f"{len(raw_hands)} hands")
-    vecs = _Vectors(slow)
-    hands: dict[int, LeapHand] = {}
-    hand_vecs: list[tuple[LeapHand, int, int, int, int]] = []
+    # per block: its rows (see _HAND_ROWS), which fingers are present and extended, and the
+    # hand's (id, type, grab, pinch), None for a spare block
+    blocks: list[list[Any]] = []
+    present: list[list[bool]] = []
+    extended: list[list[bool]] = []
+    info: list[tuple[int, str, float, float] | None] = []
+    hands: dict[int, int] = {}  # hand id -> its block (of the last hand listed with that id)
     for i, h in enumerate(raw_hands):
         where = f"hands[{i}]"
         if type(h) is not dict:
@@ -302,35 +318,36 @@ def _parse_frame(obj: Any, slow: bool) -> LeapFrame:
         htype = h.get("type", "unknown")
         if htype not in ("left", "right", "unknown"):
             raise MalformedFrame("wrong_type", f"{where}.type must be 'left' or 'right'")
-        hand = LeapHand(
-            id=_int(h, "id", where),
-            type=str(htype),
-            palm_position=_ZERO3,
-            palm_normal=_ZERO3,
-            direction=_ZERO3,
-            grab_strength=_unit_interval(h, "grabStrength", where),
-            pinch_strength=_unit_interval(h, "pinchStrength", where),
-        )
-        vel = vecs.add(h, "palmVelocity", where) if "palmVelocity" in h else -1
-        hand_vecs.append(
+        hid = _int(h, "id", where)
+        info.append(
             (
-                hand,
-                vecs.add(h, "palmPosition", where),
-                vecs.add(h, "palmNormal", where, unit=True),
-                vecs.add(h, "direction", where, unit=True),
-                vel,
+                hid,
+                str(htype),
+                _unit_interval(h, "grabStrength", where),
+                _unit_interval(h, "pinchStrength", where),
             )
         )
-        hands[hand.id] = hand
+        rows = _EMPTY_BLOCK.copy()
+        if slow:
+            if "palmVelocity" in h:
+                rows[_VELOCITY] = _take(h, "palmVelocity", where)
+            rows[_PALM] = _take(h, "palmPosition", where)
+            rows[_NORMAL] = _take(h, "palmNormal", where, unit=True)
+            rows[_DIRECTION] = _take(h, "direction", where, unit=True)
+        else:
+            rows[_VELOCITY] = h.get("palmVelocity", _ZERO_ROW)
+            rows[_PALM] = h["palmPosition"]
+            rows[_NORMAL] = h["palmNormal"]
+            rows[_DIRECTION] = h["direction"]
+        hands[hid] = len(blocks)
+        blocks.append(rows)
+        present.append([False] * 5)
+        extended.append([False] * 5)
     raw_pointables = obj.get("pointables", [])
     if type(raw_pointables) is not list:
         raise MalformedFrame("wrong_type", "frame.pointables must be a list")
     if len(raw_pointables) > MAX_POINTABLES:
         raise MalformedFrame("too_many", f"{len(raw_pointables)} pointables")
-    # per hand: finger types and the row of each finger's vectors in the batch (-1: absent),
-    # in the order tip, direction, carp, mcp, pip, dip, btip
-    fingers: dict[int, tuple[list[int], list[list[int]]]] = {hid: ([], []) for hid in hands}
-    add = vecs.add
     for i, p in enumerate(raw_pointables):
         where = f"pointables[{i}]"
         if type(p) is not dict:
@@ -345,38 +362,87 @@ def _parse_frame(obj: Any, slow: bool) -> LeapFrame:
         ext = p.get("extended", True)
         if type(ext) is not bool:
             raise MalformedFrame("wrong_type", f"{where}.extended must be true or false")
-        rows = [
-            add(p, "tipPosition", where),
-            add(p, "direction", where, unit=True) if "direction" in p else -1,
-        ]
-        rows += [add(p, key, where) if key in p else -1 for key in JOINTS]
-        hand_or_none = hands.get(hand_id)
-        if hand_or_none is None:  # a tool, or a finger of a hand this frame does not list
-            continue
-        hand_or_none.extended[ftype] = ext
-        types_, rows_ = fingers[hand_id]
-        types_.append(ftype)
-        rows_.append(rows)
-    arr = vecs.finish()
-    for hand, pos, normal, direction_i, vel in hand_vecs:
-        hand.palm_position = arr[pos]
-        hand.palm_normal = arr[normal]
-        hand.direction = arr[direction_i]
-        if vel >= 0:
-            hand.palm_velocity = arr[vel]
-        ftypes, frows = fingers[hand.id]
-        if not ftypes:
-            continue
-        # one fancy-indexed copy per array instead of one per finger and joint; row -1 of the
-        # padded batch is NaN (an absent vector)
-        padded = np.vstack([arr, np.full((1, 3), np.nan)])
-        idx = np.asarray(frows)
-        f = np.asarray(ftypes)
-        hand.present[f] = True
-        hand.tips[f] = padded[idx[:, 0]]
-        hand.tip_directions[f] = padded[idx[:, 1]]
-        hand.joints[f] = padded[idx[:, 2:]]
-    return LeapFrame(id=fid, timestamp=float(ts) * 1e-6, hands=list(hands.values()))
+        if slow:
+            tip = _take(p, "tipPosition", where)
+            direction = _take(p, "direction", where, unit=True)
+            joints = [_take(p, key, where) for key in JOINTS]
+        else:
+            tip = p["tipPosition"]
+            direction = p.get("direction", _NAN_ROW)
+            joints = list(map(p.get, JOINTS, _NAN_JOINTS))
+        k = hands.get(hand_id)
+        if k is None:  # a tool, or a finger of a hand this frame does not list
+            k = _spare_block(blocks, present, extended, info)
+        elif present[k][ftype]:
+            # the finger listed again: the last pointable counts, all of it; the earlier one's
+            # vectors move to a block of their own, to be checked all the same
+            old = blocks[k]
+            spare = blocks[_spare_block(blocks, present, extended, info)]
+            for row in _FINGER_ROWS[ftype]:
+                spare[row], old[row] = old[row], _NAN_ROW
+        rows = blocks[k]
+        rows[_TIPS + ftype] = tip
+        rows[_TIP_DIRS + ftype] = direction
+        base = _JOINTS + 5 * ftype
+        rows[base : base + 5] = joints
+        present[k][ftype] = True
+        extended[k][ftype] = ext
+    if not blocks:
+        return LeapFrame(id=fid, timestamp=float(ts) * 1e-6)
+    # the checks of the fast pass: every vector a list of three numbers (not bools), each C-level
+    vectors = list(chain.from_iterable(blocks))
+    if set(map(type, vectors)) != {list} or set(map(len, vectors)) != {3}:
+        raise _Retry
+    if not set(map(type, chain.from_iterable(vectors))) <= _NUMBER_SET:
+        raise _Retry
+    # Then the numbers, in floats (array operations cost several times as much for a frame that
+    # comes alone, 8 ms after the last one, their fixed cost dominating). The unit vectors are
+    # normalised, their squares summed as numpy's einsum summed them when the shipped model's
+    # recordings were parsed, (x^2 + z^2) + y^2 (the model depends on these bits;
+    # tests/inputs/leap/test_frames.py compares them with einsum's); every position is finite
+    # and of sane size (NaN and inf compare false), and is scaled to SI.
+    try:
+        for start in range(0, len(vectors), _HAND_ROWS):
+            for i in range(start, start + _UNIT_ROWS):
+                v = vectors[i]
+                if v is not _NAN_ROW:
+                    x, y, z = v
+                    n = math.sqrt((x * x + z * z) + y * y)
+                    if not 0.5 < n < 1.5:  # also NaN and inf
+                        raise _Retry
+                    vectors[i] = [x / n, y / n, z / n]
+            for i in range(start + _UNIT_ROWS, start + _HAND_ROWS):
+                v = vectors[i]
+                if v is not _NAN_ROW:
+                    x, y, z = v
+                    if not (abs(x) <= MAX_ABS_MM and abs(y) <= MAX_ABS_MM and abs(z) <= MAX_ABS_MM):
+                        raise _Retry
+                    vectors[i] = [x * MM, y * MM, z * MM]
+    except OverflowError:  # an int too large for a float
+        raise _Retry from None
+    arr = np.array(list(chain.from_iterable(vectors))).reshape(len(blocks), _HAND_ROWS, 3)
+    out = []
+    for k in hands.values():
+        b = arr[k]
+        hid, htype, grab, pinch = info[k]  # type: ignore[misc]
+        out.append(
+            LeapHand(
+                id=hid,
+                type=htype,
+                palm_position=b[_PALM],
+                palm_normal=b[_NORMAL],
+                direction=b[_DIRECTION],
+                palm_velocity=b[_VELOCITY],
+                grab_strength=grab,
+                pinch_strength=pinch,
+                present=np.array(present[k]),
+                tips=b[_TIPS:_JOINTS],
+                tip_directions=b[_TIP_DIRS:_PALM],
+                extended=np.array(extended[k]),
+                joints=b[_JOINTS:].reshape(5, 5, 3),
+            )
+        )
+    return LeapFrame(id=fid, timestamp=float(ts) * 1e-6, hands=out)
 
 
 def decode_message(data: bytes | str, max_bytes: int = 65507) -> Any:
@@ -391,12 +457,20 @@ def decode_message(data: bytes | str, max_bytes: int = 65507) -> Any:
         raise MalformedFrame("oversized", f"{len(data)} bytes > {max_bytes}")
     if isinstance(data, bytes):
         try:
-            data = data.decode("utf-8")
+            text = data.decode("utf-8")
         except UnicodeDecodeError as exc:
             raise MalformedFrame("not_utf8", str(exc)) from None
+    else:
+        text = data
+    # First pydantic-core's parser (pydantic's own dependency): the same values as json's, floats
+    # to the bit (tests/inputs/leap/test_frames.py), in about half the time. Whatever it refuses
+    # (NaN and Infinity among them, lone surrogates, deep nesting) goes to json for the verdict.
     try:
-        # NaN/Infinity are not JSON; Python accepts them, so reject them at the constant hook
-        return json.loads(data, parse_constant=reject_json_constant)
+        return from_json(data, allow_inf_nan=False)
+    except ValueError:
+        pass
+    try:
+        return _DECODER.decode(text)
     except MalformedFrame:
         raise
     except (ValueError, RecursionError) as exc:
@@ -417,6 +491,11 @@ def parse_datagram(data: bytes | str, max_bytes: int = 65507) -> LeapFrame:
 def reject_json_constant(name: str) -> float:
     """``json.loads``'s ``parse_constant`` hook: NaN and Infinity are not JSON."""
     raise MalformedFrame("not_finite", f"JSON constant {name}")
+
+
+# NaN/Infinity are not JSON; Python accepts them, so they are rejected at the constant hook. One
+# decoder for all messages: json.loads with a hook builds a new one (and its scanner) per call.
+_DECODER = json.JSONDecoder(parse_constant=reject_json_constant)
 
 
 # --------------------------------------------------------------------------- writing

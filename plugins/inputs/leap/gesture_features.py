@@ -10,7 +10,7 @@ patterns of the counting/sign gestures its references use (see docs/leap.md).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -199,19 +199,31 @@ _METACARPALS = _METACARPALS / np.linalg.norm(_METACARPALS, axis=1, keepdims=True
 N_SHAPE_FEATURES = 67
 
 
+def _axes(hand: LeapHand) -> tuple[list[float], list[float], list[float]]:
+    """The rows of :func:`hand_axes` as floats."""
+    d0, d1, d2 = d = hand.direction.tolist()
+    n0, n1, n2 = n = hand.palm_normal.tolist()
+    # np.cross's arithmetic: each component one product minus another, each rounded
+    s = [d1 * n2 - d2 * n1, d2 * n0 - d0 * n2, d0 * n1 - d1 * n0]
+    if hand.type == "left":
+        s = [-s[0], -s[1], -s[2]]
+    return d, n, s
+
+
 def hand_axes(hand: LeapHand) -> NDArray[np.float64]:
     """(3, 3) rows: the hand's direction d, palm normal n and thumb side s (d x n for a right
     hand, mirrored for a left one, so both hands give the same features)."""
-    d, n = hand.direction, hand.palm_normal
-    s = np.cross(d, n)
-    if hand.type == "left":
-        s = -s
-    return np.stack([d, n, s])
+    return np.array(_axes(hand))
 
 
-def _angles(u: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Row-wise angles between unit vectors (rad)."""
-    return np.arccos(np.clip(np.einsum("ik,ik->i", u, v), -1.0, 1.0))
+def _dot(a: Sequence[float], b: Sequence[float]) -> float:
+    """A 3-vector dot product summed as numpy's einsum sums it here, (x + z) + y."""
+    return (a[0] * b[0] + a[2] * b[2]) + a[1] * b[1]
+
+
+def _floor(x: float, lo: float) -> float:
+    """``np.maximum(x, lo)`` of one float (NaN stays NaN, as there)."""
+    return lo if x < lo else x
 
 
 def shape_features(hand: LeapHand) -> NDArray[np.float64]:
@@ -239,33 +251,71 @@ def shape_features(hand: LeapHand) -> NDArray[np.float64]:
     Missing values (a finger not reported) become 0: the LeapJS service always reports five
     fingers; old SDKs do not, and need :func:`sparse_hand_features`.
     """
-    axes = hand_axes(hand)
-    j = hand.joints[:, 1:].copy()  # mcp, pip, dip, btip
-    tips = hand.tips
-    ok = np.isfinite(tips[:, 0])
-    j[ok, 3] = tips[ok]
-    bones = j[:, 1:] - j[:, :-1]  # (5, 3, 3)
-    length = np.sqrt(np.einsum("fbk,fbk->fb", bones, bones))
-    size = float(length[2].sum())
+    # The shipped model was trained on these numbers, so they stay the same to the last bit:
+    # tests/inputs/leap/test_training.py compares them with the plain array formulas. Hence
+    # floats, with the arithmetic of those formulas (elementwise steps are exact in either; the
+    # squared norms of np.sum (x + y) + z, the dot products of np.einsum (x + z) + y), and
+    # numpy where floats cannot give its bits: the matrix products (BLAS, with fused
+    # multiply-adds) and arccos (numpy's own). Floats, not arrays: the arrays' per-call cost was
+    # the whole cost of this 5 x 3 problem, several times over when a frame comes alone.
+    d, n, s = _axes(hand)
+    joints = hand.joints.tolist()
+    tips = hand.tips.tolist()
+    px, py, pz = hand.palm_position.tolist()
+    units: list[list[tuple[float, float, float]]] = []  # per finger its three bones, unit
+    to_tip: list[tuple[float, float, float]] = []  # per finger the tip from its mcp
+    from_palm: list[tuple[float, float, float]] = []  # per finger the tip from the palm centre
+    size = math.nan
+    for f in range(5):
+        mcp, pip, dip, btip = joints[f][1:]
+        t = tips[f]
+        tip = t if math.isfinite(t[0]) else btip  # the tip position where it is given
+        pts = (mcp, pip, dip, tip)
+        bones = []
+        lengths = []
+        for b in range(3):
+            u, v = pts[b], pts[b + 1]
+            x, y, z = v[0] - u[0], v[1] - u[1], v[2] - u[2]
+            length = math.sqrt((x * x + z * z) + y * y)
+            lengths.append(length)
+            m = _floor(length, 1e-9)
+            bones.append((x / m, y / m, z / m))
+        if f == 2:
+            size = (lengths[0] + lengths[1]) + lengths[2]
+        units.append(bones)
+        to_tip.append((tip[0] - mcp[0], tip[1] - mcp[1], tip[2] - mcp[2]))
+        from_palm.append((tip[0] - px, tip[1] - py, tip[2] - pz))
     if not size > 1e-3:  # also NaN: no usable middle finger
         return np.zeros(N_SHAPE_FEATURES)
-    unit = bones / np.maximum(length, 1e-9)[..., None]
-    prox = unit[1:, 0]
-    mcp = _angles(prox, _METACARPALS @ axes)
-    pip_dip = _angles(unit[:, :2].reshape(-1, 3), unit[:, 1:].reshape(-1, 3))
-    curl = (j[:, 3] - j[:, 0]) @ axes[1] / size
-    thumb_d = np.sqrt(((tips[1:] - tips[0]) ** 2).sum(axis=1)) / size
-    flat = prox - np.outer(prox @ axes[1], axes[1])
-    flat /= np.maximum(np.sqrt((flat * flat).sum(axis=1)), 1e-9)[:, None]
-    spread = _angles(flat[:-1], flat[1:])
-    thumb = (unit[0] @ axes.T).ravel()
-    flags = (hand.present & hand.extended).astype(np.float64)
-    local_prox = (prox @ axes.T).ravel()
-    local_tips = ((j[:, 3] - hand.palm_position) @ axes.T).ravel() / size
-    out = np.concatenate(
-        [mcp, pip_dip, curl, thumb_d, spread, thumb, flags, local_prox, local_tips]
-    )
-    return np.where(np.isfinite(out), out, 0.0)
+    prox = [units[f][0] for f in range(1, 5)]
+    axes = np.array((d, n, s))
+    rows = np.array(to_tip + prox + units[0] + prox + from_palm)
+    along_n = (rows[:9] @ axes[1]).tolist()  # the curl, and the proximal bones' part along n
+    local = (rows[9:] @ axes.T).tolist()  # thumb bones, proximal bones, tips: hand frame
+    metacarpals = (_METACARPALS @ axes).tolist()
+    flat = []  # the proximal bones in the palm plane
+    for (x, y, z), a in zip(prox, along_n[5:], strict=True):
+        x, y, z = x - a * n[0], y - a * n[1], z - a * n[2]
+        m = _floor(math.sqrt((x * x + y * y) + z * z), 1e-9)
+        flat.append((x / m, y / m, z / m))
+    # the 17 angles: mcp (proximal bone against its metacarpal), pip and dip, spread
+    cos = [_dot(p, m) for p, m in zip(prox, metacarpals, strict=True)]
+    cos += [_dot(fb[b], fb[b + 1]) for fb in units for b in (0, 1)]
+    cos += [_dot(flat[i], flat[i + 1]) for i in range(3)]
+    angle = np.arccos([-1.0 if c < -1.0 else 1.0 if c > 1.0 else c for c in cos]).tolist()
+    t0 = tips[0]
+    thumb_d = []  # thumb tip to the other tips (NaN where a tip is not given)
+    for t in tips[1:]:
+        x, y, z = t[0] - t0[0], t[1] - t0[1], t[2] - t0[2]
+        thumb_d.append(math.sqrt((x * x + y * y) + z * z) / size)
+    out = angle[:14] + [c / size for c in along_n[:5]] + thumb_d + angle[14:]
+    out += local[0] + local[1] + local[2]
+    out += [float(f) for f in (hand.present & hand.extended).tolist()]
+    for row in local[3:7]:
+        out += row
+    for row in local[7:]:
+        out += [v / size for v in row]
+    return np.array([v if math.isfinite(v) else 0.0 for v in out])
 
 
 def tracking_failure(x: NDArray[np.float64]) -> NDArray[np.bool_]:
@@ -279,9 +329,12 @@ def tracking_failure(x: NDArray[np.float64]) -> NDArray[np.bool_]:
     frame gives no decision instead of a guess (the input and the evaluation skip it).
     """
     x = np.asarray(x, dtype=np.float64)
-    mcp = x[..., 0:4]
-    pip_dip = x[..., 6:14].reshape(*x.shape[:-1], 4, 2).sum(axis=-1)
-    return np.asarray(((mcp > 0.9) & (pip_dip < 0.6)).sum(axis=-1) >= 3)
+    # the features it reads, one entry per row: columns of N rows, or one row's floats (the
+    # input asks once a frame, where arrays of one element cost more than the arithmetic)
+    v = x[:14].tolist() if x.ndim == 1 else np.moveaxis(x[..., :14], -1, 0)
+    # index..little: bent at the mcp (0..3), nearly straight at pip + dip (6..13, in pairs)
+    failed = sum((v[i] > 0.9) & (v[6 + 2 * i] + v[7 + 2 * i] < 0.6) for i in range(4))
+    return np.asarray(failed >= 3)
 
 
 FEATURE_SETS: dict[str, Callable[[LeapHand], NDArray[np.float64]]] = {

@@ -25,8 +25,22 @@ __all__ = ["DecisionRule", "GestureMLP", "Debouncer", "ProbabilitySmoother"]
 
 
 def _sigmoid(x: NDArray[np.float64]) -> NDArray[np.float64]:
-    # clip: exp overflows for very negative inputs; sigmoid is flat there anyway
-    return np.asarray(1.0 / (1.0 + np.exp(-np.clip(x, -60.0, 60.0))), dtype=np.float64)
+    """``1 / (1 + exp(-clip(x, -60, 60)))``, computed in place: x must be a fresh array.
+
+    The clip, because exp overflows for very negative inputs (sigmoid is flat there anyway),
+    as np.maximum and np.minimum: the same numbers without np.clip's Python-level dispatch (a
+    microsecond a call, more than the arithmetic for one frame's 32 values)."""
+    np.maximum(x, -60.0, out=x)
+    np.minimum(x, 60.0, out=x)
+    np.negative(x, out=x)
+    np.exp(x, out=x)
+    x += 1.0
+    return np.divide(1.0, x, out=x)
+
+
+def _reject_index(classes: Sequence[str]) -> int:
+    """The reject output's index among ``classes``, -1 when the model has none."""
+    return list(classes).index(REJECT) if REJECT in classes else -1
 
 
 @dataclass(frozen=True)
@@ -59,19 +73,28 @@ class DecisionRule:
         P = np.atleast_2d(P)
         k = np.argmax(P, axis=1)
         conf = P[np.arange(len(P)), k]
-        classes = list(classes)
-        if REJECT in classes:
-            r = classes.index(REJECT)
-            p_reject = P[:, r]
-        else:
-            r, p_reject = -1, np.zeros(len(P))
-        sure = (conf >= self.min_confidence) & (conf - p_reject >= self.reject_margin)
-        return np.where(sure | (k == r), k, -1), conf
+        r = _reject_index(classes)
+        p_reject = P[:, r] if r >= 0 else np.zeros(len(P))
+        return np.where(self._is_candidate(k, conf, p_reject, r), k, -1), conf
 
     def candidate(self, p: NDArray[np.float64], classes: Sequence[str]) -> tuple[str | None, float]:
-        """:meth:`candidates` of one frame: its label (None: unsure) and top probability."""
-        k, conf = self.candidates(p, classes)
-        return (classes[int(k[0])] if k[0] >= 0 else None), float(conf[0])
+        """:meth:`candidates` of one frame: its label (None: unsure) and top probability.
+
+        The same rule on the frame's floats (the input calls this once a frame, where the
+        arrays of :meth:`candidates` cost ten times as much)."""
+        k = int(np.argmax(p))  # argmax's choice among ties, as in candidates
+        row = np.ravel(p).tolist()
+        conf = row[k]
+        r = _reject_index(classes)
+        p_reject = row[r] if r >= 0 else 0.0
+        return (classes[k] if self._is_candidate(k, conf, p_reject, r) else None), conf
+
+    def _is_candidate(self, k: Any, conf: Any, p_reject: Any, r: int) -> Any:
+        """The rule, on arrays (a row each) or on one frame's numbers alike: the top class
+        ``k`` with probability ``conf`` is a candidate when sure enough and clear enough of the
+        reject output's ``p_reject``, or when it is the reject output ``r`` itself."""
+        sure = (conf >= self.min_confidence) & (conf - p_reject >= self.reject_margin)
+        return sure | (k == r)
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -161,17 +184,20 @@ class GestureMLP:
         """Class probabilities (N, C) or (C,) for one sample (Eqs. 1-4)."""
         if not self.fitted:
             raise RuntimeError("GestureMLP is not trained: call fit() or load() first")
-        x = (np.asarray(X, float) - self.mean_) / self.scale_
-        h = x
+        # every step makes or works in place on a fresh array: at run time this is one frame,
+        # where the cost is the number of array operations, not their size
+        h = (np.asarray(X, float) - self.mean_) / self.scale_
         for w, b in zip(self.weights_[:-1], self.biases_[:-1], strict=True):
             h = _sigmoid(h @ w + b)
         z = h @ self.weights_[-1] + self.biases_[-1]
         if z.shape[-1] == 1:  # two classes: scikit-learn's single logistic output
             p1 = _sigmoid(z)
             return np.concatenate([1 - p1, p1], axis=-1)
-        z = z - z.max(axis=-1, keepdims=True)
-        e = np.exp(z)
-        return np.asarray(e / e.sum(axis=-1, keepdims=True), dtype=np.float64)
+        # softmax; the reductions are ndarray.max's and .sum's, without their Python wrappers
+        z -= np.maximum.reduce(z, axis=-1, keepdims=True)
+        np.exp(z, out=z)
+        z /= np.add.reduce(z, axis=-1, keepdims=True)
+        return z
 
     def predict(self, X: NDArray[np.float64]) -> NDArray[np.str_]:
         """Most probable label per sample."""

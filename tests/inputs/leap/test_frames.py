@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ from numpy.typing import NDArray
 
 from sparsectl.plugins.inputs.leap.frame import (
     JITTER_MM,
+    JOINTS,
     MalformedFrame,
     frame_to_json,
     parse_datagram,
@@ -157,8 +159,173 @@ def test_deeply_nested_json_is_bad_json_not_a_crash() -> None:
     assert info.value.reason in ("bad_json", "not_object")
 
 
+def _random_frame(rng: np.random.Generator, fid: int) -> dict:
+    """A LeapJS frame with random contents: ints and floats, optional vectors left out, the
+    fingers in random order, one hand or two, sometimes a tool (a pointable of no hand)."""
+
+    def num(scale: float) -> float | int:
+        x = float(rng.normal(0.0, scale))
+        return int(round(x)) if rng.random() < 0.2 else round(x, int(rng.integers(0, 8)))
+
+    def vec(scale: float = 100.0) -> list:
+        return [num(scale) for _ in range(3)]
+
+    def unit() -> list:
+        v = rng.normal(size=3)
+        v *= rng.uniform(0.6, 1.4) / np.linalg.norm(v)
+        return [round(float(x), int(rng.integers(2, 18))) for x in v]
+
+    hands, pointables = [], []
+    for hid in range(1, 1 + int(rng.integers(1, 3))):
+        h = {
+            "id": hid,
+            "type": ["left", "right"][hid % 2],
+            "palmPosition": vec(),
+            "palmNormal": unit(),
+            "direction": unit(),
+        }
+        if rng.random() < 0.8:
+            h["palmVelocity"] = vec(300.0)
+        hands.append(h)
+        for f in rng.permutation(5)[: int(rng.integers(3, 6))]:
+            p = {"handId": hid, "type": int(f), "tipPosition": vec(), "extended": bool(f % 2)}
+            if rng.random() < 0.9:
+                p["direction"] = unit()
+            p.update({key: vec() for key in JOINTS if rng.random() < 0.9})
+            pointables.append(p)
+    if rng.random() < 0.2:
+        pointables.append({"handId": 99, "type": 1, "tipPosition": vec(), "direction": unit()})
+    return {"id": fid, "timestamp": fid * 8333, "hands": hands, "pointables": pointables}
+
+
+def test_parse_gives_the_plain_conversion_to_the_bit() -> None:
+    """Positions in mm times 1e-3, unit vectors over their norm as numpy computes it (the
+    formulas the shipped model's recordings were parsed with), absent vectors NaN, no velocity
+    0: exactly, for random frames and the synthetic stream's."""
+    from sparsectl.plugins.inputs.leap.synth import SynthConfig, SyntheticLeap
+    from sparsectl.plugins.inputs.leap.udp import encode_frame
+
+    rng = np.random.default_rng(7)
+    objs = [_random_frame(rng, i) for i in range(400)]
+    gen = SyntheticLeap(SynthConfig(n_segments=4, drop_prob=0.0), np.random.default_rng(7))
+    objs += [json.loads(encode_frame(s.frame)) for s in gen.samples() if s.frame is not None]
+
+    def positions(rows: list) -> NDArray[np.float64]:
+        return np.array(
+            [np.full(3, np.nan) if r is None else np.array(r, float) * 1e-3 for r in rows]
+        )
+
+    def units(rows: list) -> NDArray[np.float64]:
+        u = np.array([np.full(3, np.nan) if r is None else r for r in rows], float)
+        return u / np.sqrt(np.einsum("ij,ij->i", u, u))[:, None]
+
+    def same(a: NDArray[np.float64], b: NDArray[np.float64]) -> bool:
+        return a.shape == b.shape and a.tobytes() == b.tobytes()
+
+    for obj in objs:
+        frame = parse_frame(obj)
+        assert [h.id for h in frame.hands] == [h["id"] for h in obj["hands"]]
+        for hand, h in zip(frame.hands, obj["hands"], strict=True):
+            mine = {p["type"]: p for p in obj["pointables"] if p["handId"] == h["id"]}
+            fingers = [mine.get(f, {}) for f in range(5)]
+            assert same(hand.palm_position, positions([h["palmPosition"]])[0])
+            assert same(hand.palm_velocity, positions([h.get("palmVelocity", [0, 0, 0])])[0])
+            assert same(hand.palm_normal, units([h["palmNormal"]])[0])
+            assert same(hand.direction, units([h["direction"]])[0])
+            assert same(hand.tips, positions([p.get("tipPosition") for p in fingers]))
+            assert same(hand.tip_directions, units([p.get("direction") for p in fingers]))
+            joints = [[p.get(key) for key in JOINTS] for p in fingers]
+            assert same(hand.joints, positions(sum(joints, [])).reshape(5, 5, 3))
+            assert hand.present.tolist() == [bool(p) for p in fingers]
+            assert hand.extended.tolist() == [bool(p.get("extended", False)) for p in fingers]
+
+
+def test_a_finger_listed_twice_is_the_last_pointable_all_of_it() -> None:
+    obj = leapjs_frame()
+    again = {"id": 72, "handId": 7, "type": 1, "tipPosition": [1.0, 2.0, 3.0]}
+    obj["pointables"].append(again)
+    (h,) = parse_frame(obj).hands
+    np.testing.assert_allclose(h.tips[1], [0.001, 0.002, 0.003])
+    assert np.isnan(h.joints[1]).all() and np.isnan(h.tip_directions[1]).all()
+    # the earlier pointable's vectors are still checked
+    obj["pointables"][0]["mcpPosition"] = [1.0, math.inf, 2.0]
+    with pytest.raises(MalformedFrame, match=r"pointables\[0\]\.mcpPosition\[1\]"):
+        parse_frame(obj)
+
+
+@pytest.mark.parametrize(
+    ("path", "value"),
+    [
+        (["timestamp"], 10**400),
+        (["hands", 0, "grabStrength"], 10**400),
+        (["hands", 0, "palmPosition"], [10**400, 0, 0]),
+        (["hands", 0, "palmNormal"], [10**400, 0, 0]),
+        (["pointables", 0, "dipPosition"], [0, -(10**400), 0]),
+    ],
+)
+def test_huge_integers_are_out_of_range_not_a_crash(path: list, value: object) -> None:
+    """JSON integers have no size limit; one beyond float range is out_of_range (it used to
+    escape as an OverflowError, which would have ended the run)."""
+    with pytest.raises(MalformedFrame) as info:
+        parse_frame(_mutate(path, value))
+    assert info.value.reason == "out_of_range"
+
+
+def test_the_first_problem_of_a_frame_is_the_one_named() -> None:
+    """With a bad number early and a bad structure later, the error names the number."""
+    obj = _mutate(["hands", 0, "palmPosition"], [1, "x", 3])
+    obj["pointables"][0]["type"] = 9
+    with pytest.raises(MalformedFrame, match=r"hands\[0\]\.palmPosition\[1\] is not a number"):
+        parse_frame(obj)
+
+
+def test_decode_gives_the_json_values_to_the_bit() -> None:
+    """decode_message's fast parser agrees with json.loads on every value (floats to the bit)
+    and on what is refused, and refused NaN/Infinity stay not_finite."""
+    import struct
+
+    from sparsectl.plugins.inputs.leap.frame import decode_message
+    from sparsectl.plugins.inputs.leap.synth import SynthConfig, SyntheticLeap
+    from sparsectl.plugins.inputs.leap.udp import encode_frame
+
+    def same(a: Any, b: Any) -> bool:
+        if type(a) is not type(b):
+            return False
+        if isinstance(a, dict):
+            return list(a) == list(b) and all(same(a[k], b[k]) for k in a)
+        if isinstance(a, list):
+            return len(a) == len(b) and all(map(same, a, b))
+        if isinstance(a, float):
+            return struct.pack("<d", a) == struct.pack("<d", b)
+        return bool(a == b)
+
+    rng = np.random.default_rng(3)
+    gen = SyntheticLeap(SynthConfig(n_segments=2, drop_prob=0.0), np.random.default_rng(3))
+    messages = [encode_frame(s.frame) for s in gen.samples() if s.frame is not None]
+    messages += [json.dumps(_random_frame(rng, i)).encode() for i in range(100)]
+    for fmt in ("%r", "%.4f", "%.17g", "%.3e", "%.12g"):
+        for x in (rng.normal(size=300) * 10.0 ** rng.integers(-30, 30, 300)).tolist():
+            messages.append(
+                b'{"v": [' + (fmt % x).encode() + b", -0.0, 1E2, 12345678901234567890]}"
+            )
+    for m in messages:
+        assert same(decode_message(m), json.loads(m)), m
+        assert same(decode_message(m.decode()), json.loads(m)), m
+    assert decode_message(b'{"a": "\\ud800"}') == json.loads(b'{"a": "\\ud800"}')  # as json does
+    for bad, reason in (
+        (b'{"a": NaN}', "not_finite"),
+        (b'{"a": -Infinity}', "not_finite"),
+        (b'{"a": 1,}', "bad_json"),
+        (b'{"a": "\xff"}', "not_utf8"),
+        (b"[" * 5000, "bad_json"),
+    ):
+        with pytest.raises(MalformedFrame) as info:
+            decode_message(bad)
+        assert info.value.reason == reason
+
+
 # --------------------------------------------------------------------------- the reference:
-# the same filter written with six filterpy KalmanFilter objects (the product runs the array form)
+# the same filter written with six filterpy KalmanFilter objects (the product runs it in floats)
 
 _POS = np.array([0, 2, 4])
 _VEL = np.array([1, 3, 5])
@@ -285,7 +452,7 @@ class FilterpyHandFilter:
 
 
 def test_hand_filter_equals_filterpy_per_point() -> None:
-    """The vectorised filter gives filterpy's numbers (one KalmanFilter per point)."""
+    """The filter gives filterpy's numbers (one KalmanFilter per point)."""
     from sparsectl.plugins.inputs.leap.filter import HandFilter
     from sparsectl.plugins.inputs.leap.synth import SynthConfig, SyntheticLeap
 

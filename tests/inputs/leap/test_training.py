@@ -11,7 +11,7 @@ import pytest
 
 from sparsectl import GestureEvent, Tick
 from sparsectl.plugins.grasp.gestures.mapping import GestureMapping
-from sparsectl.plugins.inputs.leap.frame import LeapFrame, frame_to_json
+from sparsectl.plugins.inputs.leap.frame import LeapFrame, LeapHand, frame_to_json
 from sparsectl.plugins.inputs.leap.gesture_eval import Recording
 from sparsectl.plugins.inputs.leap.gesture_features import (
     GESTURE_NAMES,
@@ -325,3 +325,143 @@ def test_balanced_class_weights_move_the_boundary_off_the_frequent_class() -> No
     balanced = GestureMLP(hidden=(4, 4), alpha=1e-3, max_iter=300).fit(X, y, w)
     assert plain.predict(middle)[0] == "G4"
     assert balanced.predict(middle)[0] == "G1"
+
+
+# ------------------------------------------------------------------ the run-time path, exactly
+
+
+def _reference_shape_features(hand: LeapHand) -> np.ndarray:
+    """shape_features as plain array formulas (what the shipped model was trained on)."""
+    from sparsectl.plugins.inputs.leap.gesture_features import _METACARPALS
+
+    def angles(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return np.arccos(np.clip(np.einsum("ik,ik->i", u, v), -1.0, 1.0))
+
+    s = np.cross(hand.direction, hand.palm_normal)
+    axes = np.stack([hand.direction, hand.palm_normal, -s if hand.type == "left" else s])
+    j = hand.joints[:, 1:].copy()
+    tips = hand.tips
+    ok = np.isfinite(tips[:, 0])
+    j[ok, 3] = tips[ok]
+    bones = j[:, 1:] - j[:, :-1]
+    length = np.sqrt(np.einsum("fbk,fbk->fb", bones, bones))
+    size = float(length[2].sum())
+    if not size > 1e-3:
+        return np.zeros(67)
+    unit = bones / np.maximum(length, 1e-9)[..., None]
+    prox = unit[1:, 0]
+    mcp = angles(prox, _METACARPALS @ axes)
+    pip_dip = angles(unit[:, :2].reshape(-1, 3), unit[:, 1:].reshape(-1, 3))
+    curl = (j[:, 3] - j[:, 0]) @ axes[1] / size
+    thumb_d = np.sqrt(((tips[1:] - tips[0]) ** 2).sum(axis=1)) / size
+    flat = prox - np.outer(prox @ axes[1], axes[1])
+    flat /= np.maximum(np.sqrt((flat * flat).sum(axis=1)), 1e-9)[:, None]
+    spread = angles(flat[:-1], flat[1:])
+    thumb = (unit[0] @ axes.T).ravel()
+    flags = (hand.present & hand.extended).astype(np.float64)
+    local_prox = (prox @ axes.T).ravel()
+    local_tips = ((j[:, 3] - hand.palm_position) @ axes.T).ravel() / size
+    out = np.concatenate(
+        [mcp, pip_dip, curl, thumb_d, spread, thumb, flags, local_prox, local_tips]
+    )
+    return np.where(np.isfinite(out), out, 0.0)
+
+
+def _varied_hands(seed: int) -> list[LeapHand]:
+    """Synthetic hands of every gesture and off-set shape, turned, and spoilt the ways real
+    frames are: left hands, a finger or a tip or a joint missing, zero-length bones, no
+    middle finger, joints anywhere."""
+    rng = np.random.default_rng(seed)
+    cfg = SynthConfig(
+        n_segments=30, offset_prob=0.3, pose_range_deg=60, no_hand_prob=0.0, drop_prob=0.0
+    )
+    hands = []
+    for s in SyntheticLeap(cfg, rng).samples()[::2]:
+        assert s.frame is not None
+        h = s.frame.hands[0]
+        k, f = rng.integers(8), rng.integers(5)
+        if k == 0:
+            h.type = "left"
+        elif k == 1:
+            h.present[f] = h.extended[f] = False
+            h.tips[f] = h.joints[f] = np.nan
+        elif k == 2:
+            h.tips[f] = np.nan
+        elif k == 3:
+            h.joints[f, rng.integers(1, 5)] = np.nan
+        elif k == 4:
+            h.joints = rng.normal(0.0, 0.05, (5, 5, 3))
+            h.tips = rng.normal(0.0, 0.05, (5, 3))
+        elif k == 5:
+            h.joints[:, 1:] = h.joints[:, 1:2]
+        elif k == 6:
+            h.joints[2] = np.nan
+        hands.append(h)
+    return hands
+
+
+def test_shape_features_equal_the_plain_formulas_to_the_bit() -> None:
+    """The run-time features are the plain formulas' to the last bit (the shipped model is
+    trained on those; test_reproduces_the_shipped_model_bit_for_bit retrains it)."""
+    hands = _varied_hands(11)
+    assert len(hands) > 1000
+    for h in hands:
+        got, want = shape_features(h), _reference_shape_features(h)
+        assert np.array_equal(got, want) and got.tobytes() == want.tobytes()
+
+
+def _reference_predict_proba(model: GestureMLP, X: np.ndarray) -> np.ndarray:
+    """Eqs. 1-4 as plain array formulas."""
+
+    def sigmoid(x: np.ndarray) -> np.ndarray:
+        return 1.0 / (1.0 + np.exp(-np.clip(x, -60.0, 60.0)))
+
+    h = (np.asarray(X, float) - model.mean_) / model.scale_
+    for w, b in zip(model.weights_[:-1], model.biases_[:-1], strict=True):
+        h = sigmoid(h @ w + b)
+    z = h @ model.weights_[-1] + model.biases_[-1]
+    if z.shape[-1] == 1:
+        p1 = sigmoid(z)
+        return np.concatenate([1 - p1, p1], axis=-1)
+    e = np.exp(z - z.max(axis=-1, keepdims=True))
+    return e / e.sum(axis=-1, keepdims=True)
+
+
+def test_forward_pass_is_the_plain_formulas_to_the_bit_and_scikit_learns() -> None:
+    rng = np.random.default_rng(5)
+    model = load_model()
+    X = model.mean_ + model.scale_ * rng.normal(0.0, 3.0, (300, len(model.mean_)))
+    for row in X:
+        assert model.predict_proba(row).tobytes() == _reference_predict_proba(model, row).tobytes()
+    assert model.predict_proba(X).tobytes() == _reference_predict_proba(model, X).tobytes()
+    # and it is scikit-learn's network: three classes (softmax) and two (one logistic output)
+    Xs = rng.normal(size=(400, 6))
+    for y in (np.array(["a", "b", "c"])[rng.integers(0, 3, 400)], np.where(Xs[:, 0] > 0, "a", "b")):
+        m = GestureMLP(hidden=(5, 4), max_iter=80).fit(Xs, y)
+        np.testing.assert_allclose(
+            m.predict_proba(Xs), m._sk.predict_proba((Xs - m.mean_) / m.scale_), atol=1e-12
+        )
+        for row in Xs[:20]:
+            assert m.predict_proba(row).tobytes() == _reference_predict_proba(m, row).tobytes()
+
+
+def test_one_frames_decision_is_the_rows_rule() -> None:
+    """DecisionRule.candidate (the input's, once a frame) gives candidates' answer."""
+    rng = np.random.default_rng(2)
+    for classes in (("G1", "G2", REJECT), ("G1", "G2", "G3")):
+        for rule in (DecisionRule(), DecisionRule(min_confidence=0.85, reject_margin=0.3)):
+            P = rng.dirichlet(np.ones(3) * 0.7, 500)
+            P[:5] = 1 / 3  # ties
+            k, conf = rule.candidates(P, classes)
+            for p, kk, c in zip(P, k, conf, strict=True):
+                assert rule.candidate(p, classes) == ((classes[kk] if kk >= 0 else None), c)
+
+
+def test_tracking_failure_of_one_row_is_its_row_of_many() -> None:
+    rng = np.random.default_rng(4)
+    X = rng.uniform(0.0, 1.5, (3000, 67))
+    X[:, 6:14] *= 0.4
+    many = tracking_failure(X)
+    assert 10 < many.sum() < 2990
+    assert [bool(tracking_failure(x)) for x in X] == many.tolist()
+    assert tracking_failure(X.reshape(30, 100, 67)).shape == (30, 100)
