@@ -9,9 +9,14 @@ when the recording is closed, from what was recorded (:class:`Recorded`):
 - a view whose queries match no recorded entity of a kind it can show is left out (no empty
   panels); a ``split`` series view becomes one view per recorded sub-tree;
 - the 3D scene's eye is set from the recorded extent of the entities it frames, so that the
-  robot and its objects are in the picture whatever the robot;
+  robot and its objects are in the picture whatever the robot; what else it shows starts
+  hidden when it would run out of the picture (:func:`framing`);
+- a series of one or two samples is drawn as points (a line through them is invisible);
 - glob styles (``by_label/*``) are expanded to the recorded entities (Rerun's overrides take
   exact paths only).
+
+Several runs open side by side as one recording (:class:`Comparison`): each run's entities
+under ``/runs/<id>``, a column per run with its metrics and its own views.
 
 This module imports nothing heavy (plugin modules stay cheap to import): ``rerun`` is imported
 only to build the blueprint.
@@ -48,6 +53,7 @@ SHOWS = {
         "LineStrips3D",
         "Mesh3D",
         "Asset3D",
+        "Pinhole",
     },
     "2d": {"Points2D", "LineStrips2D", "Boxes2D", "Arrows2D"},
     "image": {"Image", "DepthImage", "SegmentationImage", "EncodedImage"},
@@ -64,6 +70,27 @@ screenshots of ``benchmarks/screenshots.py``, with 45 assumed the quickstart's s
 about 40 % of the view's height, with 70 the table's near edge ran out of the bottom of the
 view (in the quickstart and semg_hand); 55 keeps it in with a margin."""
 
+FRAME_SLACK = 0.25
+"""How far (a share of the framed box's largest side) 3-D content the eye does not frame may
+reach out of that box and still be drawn from the start: what reaches further (a camera's
+point cloud of the whole floor, a pointing ray's spot on the horizon) would run out of the
+view, so it starts hidden (one click on the eye in the view's entity list shows it)."""
+
+FRAME_OUTLIER = 3.0
+"""An entity the eye should frame that travelled more than this many times what the others
+span together is left out of the frame (see :func:`framing`)."""
+
+SCENE = "Scene"
+CONTROL_SPACE = "Control space"
+MAIN_SPATIAL = (SCENE, CONTROL_SPACE)
+"""The spatial views that get the space; other spatial views (camera images, a device-frame
+hand) share a row under them."""
+
+RUNS_ENTITY = "/runs"
+"""Where a comparison recording puts each run's entities: ``/runs/<id>/...``."""
+SUMMARY_LEAF = "summary"
+"""The text document of a run's headline metrics in a comparison: ``/runs/<id>/summary``."""
+
 WINDOW_ASPECT = 1.6
 """Width / height of the viewer's window assumed to set the 3-D view's horizontal field of
 view from its share of the window (a 16:9 window, less a margin for narrower ones)."""
@@ -77,7 +104,8 @@ class Style:
     root unless absolute. ``fields`` are the archetype's fields to override (radii below 0 are
     UI points, constant on screen whatever the zoom). ``label_leaf`` labels each matched entity
     with its own last path part (drawn once, at the centre of its points: a legend in place).
-    ``trail_s`` shows the last seconds of ``sim_time`` instead of the latest row only.
+    ``trail_s`` shows the last seconds of ``sim_time`` instead of the latest row only
+    (``math.inf``: everything up to the time cursor).
     """
 
     query: str
@@ -93,8 +121,9 @@ class View:
     they start with ``/``; ``**`` is the whole sub-tree, ``/*`` one level (styles only), a
     leading ``-`` excludes. ``unit`` (of a series) goes into the title; ``split`` makes one
     series view per recorded sub-tree (when the units are not known); ``frame`` (3D) lists
-    the queries whose recorded extent the eye frames, ``eye`` the direction it looks from;
-    ``origin`` is the space the view is in (an image view's camera: its ``Pinhole`` entity)."""
+    the queries whose recorded extent the eye frames, ``eye`` the direction it looks from and
+    ``up`` the world direction that is up on screen; ``origin`` is the space the view is in
+    (an image view's camera: its ``Pinhole`` entity)."""
 
     kind: str
     name: str
@@ -103,6 +132,7 @@ class View:
     split: bool = False
     frame: tuple[str, ...] = ()
     eye: tuple[float, float, float] = (1.0, -0.45, 0.6)
+    up: tuple[float, float, float] = (0.0, 0.0, 1.0)
     styles: tuple[Style, ...] = ()
     origin: str = "/"
 
@@ -126,6 +156,17 @@ class View:
             styles=tuple(replace(s, query=_rooted(root, s.query)) for s in self.styles),
         )
 
+    def prefixed(self, prefix: str) -> View:
+        """The view of the same (absolute) entities moved under ``prefix`` (a run's place in
+        a comparison recording); its origin too, so a 3-D view's space is the run's."""
+        return replace(
+            self,
+            contents=tuple(_prefixed(prefix, q) for q in self.contents),
+            origin=_prefixed(prefix, self.origin),
+            frame=tuple(_prefixed(prefix, q) for q in self.frame),
+            styles=tuple(replace(s, query=_prefixed(prefix, s.query)) for s in self.styles),
+        )
+
 
 # ---------------------------------------------------------------- what plugins write
 
@@ -133,12 +174,12 @@ class View:
 def scene(*contents: str, frame: Sequence[str] = (), eye: Sequence[float] | None = None) -> View:
     """A contribution to the run's 3D ``Scene`` (``frame``: what the eye must keep in view)."""
     extra = {"eye": tuple(float(v) for v in eye)} if eye is not None else {}
-    return View("3d", "Scene", tuple(contents), frame=tuple(frame), **extra)  # type: ignore[arg-type]
+    return View("3d", SCENE, tuple(contents), frame=tuple(frame), **extra)  # type: ignore[arg-type]
 
 
 def control_space(*contents: str, styles: Sequence[Style] = ()) -> View:
     """A contribution to the run's 2-D ``Control space``."""
-    return View("2d", "Control space", tuple(contents), styles=tuple(styles))
+    return View("2d", CONTROL_SPACE, tuple(contents), styles=tuple(styles))
 
 
 def series(name: str, *contents: str, unit: str = "", split: bool = False) -> View:
@@ -175,6 +216,13 @@ def _rooted(root: str, query: str) -> str:
     q = query.lstrip("+-").strip()
     if not q.startswith("/"):
         q = root.rstrip("/") + ("/" + q if q else "")
+    return ("- " if neg else "") + q
+
+
+def _prefixed(prefix: str, query: str) -> str:
+    neg = query.startswith("-")
+    q = query.lstrip("+-").strip()
+    q = prefix.rstrip("/") + (q if q != "/" else "")
     return ("- " if neg else "") + q
 
 
@@ -220,6 +268,11 @@ _SIZES = {
     "Cylinders3D:lengths",
     "Points3D:radii",
 }
+_COUNTED = "Scalars:scalars"
+"""The component whose rows :class:`Recorded` counts (a series of one sample is invisible as a
+line: :data:`SPARSE_ROWS`)."""
+SPARSE_ROWS = 2
+"""A series with at most this many samples is drawn as points."""
 _ROTATIONS = {"Transform3D:quaternion", "Transform3D:mat3x3", "Transform3D:rotation_axis_angle"} | {
     f"{shape}:{rot}"
     for shape in ("Boxes3D", "Ellipsoids3D", "Capsules3D", "Cylinders3D")
@@ -249,18 +302,30 @@ class Recorded:
         self.sizes: dict[str, dict[str, float]] = {}
         self.half: dict[str, np.ndarray] = {}
         self.rotates: set[str] = set()
+        self.rows: dict[str, int] = {}
 
     @staticmethod
     def wants(component: str) -> bool:
         """Whether :meth:`add` reads the values of ``component`` (the rest: only its name)."""
-        return component in _POSITIONS or component in _SIZES or component in _ROTATIONS
+        return (
+            component in _POSITIONS
+            or component in _SIZES
+            or component in _ROTATIONS
+            or component == _COUNTED
+        )
 
     def add(self, path: str, component: str, values: Any = None) -> None:
         """Rows of ``component`` (``"Points3D:positions"``) at ``path``; ``values`` for the
         components that tell extents (positions, sizes, rotations), else may be None."""
         arch = component.split(":", 1)[0]
         self.archetypes.setdefault(path, set()).add(arch)
+        if arch == "Pinhole" and path not in self.lo:
+            # a camera is drawn (its frustum, its images) at the origin of its entity's frame
+            self.lo[path], self.hi[path] = np.zeros(3), np.zeros(3)
         if values is None or not self.wants(component):
+            return
+        if component == _COUNTED:  # one row per entry (the recorder's and the file's columns)
+            self.rows[path] = self.rows.get(path, 0) + len(values)
             return
         a = _floats(values)
         a = a[np.isfinite(a)]
@@ -288,6 +353,21 @@ class Recorded:
                 self.rotates.add(path)
         else:
             self.rotates.add(path)
+
+    def prefixed(self, prefix: str) -> Recorded:
+        """The same record with every entity moved under ``prefix`` (see :meth:`View.prefixed`)."""
+        out = Recorded()
+        p = prefix.rstrip("/")
+        for name in ("archetypes", "lo", "hi", "sizes", "half", "rows"):
+            setattr(out, name, {p + k: v for k, v in getattr(self, name).items()})
+        out.rotates = {p + k for k in self.rotates}
+        return out
+
+    def merge(self, other: Recorded) -> None:
+        """Add the record of other entities (another run's, prefixed) to this one."""
+        for name in ("archetypes", "lo", "hi", "sizes", "half", "rows"):
+            getattr(self, name).update(getattr(other, name))
+        self.rotates |= other.rotates
 
     def paths(self, kind: str) -> list[str]:
         """Recorded entities that a view of ``kind`` can show."""
@@ -330,6 +410,15 @@ class Recorded:
             return None
         return lo_all, hi_all
 
+    def travel(self, path: str) -> float:
+        """How far the entity's positions ranged over the run, its ancestors' moves included
+        (the largest side of that range; sizes not counted: a table that never moved, 0)."""
+        rng = self.hi[path] - self.lo[path] if path in self.lo else np.zeros(3)
+        for a in _ancestors(path):
+            if a in self.lo and "Transform3D" in self.archetypes.get(a, set()):
+                rng = rng + (self.hi[a] - self.lo[a])
+        return float(np.max(rng))
+
     def _radius(self, path: str, halves: bool = True) -> float:
         """The radius of a ball around each position that holds its shape in any rotation: a
         capsule is placed by its start point, a cylinder by its centre (``halves``: count the
@@ -348,16 +437,21 @@ def _ancestors(path: str) -> list[str]:
 
 
 def eye_for(
-    lo: np.ndarray, hi: np.ndarray, direction: Sequence[float], aspect: float = 1.0
+    lo: np.ndarray,
+    hi: np.ndarray,
+    direction: Sequence[float],
+    aspect: float = 1.0,
+    up: Sequence[float] = (0.0, 0.0, 1.0),
 ) -> dict[str, Any]:
     """Where an orbital eye looks from so that the box ``lo``-``hi`` fills the view: at the
-    box's centre, from ``direction``, at the least distance at which every corner of the box
-    is inside a pinhole view of :data:`FOV_DEG` vertically and ``aspect`` times as wide."""
+    box's centre, from ``direction``, ``up`` up on screen, at the least distance at which
+    every corner of the box is inside a pinhole view of :data:`FOV_DEG` vertically and
+    ``aspect`` times as wide."""
     centre = (lo + hi) / 2
     d = np.asarray(direction, float)
     d = d / np.linalg.norm(d)
-    up = np.array([0.0, 0.0, 1.0])
-    right = np.cross(up, d)
+    up_w = np.asarray(up, float)
+    right = np.cross(up_w, d)
     right /= np.linalg.norm(right)
     up_v = np.cross(d, right)
     half = (hi - lo) / 2
@@ -373,8 +467,68 @@ def eye_for(
     return {
         "position": (centre + d * distance).tolist(),
         "look_target": centre.tolist(),
-        "eye_up": up.tolist(),
+        "eye_up": up_w.tolist(),
     }
+
+
+def framing(v: View, recorded: Recorded) -> tuple[tuple[np.ndarray, np.ndarray] | None, list[str]]:
+    """The box a 3-D view's eye frames and the entities it starts with hidden.
+
+    The box holds the recorded extent of each entity the view's ``frame`` queries select (all
+    its contents when it names none) but one that travelled more than :data:`FRAME_OUTLIER`
+    times what the others span together: an object knocked off the table and across the floor
+    is drawn where it went, but the eye stays on the robot and the table. Every other 3-D entity
+    the view shows counts in the box when it stays within :data:`FRAME_SLACK` of it; one that
+    reaches further is hidden at first, so that what the view draws is inside it (the
+    reviewer can show it from the view's entities). So is a depth image under a camera: a
+    3-D view draws it as the cloud of everything the camera saw, the floor as far as it
+    reaches (its 2-D view shows it).
+    """
+    framed = v.frame or v.contents
+    shown = [p for p in recorded.paths(v.kind) if selected(v.contents, p) or selected(framed, p)]
+    extents = {p: e for p in shown if (e := recorded.extent([p])) is not None}
+    core = {p: e for p, e in extents.items() if selected(framed, p)}
+
+    kept = [
+        e
+        for p, e in core.items()
+        if len(core) == 1
+        or recorded.travel(p) <= FRAME_OUTLIER * _span(_union(f for q, f in core.items() if q != p))
+    ]
+    if not kept:
+        kept = list(core.values())
+    if not kept:
+        return None, []
+    box = _union(kept)
+    out = box
+    hidden = [
+        p
+        for p, archetypes in sorted(recorded.archetypes.items())
+        if "DepthImage" in archetypes and selected(v.contents, p)
+    ]
+    for path, e in extents.items():
+        if path in core:
+            continue
+        if _within(e, box):
+            out = _union([out, e])
+        else:
+            hidden.append(path)
+    return out, hidden
+
+
+def _span(box: tuple[np.ndarray, np.ndarray]) -> float:
+    return float(np.max(box[1] - box[0]))
+
+
+def _union(boxes: Iterable[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    los, his = zip(*boxes, strict=True)
+    return np.min(los, axis=0), np.max(his, axis=0)
+
+
+def _within(e: tuple[np.ndarray, np.ndarray], box: tuple[np.ndarray, np.ndarray]) -> bool:
+    """Whether extent ``e`` stays within :data:`FRAME_SLACK` of ``box``."""
+    slack = FRAME_SLACK * _span(box)
+    return bool(np.all(e[0] >= box[0] - slack) and np.all(e[1] <= box[1] + slack))
 
 
 # ---------------------------------------------------------------- the layout
@@ -460,82 +614,194 @@ class Layout:
 
     def arrangement(self, recorded: Recorded | None = None) -> Any:
         """The layout as a tree: ``(direction, shares, children)`` with direction ``"h"``
-        (side by side) or ``"v"`` (stacked), leaves are :class:`View` s. Spatial views (3D
-        scene, control space, images) on the left, signals (series grouped by unit, two
-        columns when there are many) then states and events on the right."""
+        (side by side) or ``"v"`` (stacked), leaves are :class:`View` s. Spatial views on the
+        left (the 3D scene and the control space stacked, camera images and the like in a
+        row under them), signals (series grouped by unit, two columns when there are many)
+        then states and events on the right."""
         views = self.resolved(recorded)
-        spatial = [v for v in views if v.kind in ("3d", "2d", "image")]
+        spatial = _spatial(views)
         plots = [v for v in views if v.kind == "series"]
         texts = [v for v in views if v.kind in ("state", "log", "document")]
         right: list[Any] = []
         if len(plots) >= 4:
-            cols = [plots[0::2], plots[1::2]]
-            right.append(("h", [1, 1], [("v", [1] * len(c), c) for c in cols]))
+            right.append(_grid(plots, 2))
         elif plots:
             right.append(("v", [1] * len(plots), plots))
         if texts:
             right.append(("h", [1] * len(texts), texts))
         columns: list[Any] = []
-        if spatial:
-            columns.append(("v", [1] * len(spatial), spatial))
+        if spatial is not None:
+            columns.append(spatial)
         if right:
             columns.append(("v", [3, 1] if plots and texts else [1] * len(right), right))
         return ("h", [3, 2] if len(columns) == 2 else [1] * len(columns), columns)
 
+    def column(self, recorded: Recorded | None = None) -> Any:
+        """The layout as a narrow column (one run of several side by side): the spatial
+        views, then the series in two columns, then the texts, stacked."""
+        views = self.resolved(recorded)
+        spatial = _spatial(views, stacked=False)
+        plots = [v for v in views if v.kind == "series"]
+        texts = [v for v in views if v.kind in ("state", "log", "document")]
+        rows: list[Any] = []
+        shares: list[float] = []
+        if spatial is not None:
+            rows.append(spatial)
+            shares.append(4)
+        if plots:
+            rows.append(_grid(plots, 2) if len(plots) > 1 else plots[0])
+            shares.append(4)
+        if texts:
+            rows.append(("h", [1] * len(texts), texts))
+            shares.append(2)
+        return ("v", shares, rows)
+
     def blueprint(self, recorded: Recorded | None = None, *, timeline: str = "sim_time") -> Any:
         """The Rerun blueprint of :meth:`arrangement`. The side panels start collapsed and
         the time panel compact, so the views get the window (the top bar opens them)."""
-        import rerun.blueprint as rrb
-
-        aspects = {}
-        for r in self.regions(recorded):
-            x0, y0, x1, y1 = r["box"]
-            aspects[r["title"]] = WINDOW_ASPECT * (x1 - x0) / max(y1 - y0, 1e-6)
-
-        def build(node: Any) -> Any:
-            if isinstance(node, View):
-                return _rerun_view(node, recorded, aspects.get(node.title, 1.0))
-            direction, shares, children = node
-            if direction == "h":
-                return rrb.Horizontal(*map(build, children), column_shares=shares)
-            return rrb.Vertical(*map(build, children), row_shares=shares)
-
-        return rrb.Blueprint(
-            build(self.arrangement(recorded)),
-            rrb.BlueprintPanel(state="collapsed"),
-            rrb.SelectionPanel(state="collapsed"),
-            rrb.TimePanel(timeline=timeline, state="collapsed"),
-            auto_views=False,
-        )
+        return _blueprint(self.arrangement(recorded), recorded, timeline)
 
     def regions(self, recorded: Recorded | None = None) -> list[dict[str, Any]]:
         """Where each view lands in the viewport, as fractions ``(x0, y0, x1, y1)`` of it
         (containers share their space by their shares, as the viewer does): what the
         screenshot checks look at."""
-        out: list[dict[str, Any]] = []
-
-        def place(node: Any, box: tuple[float, float, float, float]) -> None:
-            if isinstance(node, View):
-                out.append({"title": node.title, "kind": node.kind, "box": box})
-                return
-            direction, shares, children = node
-            x0, y0, x1, y1 = box
-            total = float(sum(shares)) or 1.0
-            at = 0.0
-            for share, child in zip(shares, children, strict=True):
-                lo, hi = at / total, (at + share) / total
-                at += share
-                if direction == "h":
-                    place(child, (x0 + (x1 - x0) * lo, y0, x0 + (x1 - x0) * hi, y1))
-                else:
-                    place(child, (x0, y0 + (y1 - y0) * lo, x1, y0 + (y1 - y0) * hi))
-
-        place(self.arrangement(recorded), (0.0, 0.0, 1.0, 1.0))
-        return out
+        return [_region(v, box) for v, box in _place(self.arrangement(recorded))]
 
     def describe(self, recorded: Recorded | None = None) -> dict[str, str]:
         """Title -> Rerun view class of the views the blueprint would hold."""
         return {v.title: KINDS[v.kind] for v in self.resolved(recorded)}
+
+
+class Comparison:
+    """Several runs side by side in one recording (the viewer shows one recording at a time).
+
+    Each run's entities are moved under ``/runs/<id>`` (:data:`RUNS_ENTITY`); the layout has
+    a column per run, in the order given: the run's headline metrics (a text document at
+    ``/runs/<id>/summary``, titled with the run's name) over the run's own views
+    (:meth:`Layout.column`), so that runs of one config get the same views in the same
+    places, and one time cursor (``sim_time``) moves them all.
+    """
+
+    def __init__(self, runs: Sequence[tuple[str, Layout, Recorded | None]]) -> None:
+        self.ids = _unique_ids([name for name, _, _ in runs])
+        self.recorded = Recorded()
+        self.columns: list[Any] = []
+        for (name, layout, recorded), rid in zip(runs, self.ids, strict=True):
+            prefix = self.prefix(rid)
+            moved = recorded.prefixed(prefix) if recorded is not None else None
+            if moved is not None:
+                self.recorded.merge(moved)
+            views = [v.prefixed(prefix) for v in layout.resolved(recorded)]
+            summary = document(name, f"{prefix}/{SUMMARY_LEAF}")
+            body = Layout(views).column(moved)
+            self.columns.append(("v", [2, 8], [summary, body]))
+
+    @staticmethod
+    def prefix(run_id: str) -> str:
+        return f"{RUNS_ENTITY}/{run_id}"
+
+    def arrangement(self) -> Any:
+        return ("h", [1] * len(self.columns), self.columns)
+
+    def blueprint(self, *, timeline: str = "sim_time") -> Any:
+        return _blueprint(self.arrangement(), self.recorded, timeline)
+
+    def regions(self) -> list[dict[str, Any]]:
+        """As :meth:`Layout.regions`, each with the ``run`` (its id) its column shows."""
+        leaves = _place(self.arrangement())  # column by column, in order
+        out: list[dict[str, Any]] = []
+        for rid, col in zip(self.ids, self.columns, strict=True):
+            n = len(_place(col))
+            out += [{**_region(v, box), "run": rid} for v, box in leaves[len(out) : len(out) + n]]
+        return out
+
+
+def _unique_ids(names: Sequence[str]) -> list[str]:
+    """Entity-path-safe, distinct ids for the runs' names (``a``, ``a-2`` for a repeat)."""
+    ids: list[str] = []
+    for name in names:
+        base = "".join(c if c.isalnum() or c in "-_." else "_" for c in name) or "run"
+        rid, k = base, 1
+        while rid in ids:
+            k += 1
+            rid = f"{base}-{k}"
+        ids.append(rid)
+    return ids
+
+
+def _spatial(views: Sequence[View], stacked: bool = True) -> Any:
+    """The spatial views as a tree: the main ones (:data:`MAIN_SPATIAL`) stacked (side by
+    side when not ``stacked``), the others in a row under them with half their height."""
+    spatial = [v for v in views if v.kind in ("3d", "2d", "image")]
+    main = [v for v in spatial if v.name in MAIN_SPATIAL]
+    aside = [v for v in spatial if v.name not in MAIN_SPATIAL]
+    parts: list[Any] = []
+    if main:
+        parts.append(("v" if stacked else "h", [1] * len(main), main))
+    if aside:
+        parts.append(("h", [1] * len(aside), aside))
+    if not parts:
+        return None
+    if len(parts) == 1:
+        return parts[0]
+    return ("v", [2 * len(main) if stacked else 2, 1], parts)
+
+
+def _grid(views: Sequence[View], ncols: int) -> Any:
+    """Views in ``ncols`` columns, filled row by row."""
+    cols = [list(views[k::ncols]) for k in range(ncols)]
+    return ("h", [1] * ncols, [("v", [1] * len(c), c) for c in cols if c])
+
+
+def _place(
+    node: Any, box: tuple[float, float, float, float] = (0.0, 0.0, 1.0, 1.0)
+) -> list[tuple[View, tuple[float, float, float, float]]]:
+    """Each leaf view of a layout tree with its box in the viewport (fractions)."""
+    if isinstance(node, View):
+        return [(node, box)]
+    direction, shares, children = node
+    x0, y0, x1, y1 = box
+    total = float(sum(shares)) or 1.0
+    at = 0.0
+    out = []
+    for share, child in zip(shares, children, strict=True):
+        lo, hi = at / total, (at + share) / total
+        at += share
+        if direction == "h":
+            out += _place(child, (x0 + (x1 - x0) * lo, y0, x0 + (x1 - x0) * hi, y1))
+        else:
+            out += _place(child, (x0, y0 + (y1 - y0) * lo, x1, y0 + (y1 - y0) * hi))
+    return out
+
+
+def _region(v: View, box: tuple[float, float, float, float]) -> dict[str, Any]:
+    return {"title": v.title, "kind": v.kind, "box": box}
+
+
+def _blueprint(tree: Any, recorded: Recorded | None, timeline: str) -> Any:
+    """The Rerun blueprint of a layout tree; a 3-D view's eye is framed for its box's shape."""
+    import rerun.blueprint as rrb
+
+    aspects = {
+        id(v): WINDOW_ASPECT * (x1 - x0) / max(y1 - y0, 1e-6)
+        for v, (x0, y0, x1, y1) in _place(tree)
+    }
+
+    def build(node: Any) -> Any:
+        if isinstance(node, View):
+            return _rerun_view(node, recorded, aspects[id(node)])
+        direction, shares, children = node
+        if direction == "h":
+            return rrb.Horizontal(*map(build, children), column_shares=shares)
+        return rrb.Vertical(*map(build, children), row_shares=shares)
+
+    return rrb.Blueprint(
+        build(tree),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(timeline=timeline, state="collapsed"),
+        auto_views=False,
+    )
 
 
 def _split(v: View, paths: Sequence[str]) -> list[View]:
@@ -582,19 +848,35 @@ def _rerun_view(v: View, recorded: Recorded | None, aspect: float = 1.0) -> Any:
             if fields:
                 items.append(arch.from_fields(**fields))
             if s.trail_s is not None:
+                start = (
+                    rrb.TimeRangeBoundary.infinite()
+                    if math.isinf(s.trail_s)
+                    else rrb.TimeRangeBoundary.cursor_relative(seconds=-s.trail_s)
+                )
                 items.append(
                     rrb.VisibleTimeRanges(
                         timeline="sim_time",
-                        start=rrb.TimeRangeBoundary.cursor_relative(seconds=-s.trail_s),
+                        start=start,
                         end=rrb.TimeRangeBoundary.cursor_relative(),
                     )
                 )
+    extent, hidden = framing(v, recorded) if v.kind == "3d" and recorded is not None else (None, [])
+    for path in hidden:
+        overrides.setdefault(path, []).append(rrb.EntityBehavior(visible=False))
+    if v.kind == "series" and recorded is not None:
+        # a line through one or two samples is (almost) nothing on screen: draw them as points
+        for path in recorded.paths("series"):
+            if selected(v.contents, path) and 0 < recorded.rows.get(path, 0) <= SPARSE_ROWS:
+                overrides.setdefault(path, []).append(rr.SeriesPoints(marker_sizes=[5.0]))
     common: dict[str, Any] = {"name": v.title, "origin": v.origin, "contents": list(v.contents)}
     if overrides:
         common["overrides"] = overrides
     if v.kind == "3d":
-        extent = recorded.extent(v.frame or v.contents) if recorded is not None else None
-        eye = rrb.EyeControls3D(**eye_for(*extent, v.eye, aspect)) if extent is not None else None
+        eye = (
+            rrb.EyeControls3D(**eye_for(*extent, v.eye, aspect, v.up))
+            if extent is not None
+            else None
+        )
         # no floor grid: the table is the ground, and the content's extent stays measurable
         return rrb.Spatial3DView(
             **common,

@@ -1,10 +1,15 @@
 """Reviewing runs: ``sparsectl view`` and the run folder's ``summary.md`` and plots.
 
-``sparsectl view RUN_DIR|RRD ...`` opens the runs' recordings in one viewer: the native
-viewer where a display exists, otherwise (or with ``--web``) the web viewer bundled in
-rerun-sdk, served on 127.0.0.1 only, printing its URL. Each recording opens on its run's
-layout (written into the file by the recorder, :mod:`sparsectl.blueprint`); the runs'
-headline metrics are printed side by side.
+``sparsectl view RUN_DIR|RRD ...`` opens runs in one viewer: the native viewer where a
+display exists, otherwise (or with ``--web``) the web viewer bundled in rerun-sdk, served on
+127.0.0.1 only, printing its URL; the runs' headline metrics are printed side by side.
+
+- One run opens on its layout (:mod:`sparsectl.blueprint`). The native viewer reads the run's
+  own file; the web viewer is served a copy with the layout first (:func:`write_review`).
+- Several runs (two seeds, two embedders, a sweep's folder) open side by side in one
+  recording: Rerun shows one recording per viewport, so their data is copied into one, each
+  run's under ``/runs/<id>/``, on a layout with a column per run: its metrics summary as text
+  over the same views as its own layout (:class:`sparsectl.blueprint.Comparison`).
 
 Every run folder with a recording also gets ``summary.md`` (the headline metrics) and
 ``signals.png`` (each time-series view of the layout as a plot), readable without a viewer.
@@ -12,13 +17,16 @@ Every run folder with a recording also gets ``summary.md`` (the headline metrics
 
 from __future__ import annotations
 
+import itertools
 import os
 import shutil
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -107,6 +115,125 @@ def compare_table(runs: list[Run]) -> str:
     for k in keys:
         lines.append(f"| {k} | " + " | ".join(h.get(k, "") for h in heads) + " |")
     return "\n".join(lines)
+
+
+def summary_markdown(run: Run) -> str:
+    """A run's headline metrics as markdown, for the top of its column in a comparison: the
+    figures run on in one paragraph (a short view shows most of them), then each plugin's
+    summary as it prints it (its lines kept: some are tables)."""
+    if run.metrics is None:
+        return f"no metrics.json beside `{run.rrd}`"
+    head = headline(run.metrics)
+    figures = " · ".join(f"**{k}** {v}" for k, v in head.items() if not k.endswith(" summary"))
+    texts = [
+        f"**{slot}**\n```\n{text}\n```" for slot, text in run.metrics.get("summary", {}).items()
+    ]
+    return "\n\n".join([figures, *texts])
+
+
+# ---------------------------------------------------------------- what the viewer opens
+
+
+def run_layout(run: Run, registry: Any = None) -> tuple[Any, Any]:
+    """A run's layout and what its recording holds (:class:`sparsectl.blueprint.Recorded`).
+
+    The layout is that of the run's ``config.yaml`` (each configured plugin's views), as the
+    recorder wrote it; a recording without one (or naming a plugin not installed here) gets
+    every family's default views, those with nothing recorded left out."""
+    from sparsectl import config as cfg
+    from sparsectl.blueprint import Layout
+    from sparsectl.plugin import FAMILIES
+
+    recorded, _ = read_recorded(run.rrd)
+    try:
+        return Layout.for_run(cfg.load(run.rrd.parent / "config.yaml"), registry), recorded
+    except (cfg.ConfigError, UserError):  # no config.yaml beside the recording, or unusable
+        return Layout.for_slots(FAMILIES), recorded
+
+
+def write_review(
+    runs: list[Run], path: Path, registry: Any = None, *, compact: bool = True
+) -> list[dict[str, Any]]:
+    """Write the recording `sparsectl view` serves to ``path``; return where its views land
+    (:meth:`sparsectl.blueprint.Layout.regions`).
+
+    The blueprint comes first, then the data: the web viewer applies a blueprint once it has
+    arrived whole, and in a run's own file the final one follows all the data (it is built
+    when the run ends), so the reviewer would watch the data stream in on a provisional
+    layout. One run: its recording (same ids) on its layout. Several: one recording with each
+    run's data under ``/runs/<id>/`` and its metrics summary at ``/runs/<id>/summary``, on a
+    :class:`sparsectl.blueprint.Comparison` layout; the runs' chunks are interleaved so that
+    every column fills as the data arrives.
+
+    ``compact`` merges each entity's rows into chunks of up to 2 MB (Rerun's object-store
+    profile) first: the web viewer takes in messages for at most 10 ms a frame (then draws
+    the next one), and under software rendering a frame can take a second, so a recording
+    arrives in about as many frames as it has chunks once each takes 10 ms; the recorder
+    flushes every entity every second of wall time (the pick-and-place run: 530 chunks, 86
+    compacted). docs/review.md has what it measured.
+    """
+    import rerun as rr
+    from rerun.chunk import OptimizationProfile, RrdReader
+
+    from sparsectl.blueprint import SUMMARY_LEAF, Comparison
+
+    readers = [RrdReader(str(r.rrd)) for r in runs]
+    stores = []
+    for run, reader in zip(runs, readers, strict=True):
+        found = reader.recordings()
+        if not found:
+            raise UserError(f"{run.rrd}: no recording in this file")
+        stores.append(found[0])
+
+    def chunks(k: int) -> Iterable[Any]:
+        stream = readers[k].stream(store=stores[k])
+        if compact:
+            return stream.collect(optimize=OptimizationProfile.OBJECT_STORE).stream()
+        return stream
+
+    if len(runs) == 1:
+        layout, recorded = run_layout(runs[0], registry)
+        blueprint, regions = layout.blueprint(recorded), layout.regions(recorded)
+        app, rec_id = stores[0].application_id, stores[0].recording_id
+        streams: list[Iterable[Any]] = [chunks(0)]
+        summaries: list[tuple[str, str]] = []
+    else:
+        comparison = Comparison([(r.name, *run_layout(r, registry)) for r in runs])
+        blueprint, regions = comparison.blueprint(), comparison.regions()
+        app, rec_id = stores[0].application_id, "compare-" + "-".join(comparison.ids)
+        prefixes = [comparison.prefix(rid) for rid in comparison.ids]
+        streams = [_moved(chunks(k), prefix) for k, prefix in enumerate(prefixes)]
+        summaries = [
+            (f"{prefix}/{SUMMARY_LEAF}", summary_markdown(run))
+            for run, prefix in zip(runs, prefixes, strict=True)
+        ]
+    # one run keeps its own recording properties (start time, name), a comparison gets its own
+    stream = rr.RecordingStream(app, recording_id=rec_id, send_properties=len(runs) > 1)
+    stream.set_sinks(rr.FileSink(str(path)))
+    stream.send_blueprint(blueprint, make_active=True, make_default=True)
+    stream.flush()  # in the file before any data (the data below would overtake it)
+    for entity, text in summaries:
+        doc = rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN)
+        stream.log(entity, doc, static=True)
+    rr.send_chunks(_interleaved(streams), recording=stream)
+    stream.disconnect()
+    return regions
+
+
+def _moved(chunks: Iterable[Any], prefix: str) -> Iterator[Any]:
+    """A run's chunks under ``prefix``; its recording properties (``/__properties``: start
+    time, ids) stay behind, the comparison has its own."""
+    for chunk in chunks:
+        path = str(chunk.entity_path)
+        if not path.startswith("/__properties"):
+            yield chunk.with_entity_path(prefix.rstrip("/") + path)
+
+
+def _interleaved(streams: list[Iterable[Any]]) -> Iterator[Any]:
+    """One chunk of each stream in turn (deterministic, unlike a concurrent merge)."""
+    sentinel = object()
+    for batch in itertools.zip_longest(*streams, fillvalue=sentinel):
+        yield from (c for c in batch if c is not sentinel)
 
 
 # ---------------------------------------------------------------- the run folder's summary
@@ -249,14 +376,17 @@ def serve_web(rrds: list[Path], port: int | None = None, timeout_s: float = 30.0
     url = f"http://127.0.0.1:{web}/?url=" + quote(f"rerun+http://127.0.0.1:{grpc}/proxy", "")
     viewer = WebViewer(proc, url)
     end = time.monotonic() + timeout_s
-    while time.monotonic() < end:  # up when both ports accept connections
-        if proc.poll() is not None:
-            raise UserError(f"the web viewer exited with code {proc.returncode}")
-        if all(_accepts(p) for p in (web, grpc)):
-            return viewer
-        time.sleep(0.1)
-    viewer.stop()
-    raise UserError(f"the web viewer did not start within {timeout_s:.0f} s")
+    try:
+        while time.monotonic() < end:  # up when both ports accept connections
+            if proc.poll() is not None:
+                raise UserError(f"the web viewer exited with code {proc.returncode}")
+            if all(_accepts(p) for p in (web, grpc)):
+                return viewer
+            time.sleep(0.1)
+        raise UserError(f"the web viewer did not start within {timeout_s:.0f} s")
+    except BaseException:  # Ctrl-C included: the viewer is in a session of its own
+        viewer.stop()
+        raise
 
 
 def _accepts(port: int) -> bool:
@@ -271,16 +401,24 @@ def view(paths: list[str], *, web: bool = False, port: int | None = None) -> int
 
     runs = find_runs(paths)
     print(compare_table(runs))
-    rrds = [r.rrd for r in runs]
-    if not web and viewer_available() is None:
-        return subprocess.call([rerun_exe(), *map(str, rrds)])
-    viewer = serve_web(rrds, port)
-    print(f"web viewer: {viewer.url}", flush=True)
-    print("(Ctrl-C to stop)", file=sys.stderr, flush=True)
+    native = not web and viewer_available() is None
+    if native and len(runs) == 1:
+        return subprocess.call([rerun_exe(), str(runs[0].rrd)])
+    work = Path(tempfile.mkdtemp(prefix="sparsectl-view-"))
     try:
-        viewer.process.wait()
-    except KeyboardInterrupt:
-        pass
+        rrd = work / ("compare.rrd" if len(runs) > 1 else RECORDING)
+        write_review(runs, rrd)
+        if native:
+            return subprocess.call([rerun_exe(), str(rrd)])
+        viewer = serve_web([rrd], port)
+        try:  # from here a Ctrl-C, whenever it comes, stops the viewer (its own session)
+            print(f"web viewer: {viewer.url}", flush=True)
+            print("(Ctrl-C to stop)", file=sys.stderr, flush=True)
+            viewer.process.wait()
+        except KeyboardInterrupt:
+            pass
+        finally:
+            viewer.stop()
+        return 0
     finally:
-        viewer.stop()
-    return 0
+        shutil.rmtree(work, ignore_errors=True)

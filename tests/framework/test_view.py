@@ -1,5 +1,6 @@
 """Reviewing runs: summary.md and signals.png in the run folder, `sparsectl view` (bad input,
-the web viewer on 127.0.0.1), and the quickstart's recording checked in headless Chromium."""
+the web viewer on 127.0.0.1, several runs served side by side), and the quickstart's
+recording checked in headless Chromium."""
 
 from __future__ import annotations
 
@@ -93,6 +94,60 @@ def test_the_web_viewer_serves_on_loopback_only(quickstart_run):
     assert viewer.process.poll() is not None
 
 
+def test_view_serves_several_runs_side_by_side_until_interrupted(quickstart_run, tmp_path):
+    """`sparsectl view A B --web`: the metrics table, the URL of a web viewer on 127.0.0.1
+    serving the comparison recording; Ctrl-C stops the viewer and removes that recording."""
+    import os
+    import signal
+
+    for name in ("seed-1", "seed-2"):
+        shutil.copytree(quickstart_run, tmp_path / name)
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    env = {**os.environ, "TMPDIR": str(scratch)}
+    env.pop("DISPLAY", None)  # the web viewer, whatever the machine
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sparsectl",
+            "view",
+            str(tmp_path / "seed-1"),
+            str(tmp_path / "seed-2"),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    try:
+        assert proc.stdout is not None
+        lines = []
+        for line in proc.stdout:
+            lines.append(line)
+            if line.startswith("web viewer: "):
+                break
+        assert lines[0].strip() == "| | seed-1 | seed-2 |"
+        url = lines[-1].split(": ", 1)[1].strip()
+        assert url.startswith("http://127.0.0.1:")
+        assert b"<html" in urllib.request.urlopen(url, timeout=10).read().lower()
+        (work,) = scratch.iterdir()  # the comparison recording, while it is served
+        assert [p.name for p in work.iterdir()] == ["compare.rrd"]
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            code = proc.wait(60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            raise
+    assert code == 0
+    # the viewer stopped with it (it runs in a session of its own), its recording removed
+    from sparsectl.view import _accepts
+
+    assert not _accepts(int(url.split(":")[2].split("/")[0]))
+    assert list(scratch.iterdir()) == []
+
+
 def _screenshots_module():
     spec = importlib.util.spec_from_file_location(
         "screenshots", ROOT / "benchmarks" / "screenshots.py"
@@ -120,4 +175,8 @@ def test_the_quickstart_opens_filled_and_framed_in_headless_chromium(quickstart_
     assert {"3d", "2d", "series", "log"} <= kinds
     (scene,) = [v for v in result["views"] if v["kind"] == "3d"]
     assert scene["framed"] and min(scene["margins"]) > 0.01
-    assert result["first_frame_s"] is not None
+    # the opening's stages, in the order they happen, the first full frame among them
+    (opening,) = result["openings"]
+    stages = [opening[k] for k in ("page_s", "wasm_s", "viewer_s", "first_frame_s", "loaded_s")]
+    assert None not in stages and stages == sorted(stages), opening
+    assert result["first_frame_s"] == opening["first_frame_s"]

@@ -112,11 +112,28 @@ class LeapInput(InputDevice["LeapInput.Config"]):
 
     @classmethod
     def views(cls, config: Any) -> list[Any]:
-        """The tracked hand in the Scene, the classifier's confidence and the gestures decided."""
-        from sparsectl.blueprint import scene, series, state
+        """The tracked hand in a 3-D view of its own (it is in the device's frame, metres, not
+        the robot's world: in the Scene it sat under the table), seen from the person's side
+        with the device's +y up, the palm's path so far drawn (the view is framed on the
+        whole run's, so a hand alone would be a speck in it); the classifier's confidence and
+        the gestures decided."""
+        import math
 
+        from sparsectl.blueprint import Style, View, series, state
+
+        hand = View(
+            "3d",
+            "Hand",
+            ("hand/**",),
+            eye=(0.0, 0.6, 1.0),
+            up=(0.0, 1.0, 0.0),
+            styles=(
+                Style("hand/palm", "Points3D", {"radii": [-3.0]}, trail_s=math.inf),
+                Style("hand/tips", "Points3D", {"radii": [-3.0]}),
+            ),
+        )
         return [
-            scene("hand/**"),
+            hand,
             series("Tracking confidence", "confidence", unit="p"),
             state("Gestures", "gesture"),
         ]
