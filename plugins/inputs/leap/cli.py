@@ -31,28 +31,29 @@ def _port(text: str) -> int:
     return p
 
 
+def _pacing_options(p: argparse.ArgumentParser) -> None:
+    """The options of a command that plays recordings or a synthetic stream (send and serve)."""
+    p.add_argument("--rate", type=float, metavar="HZ", help="fixed rate (default: timestamps)")
+    p.add_argument("--loop", action="store_true", help="start again at the end")
+    p.add_argument("--seed", type=int, default=0, help="seed of the synthetic stream")
+    p.add_argument("--segments", type=int, default=24, help="synthetic: random segments")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+
+
 def register(sub: Any) -> None:
     """Add the two subcommands to the ``sparsectl`` parser."""
     p = sub.add_parser("leap-send", help="stream Leap frames (file or synthetic) to a UDP port")
     p.add_argument("source", help="a recording (LeapJS JSON or lines, .gz, .lmr) or 'synthetic'")
     p.add_argument("--port", type=_port, required=True, help="destination port on 127.0.0.1")
     p.add_argument("--host", default="127.0.0.1", help="destination address (loopback)")
-    p.add_argument("--rate", type=float, metavar="HZ", help="fixed rate (default: timestamps)")
-    p.add_argument("--loop", action="store_true", help="start again at the end")
-    p.add_argument("--seed", type=int, default=0, help="seed of the synthetic stream")
-    p.add_argument("--segments", type=int, default=24, help="synthetic: random segments")
-    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    _pacing_options(p)
     p.set_defaults(func=send_main)
 
     p = sub.add_parser("leap-serve", help="serve recordings as the Leap service's WebSocket (v6)")
     p.add_argument("sources", nargs="+", metavar="FILE", help="recordings, or 'synthetic'")
     p.add_argument("--port", type=_port, default=6437, help="port on 127.0.0.1 (the service's)")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (loopback)")
-    p.add_argument("--rate", type=float, metavar="HZ", help="fixed rate (default: timestamps)")
-    p.add_argument("--loop", action="store_true", help="start again at the end")
-    p.add_argument("--seed", type=int, default=0, help="seed of the synthetic stream")
-    p.add_argument("--segments", type=int, default=24, help="synthetic: random segments")
-    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    _pacing_options(p)
     p.set_defaults(func=serve_main)
 
     p = sub.add_parser("leap-record", help="record Leap frames arriving on a UDP port")
