@@ -11,7 +11,10 @@ flexion-extension +-120 deg / 2.46 N m.
 Hand (Sec. II, Fig. 2): five fingers about human size; each finger has an active lower joint and
 a passive upper joint driven through a linkage (here ``q_upper = PASSIVE_RATIO * q_lower``); the
 thumb has an extra roll DOF that turns it into opposition. Ranges: thumb 0-56 deg, fingers
-0-66 deg (Table 1); 0.13 N m per finger.
+0-66 deg (Table 1); 0.13 N m per finger. The linkage is a gear constraint (one motor drives both
+phalanges within its 0.13 N m), and the DLR/HIT hand's grip (:mod:`.bullet.grip`) limits each
+finger motor by what it touches, so that every phalanx stays within the force Table 1's torque
+presses with at its far end (:meth:`BionicArm.link_contact_limits`; docs/robots.md).
 
 Frames: at q = 0 the arm hangs straight down (-z) from the shoulder, the palm faces +x and
 every flexion joint (shoulder, elbow, wrist, fingers) turns about -y, so positive angles move
@@ -28,11 +31,12 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field
 
+from sparsectl.plugins.robots.bullet.grip import FingerGrip, GripLimit
 from sparsectl.plugins.robots.bullet.proximity import ApproachLimit, SolidClearance
 from sparsectl.plugins.robots.bullet.robot import BulletRobot, BulletRobotConfig
 from sparsectl.plugins.robots.bullet.urdf import Coupling, Joint, Link, Model, Shape
 
-__all__ = ["BionicArm", "bionic_model", "ARM_JOINTS", "HAND_JOINTS", "FINGERS"]
+__all__ = ["BionicArm", "BionicGripLimit", "bionic_model", "ARM_JOINTS", "HAND_JOINTS", "FINGERS"]
 
 DEG = math.pi / 180
 L_UPPER, L_FORE, L_HAND = 0.265, 0.335, 0.150
@@ -201,6 +205,33 @@ def bionic_model(name: str = "bionic_arm") -> Model:
     return model
 
 
+class BionicGripLimit(GripLimit):
+    """The grip of the bionic hand: :class:`GripLimit` with this hand's forces as defaults, so
+    that a config naming some fields keeps the others (docs/robots.md, bionic-arm). Each link
+    carries its own push and the reaction to the other side's, within its Table-1 limit (upper
+    phalanges 1.33-1.76 N, lower 2.60-3.42 N, ``BionicArm.link_contact_limits``)."""
+
+    force: float = Field(
+        0.5,
+        gt=0,
+        le=100,
+        description="The most a finger motor may press any near point with (N): its torque "
+        "limit is this times its smallest lever there (never above Table 1's 0.13 N m).",
+    )
+    opposing: dict[str, float] = Field(
+        default_factory=lambda: {"thumb": 0.8},
+        description="Fingers that oppose the others (the thumb), each with its most force "
+        "(N): it presses a body with its `force` times the number of other fingers near it.",
+    )
+    floor: float = Field(
+        0.01,
+        ge=0,
+        le=1,
+        description="The least torque limit (N m): about a finger's own weight at its "
+        "knuckle (0.01 N m), so that a contact next to the joint is not pressed harder.",
+    )
+
+
 class BionicArm(SolidClearance, BulletRobot["BionicArm.Config"]):
     """Seed 003's bionic arm and hand (see the module docstring).
 
@@ -223,8 +254,22 @@ class BionicArm(SolidClearance, BulletRobot["BionicArm.Config"]):
             description="How fast the arm and hand may approach a known surface, by its "
             "distance (the limit curve the planners apply; docs/robots.md).",
         )
+        grip: BionicGripLimit = Field(
+            default_factory=BionicGripLimit,
+            description="The finger motors by what they touch: torque limits from the contact "
+            "levers (never above Table 1's 0.13 N m), speed from the distance "
+            "(docs/robots.md, bionic-arm).",
+        )
 
     hand_link = "palm_center"
+    # one motor per finger drives both phalanges through the linkage (Sec. II): a gear
+    # constraint, so the passive joint adds no torque of its own and the grip's limit on the
+    # active motor is the finger's (a follower servo had its own 0.13 N m, docs/robots.md)
+    coupled_by = "gear"
+    grip_joints = HAND_JOINTS
+    """The joints the grip limits: every finger motor and the thumb's roll, which swings the
+    thumb onto what the fingers press against it."""
+    _grip: FingerGrip | None = None
     finger_groups: dict[str, tuple[str, ...]] = {
         **{f: (f"{f}_",) for f in FINGERS},
         "palm": ("palm",),
@@ -249,6 +294,17 @@ class BionicArm(SolidClearance, BulletRobot["BionicArm.Config"]):
 
     def _after_reset(self) -> None:
         self._track_clearance()  # the arm's links, the palm and every phalanx
+        self._grip = FingerGrip.attach(self, self.config.grip, self.grip_joints)
+
+    def _after_substep(self, dt: float) -> None:
+        if self._grip is not None:
+            self._grip.follow(self)
+
+    def metrics(self) -> dict[str, Any]:
+        out = super().metrics()
+        if self._grip is not None:
+            out.update(self._grip.metrics(list(self.joint_names)))
+        return out
 
     # ------------------------------------------------------------------ kinematics API
 

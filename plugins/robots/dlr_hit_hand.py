@@ -551,45 +551,11 @@ class DlrHitHand(SolidClearance, BulletRobot["DlrHitHand.Config"]):
         )
         self.sim.changeConstraint(self._wrist, maxForce=self.config.wrist_max_force)
         self._wrist_target = Pose(pos, orn)
-        grip = self.config.grip
-        self._grip = None
-        if grip.enabled:
-            self._grip = FingerGrip(
-                grip,
-                self.client_id,
-                self.body,
-                self.model,
-                self._link_ids,
-                list(self.joint_names),
-                {
-                    j: (finger, grip.finger_force.get(finger, grip.force))
-                    for j in self.grip_joints
-                    for finger in [self.finger_of(j) or ""]
-                },
-                {
-                    lid: finger
-                    for name, lid in self._link_ids.items()
-                    if (finger := self.finger_of(name)) is not None
-                },
-                self._efforts,
-                self._vmax,
-                {self._link_ids[n]: f for n, f in self.link_contact_limits().items()},
-                self.config.time_step,
-                list(dict.fromkeys(self.scene.bodies.values())),
-            )
+        self._grip = FingerGrip.attach(self, self.config.grip, self.grip_joints)
 
     def _after_substep(self, dt: float) -> None:
-        grip = self._grip
-        if grip is None:
-            return
-        pb, cid, body = self._pb
-        q = np.array([s[0] for s in pb.getJointStates(body, self._act_ids, physicsClientId=cid)])
-        changed = grip.update(q, self._targets)
-        if changed:
-            for k in changed:
-                self._efforts[k] = grip.efforts[k]
-                self._vmax[k] = grip.speeds[k]
-            self._drive(changed)
+        if self._grip is not None:
+            self._grip.follow(self)
 
     def metrics(self) -> dict[str, Any]:
         out = super().metrics()

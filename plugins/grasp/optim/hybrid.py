@@ -97,8 +97,10 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
     object when the config names it (``object_name``) and the robot's kinematics are used
     (``contacts()``, ``jacobian``, ``link_pose`` and a scene with ``pose``: real points,
     normals and the hand Jacobian at the contacts; validation checks that the robot has
-    them), else, and whenever fewer than two fingers touch the object, the seed's three-finger
-    grasp with a lever-arm Jacobian (``finger_lever``).
+    them), else the seed's three-finger grasp with a lever-arm Jacobian (``finger_lever``).
+    With the measured model a close that leaves fewer than two contacts with the object is
+    refused too: no forces hold it there (the seed's model, which has no torque limits, used to
+    stand in and "lift" an object no finger touched).
     """
 
     @classmethod
@@ -215,6 +217,14 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
             "contacts every this many ticks and, when feasible, press with those forces "
             "(0: only once, at the grasp).",
         )
+        blocked_time: float = Field(
+            0.5,
+            gt=0,
+            le=10,
+            description="A governed reach held at the stand-off (a link stopped 'standoff' off "
+            "a surface) that has come no closer to its target for this long (s) has arrived: "
+            "the object is in the way, and pushing on would only press it.",
+        )
         clearance: Literal["robot", "off"] = Field(
             "robot",
             description="Speed that knows the distance: in the reach (and while ready), no "
@@ -265,6 +275,10 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
     """Gravity in the object frame of the grasp plan."""
     _torque_scale: float | None
     """The grasp plan's least factor on the rated torques that holds the load (<= 1: within)."""
+    _closest: tuple[float, float]
+    """The reach's smallest error to its target so far (m) and when it was last improved (s)."""
+    _blocked: dict[str, Any] | None
+    """Where the reach was held at the stand-off short of its target, and by what."""
 
     @classmethod
     def robot_capabilities(cls, config: Any) -> tuple[str, ...]:
@@ -356,6 +370,8 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
         self._open_hand = None
         self._refusal = None
         self._torque_scale = None
+        self._closest = (np.inf, 0.0)
+        self._blocked = None
         self._started = True
 
     # ------------------------------------------------------------------ helpers
@@ -467,13 +483,18 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
         """Finger targets that press with the optimised forces (stiffness model); None when
         the contacts cannot hold the load within the rated torques (``_refusal`` says why)."""
         measured = self._measured_grasp(q)
+        cfg = self.config
         if measured is not None:
             prob, down = measured
             self._contact_source = "robot contacts"
+        elif cfg.object_name is not None and cfg.kinematics == "robot":
+            # the robot's contacts were asked for and there are not two: the seed's model
+            # (no torque limits) would plan forces that no finger applies to the object
+            self._refusal = self._too_few_contacts()
+            return None
         else:
             prob, down = self._seed_grasp()
             self._contact_source = "seed grasp model"
-        cfg = self.config
         self._load_direction = down
         wrench = gravity_wrench(cfg.mass * cfg.force_margin, down)
         res = prob.solve(wrench)
@@ -486,6 +507,22 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
             return None
         qc = self._q_contact if self._q_contact is not None else q[self._hand_idx]
         return self._pressing(qc, res.torques)
+
+    def _too_few_contacts(self) -> dict[str, Any]:
+        """The refusal of a close that left fewer than two contacts with the object: no forces
+        balance its weight there, at any torque."""
+        cfg = self.config
+        robot = cast(_MeasuredContacts, self._robot)
+        n = sum(1 for c in robot.contacts() if c.get("other") == cfg.object_name)
+        return {
+            "status": "too_few_contacts",
+            "contacts": n,
+            "reason": (
+                f"grasp refused: {n} contact(s) with {cfg.object_name} when the close ended; "
+                f"no forces hold {cfg.mass:g} kg on fewer than two (the hand has to close on "
+                "it: aim the reach so that the fingers reach it)"
+            ),
+        }
 
     def _refusal_reason(self, prob: GraspForceProblem, res: GraspForceResult) -> dict[str, Any]:
         """Why the planned contacts cannot hold the load, and what would: the torque the
@@ -514,7 +551,8 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
         if not np.isfinite(s):
             out["reason"] = (
                 f"grasp refused: no finger torque holds {load} on {where} with mu "
-                f"{cfg.mu:g} (friction alone fails); {grip}"
+                f"{cfg.mu:g}, neither the rated {rated:.3f} N m nor any more (friction alone "
+                f"fails); {grip}"
             )
             return out
         need = s * rated
@@ -627,17 +665,25 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
     def _governed_step(
         self, tick: Tick, q: FloatArray, joints: IntArray, start: FloatArray, goal: FloatArray
     ) -> FloatArray:
-        """``goal`` for ``joints`` (from ``start`` this tick), the step scaled by the clearance
-        governor so that no link approaches a surface faster than the robot's curve allows at
-        its distance (the commanded step is the links' motion: the servo follows it within a
-        tick or two)."""
+        """``goal`` for ``joints`` (from ``start`` this tick), the step changed by the
+        clearance governor (:meth:`ClearanceGovernor.joint_velocity`, in the motion QP's joint
+        metric ``joint_weights``) so that no link approaches a surface faster than the robot's
+        curve allows at its distance and none passes the stand-off: a link at the stand-off
+        stops there while the rest of the reach goes on. ``start`` is the measured position,
+        so a blocked reach does not wind its command up against the surface (the commanded
+        step is the links' motion: the servo follows it within a tick or two)."""
         gov = self._governor
         if gov is None or tick.dt <= 0:
             return goal
         qdot = np.zeros_like(q)
         qdot[joints] = (goal - start) / tick.dt
-        scale = gov.joint_scale(q, qdot)
-        return np.asarray(start + scale * (goal - start), dtype=np.float64)
+        w = self.config.joint_weights
+        weights = None
+        if w is not None:
+            weights = np.ones_like(q)
+            weights[joints] = w
+        governed = gov.joint_velocity(q, qdot, tick.dt, joints=joints, weights=weights)
+        return np.asarray(start + governed[joints] * tick.dt, dtype=np.float64)
 
     def _grasp_on_decision(self, tick: Tick) -> None:
         cfg = self.config
@@ -646,10 +692,36 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
 
     def _step_reach(self, tick: Tick, q: FloatArray) -> RobotCommand:
         qt, err = self._track_target(tick, q)
-        if err <= self.config.reach_tolerance:
+        if err <= self.config.reach_tolerance or self._reach_blocked(tick, err):
             self._goto("ready", tick.t)
             self._grasp_on_decision(tick)  # a decision of this very tick closes at once
         return self._arm.command(qt)
+
+    def _reach_blocked(self, tick: Tick, err: float) -> bool:
+        """The governor holds a link at the stand-off and the reach has come no closer to its
+        target (by a tenth of ``reach_tolerance``) for ``blocked_time``: the object is in the
+        way of the target, so the hand is as close as it may go without pressing."""
+        cfg = self.config
+        best, since = self._closest
+        if err < best - 0.1 * cfg.reach_tolerance:
+            self._closest = (err, tick.t)
+            return False
+        gov = self._governor
+        if gov is None or not gov.stopped or tick.t - since < cfg.blocked_time:
+            return False
+        link, other = gov.stopped[0]
+        self._blocked = {
+            "link": link,
+            "surface": other,
+            "error_m": round(err, 5),
+            "t_s": round(tick.t, 3),
+        }
+        self.recorder.text(
+            "log",
+            f"reach held at the stand-off by {link} on {other}, {err * 1e3:.1f} mm from the "
+            "target: the hand is as close as it goes without pressing",
+        )
+        return True
 
     def _step_ready(self, tick: Tick, q: FloatArray) -> RobotCommand:
         qt, _ = self._track_target(tick, q)
@@ -800,6 +872,8 @@ class HybridMotionForcePlanner(GraspPlanner["HybridMotionForcePlanner.Config"]):
         )
         if self._governor is not None:
             out.update(self._governor.metrics())
+        if self._blocked is not None:
+            out["reach_blocked"] = dict(self._blocked)
         if self._touching is not None:
             out["fingers_touching_at_close"] = int(self._touching)
         if self._force_statuses:

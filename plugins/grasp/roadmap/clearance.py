@@ -15,7 +15,14 @@ the part of the commanded motion that goes towards each surface:
   (:meth:`ClearanceGovernor.time_scale`);
 - a joint-space motion (``posture``: a hand's fingers moving to a named posture) is slowed by
   the fraction that keeps every link's approach under the curve, each link's velocity from the
-  robot's Jacobian (:meth:`ClearanceGovernor.joint_scale`).
+  robot's Jacobian (:meth:`ClearanceGovernor.joint_scale`); the fingers still touch, at the
+  curve's contact speed: touching is what they are for, and the hand's grip bounds the force;
+- an arm's joint-space reach (``hybrid-motion-force``) is changed as little as possible (in a
+  weighted joint metric) so that every link's approach stays under the curve and no link comes
+  closer than ``standoff`` within the tick (:meth:`ClearanceGovernor.joint_velocity`): a link
+  that reaches the stand-off stops there, and the rest of the motion (along the surface, away
+  from it, other joints) goes on. Slowing alone was not enough: at the curve's contact speed the
+  reach kept pushing a touching link into the object for as long as it had not arrived.
 
 The distance is the robot's now; the command leads the servoed arm, so each surface's
 distance is corrected by how far the command is ahead of the tool along its normal.
@@ -47,6 +54,8 @@ class ClearanceGovernor:
         """Commands moved back to the stand-off (they were closer, or inside a surface)."""
         self.min_clearance = math.inf
         """The smallest clearance seen (m)."""
+        self.stopped: list[tuple[str, str]] = []
+        """(link, surface) pairs that the last :meth:`joint_velocity` held at the stand-off."""
 
     def _surfaces(self) -> list[dict[str, Any]]:
         pts = self.robot.clearance()
@@ -123,6 +132,100 @@ class ClearanceGovernor:
         if scale < 1.0:
             self.limited += 1
         return scale
+
+    def joint_velocity(
+        self,
+        q: np.ndarray,
+        qdot: np.ndarray,
+        dt: float,
+        joints: np.ndarray | None = None,
+        weights: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """The joint velocity to command instead of ``qdot`` (at joint positions ``q``, for a
+        tick of ``dt`` s): the nearest to it in the metric ``weights`` (the joints' costs, e.g.
+        a motion QP's Q; default 1) that changes only ``joints`` (indices; default all) and
+        under which each link's nearest point approaches its surface at most at
+
+            ``min(speed(d), max(d - standoff, 0) / dt)``,
+
+        the curve's speed at its distance ``d``, and no more than brings it to the stand-off
+        within the tick: at the stand-off the approach is zero, whatever the rest of the motion.
+
+        The constraints are ``a_i . x <= b_i`` with ``a_i`` the point's approach per unit joint
+        velocity (``-n . J_p``) and ``b_i >= 0`` its allowance, so standing still is always
+        allowed; the projection is Hildreth's dual coordinate ascent (a few points and joints:
+        exact to 1e-9 m/s within a few dozen sweeps). A held object's points move with the
+        links that hold it and are skipped, as in :meth:`joint_scale`."""
+        qdot = np.asarray(qdot, float)
+        n = qdot.shape[0]
+        free = np.zeros(n)
+        free[np.arange(n) if joints is None else np.asarray(joints, int)] = 1.0
+        if weights is not None:
+            w = np.asarray(weights, float)
+            if np.any(w <= 0):
+                raise ValueError("joint_velocity: weights must be positive")
+            free = free / w
+        rows, bounds, stops, pairs = self._approach_rows(q, dt)
+        self.stopped = []
+        if not rows:
+            return qdot.copy()
+        A, b = np.array(rows), np.array(bounds)
+        # x = qdot - M A^T lam, lam >= 0 (M = W^-1 on the free joints, 0 elsewhere)
+        MA = A * free  # rows a_i M
+        gram = MA @ A.T
+        lam = np.zeros(len(b))
+        x = qdot.copy()
+        if np.all(A @ x <= b + 1e-12):
+            return x
+        for _ in range(200):
+            worst = 0.0
+            for i in range(len(b)):
+                if gram[i, i] <= 1e-18:
+                    continue  # no free joint moves this point: nothing to change
+                excess = float(A[i] @ x - b[i])
+                new = max(0.0, lam[i] + excess / gram[i, i])
+                if new != lam[i]:
+                    x = x - (new - lam[i]) * MA[i]
+                    lam[i] = new
+                worst = max(worst, excess)
+            if worst <= 1e-9:
+                break
+        self.limited += 1
+        self.stopped = [p for p, s, m in zip(pairs, stops, lam, strict=True) if s and m > 0]
+        if self.stopped:
+            self.clamped += 1
+        return x
+
+    def _approach_rows(
+        self, q: np.ndarray, dt: float
+    ) -> tuple[list[np.ndarray], list[float], list[bool], list[tuple[str, str]]]:
+        """For each near point of a robot link: its approach velocity per unit joint velocity
+        (row, in the robot's joint order), the approach it may have this tick (m/s), whether
+        that is the stand-off's (not the curve's), and the (link, surface) pair."""
+        robot = typing.cast(Kinematic, self.robot)
+        curve = self.robot.approach
+        base, rot = robot.base_pose()
+        rows: list[np.ndarray] = []
+        bounds: list[float] = []
+        stops: list[bool] = []
+        pairs: list[tuple[str, str]] = []
+        for c in self._surfaces():
+            link = str(c["link"])
+            if link.startswith("held:"):
+                continue
+            d = float(c["distance"])
+            jac = robot.jacobian(link, q)
+            origin = robot.forward_kinematics(link, q)[:3, 3]
+            arm = rot.T @ (np.asarray(c["position"], float) - base) - origin
+            # the point's velocity per joint: the link origin's plus the link's rotation
+            # about it (v = Jv qdot + (Jw qdot) x arm = (Jv - [arm]x Jw) qdot), in the world
+            lin = rot @ (jac[:3] - np.cross(arm, jac[3:].T).T)
+            rows.append(-np.asarray(c["normal"], float) @ lin)
+            stop = max(d - curve.standoff, 0.0) / dt if dt > 0 else 0.0
+            bounds.append(min(curve.speed(d), stop))
+            stops.append(stop < curve.speed(d))
+            pairs.append((link, str(c["other"])))
+        return rows, bounds, stops, pairs
 
     def metrics(self) -> dict[str, Any]:
         return {

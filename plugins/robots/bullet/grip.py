@@ -27,20 +27,25 @@ The reaction to another finger's push (an object pressed by the fingers against 
 not what a joint commands and may add to ``force``: the robot's limit is the meter's
 (``ContactMeter``), ``force`` the part of it the grip presses with; docs/robots.md has the
 measured margin. Links of one finger are never each other's surfaces (self-collision is off).
+
+A hand uses it through :meth:`FingerGrip.attach` (after each reset: the bodies change) and
+:meth:`FingerGrip.follow` (after each physics step), which read the robot's own arrays (its
+actuated joints, their targets, torque and velocity limits) and re-send the motors whose limits
+changed: the DLR/HIT hand and the bionic arm's hand share that code.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from sparsectl.plugins.robots.bullet.urdf import Model
 
-__all__ = ["GripLimit", "FingerGrip"]
+__all__ = ["GripLimit", "FingerGrip", "GrippingRobot"]
 
 
 class GripLimit(BaseModel):
@@ -141,6 +146,40 @@ def _rotate(
     )
 
 
+class GrippingRobot(Protocol):
+    """What :meth:`FingerGrip.attach` and :meth:`FingerGrip.follow` use of a
+    :class:`~sparsectl.plugins.robots.bullet.robot.BulletRobot` (its per-body arrays, set by
+    each reset)."""
+
+    config: Any
+    _link_ids: dict[str, int]
+    _act_ids: list[int]
+    _targets: np.ndarray
+    _efforts: np.ndarray
+    _vmax: np.ndarray
+
+    @property
+    def model(self) -> Model: ...
+
+    @property
+    def joint_names(self) -> tuple[str, ...]: ...
+
+    @property
+    def client_id(self) -> int: ...
+
+    @property
+    def body(self) -> int: ...
+
+    @property
+    def scene(self) -> Any: ...
+
+    def finger_of(self, link: str) -> str | None: ...
+
+    def link_contact_limits(self) -> dict[str, float]: ...
+
+    def _drive(self, joints: Any) -> None: ...
+
+
 class FingerGrip:
     """The torque and velocity limits of a hand's grip joints (see the module docstring).
 
@@ -193,6 +232,54 @@ class FingerGrip:
         """Physics steps after which some grip joint's speed was limited."""
         self.min_torque: dict[int, float] = {}
         """The least torque limit each grip joint had (N m), joints that were limited."""
+
+    @classmethod
+    def attach(
+        cls, robot: GrippingRobot, config: GripLimit, grip_joints: tuple[str, ...]
+    ) -> FingerGrip | None:
+        """The grip of ``robot``'s ``grip_joints`` for the world just reset (None when
+        ``config`` is disabled): each joint's finger and force from ``config``, the finger of
+        every finger link, the motors' rated limits as the robot has them now (the model's), the
+        links' contact limits (``link_contact_limits``) and every scene body as a surface."""
+        if not config.enabled:
+            return None
+        names = list(robot.joint_names)
+        unknown = [j for j in grip_joints if j not in names]
+        if unknown:
+            raise KeyError(f"grip joints {unknown} are not actuated joints of the robot")
+        ids = robot._link_ids
+        return cls(
+            config,
+            robot.client_id,
+            robot.body,
+            robot.model,
+            ids,
+            names,
+            {
+                j: (finger, config.finger_force.get(finger, config.force))
+                for j in grip_joints
+                for finger in [robot.finger_of(j) or ""]
+            },
+            {lid: f for name, lid in ids.items() if (f := robot.finger_of(name)) is not None},
+            robot._efforts,
+            robot._vmax,
+            {ids[n]: f for n, f in robot.link_contact_limits().items()},
+            robot.config.time_step,
+            list(dict.fromkeys(robot.scene.bodies.values())),
+        )
+
+    def follow(self, robot: GrippingRobot) -> None:
+        """After a physics step of ``robot``: recompute the limits at its joint positions and
+        targets, and re-send the motors whose limits changed."""
+        import pybullet as pb
+
+        states = pb.getJointStates(robot.body, robot._act_ids, physicsClientId=robot.client_id)
+        changed = self.update(np.array([s[0] for s in states]), robot._targets)
+        if changed:
+            for k in changed:
+                robot._efforts[k] = self.efforts[k]
+                robot._vmax[k] = self.speeds[k]
+            robot._drive(changed)
 
     def update(self, q: np.ndarray, targets: np.ndarray) -> list[int]:
         """Recompute the limits after a physics step at joint positions ``q`` with motor

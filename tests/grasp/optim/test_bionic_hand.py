@@ -153,7 +153,9 @@ def _bionic_run(tmp_path, **grasp):
 def test_bionic_arm_bottle_is_refused_at_planning_time_with_what_would_hold_it(tmp_path):
     """The 0.5 kg bottle cannot be held on the contacts the close makes within Table 1's
     0.13 N m: the planner refuses when the close ends, says what torque (or how light an
-    object) would hold, opens the hand and lifts nothing (it used to squeeze it closed)."""
+    object, or how much friction) would hold, opens the hand and lifts nothing (it used to
+    squeeze it closed). The whole run keeps every phalanx within its Table-1 force in every
+    physics substep: the reach stops the thumb at the stand-off, the hand's grip closes."""
     m = _bionic_run(tmp_path)
     g = m["grasp"]
     assert [t.split(" ")[1] for t in g["transitions"]] == [
@@ -162,18 +164,59 @@ def test_bionic_arm_bottle_is_refused_at_planning_time_with_what_would_hold_it(t
         "close->refused",
         "refused->done",  # the hand has opened again
     ]
+    # the target puts the palm where the unopposed thumb would be inside the bottle: the
+    # reach ends held at the stand-off, short of it
+    assert g["reach_blocked"]["surface"] == "water_bottle"
+    assert g["reach_blocked"]["error_m"] > g.get("reach_tolerance", 0.005)
     assert g["fingers_touching_at_close"] == 5
     refused = g["refused"]
     assert refused["rated_torque_Nm"] == pytest.approx(0.13)
     assert refused["torque_scale"] > 1 and g["torque_scale_at_grasp"] > 1
-    assert refused["needed_torque_Nm"] == pytest.approx(0.13 * refused["torque_scale"], 1e-3)
-    # reported to 0.1 g (4 decimals in kg)
-    assert refused["max_mass_kg"] == pytest.approx(0.5 / refused["torque_scale"], abs=5e-5)
-    assert refused["max_mass_kg"] < 0.5 and "grasp refused" in refused["reason"]
+    if np.isfinite(refused["torque_scale"]):  # a torque would hold it: which, and how light
+        assert refused["needed_torque_Nm"] == pytest.approx(0.13 * refused["torque_scale"], 1e-3)
+        assert refused["max_mass_kg"] == pytest.approx(0.5 / refused["torque_scale"], abs=5e-5)
+        assert refused["max_mass_kg"] < 0.5
+    else:  # no torque would: the reason says so, with the rating
+        assert "no finger torque holds" in refused["reason"] and "0.130 N m" in refused["reason"]
+    assert "grasp refused" in refused["reason"]
     assert refused["mu_needed"] > 0.8  # more friction than the config's mu would hold it
+    assert f"mu >= {refused['mu_needed']:.2f}" in refused["reason"]
     assert "grasp refused" in m["summary"]["grasp"]
-    outcome = m["robot"]["grasp"]
+    robot = m["robot"]
+    outcome = robot["grasp"]
     assert not outcome["success"] and outcome["max_lift_m"] < 0.01
+    limits = robot["link_contact_limits_n"]
+    assert robot["substeps_above_limit"] == 0, robot["link_contact_peaks_n"]
+    assert all(f <= limits.get(k, 10.0) for k, f in robot["link_contact_peaks_n"].items())
+    assert robot["max_contact_force_n"] <= 10.0
+
+
+def test_a_refusal_with_a_finite_torque_says_what_torque_and_what_mass_would_hold():
+    """The reason's numbers for contacts that a larger torque would make hold (the seed's
+    tripod on the robot's hand with 0.51 kg): the torque is s x 0.13 N m and the heaviest
+    object within the rating mass / s, and the problem at that torque does hold the load."""
+    from sparsectl.plugins.grasp.optim.hybrid import HybridMotionForcePlanner
+
+    pts, nrm, J, lim = tripod_grasp(bionic.BionicArm({}))
+    prob = GraspForceProblem(pts, nrm, 0.8, jacobian=J, torque_limits=lim)
+    planner = HybridMotionForcePlanner(
+        {"mass": 0.51, "force_margin": 1.0, "mu": 0.8, "kinematics": "built-in"}
+    )
+    planner._start()
+    planner._contact_source = "seed tripod"
+    planner._load_direction = np.array([0.0, 0.0, -1.0])
+    wrench = gravity_wrench(0.51)
+    planner._torque_scale, _ = prob.torque_scale(wrench)
+    out = planner._refusal_reason(prob, prob.solve(wrench))
+    s = out["torque_scale"]
+    assert 1 < s < np.inf and out["status"] == "infeasible"
+    assert out["needed_torque_Nm"] == pytest.approx(0.13 * s, abs=1e-4)
+    assert out["max_mass_kg"] == pytest.approx(0.51 / s, abs=1e-4)
+    assert f"needs {0.13 * s:.3f} N m" in out["reason"] and "0.130 N m" in out["reason"]
+    held = GraspForceProblem(pts, nrm, 0.8, jacobian=J, torque_limits=lim * s * 1.001)
+    assert held.solve(wrench).ok
+    light = prob.solve(gravity_wrench(0.99 * out["max_mass_kg"]))
+    assert light.ok  # the heaviest object it names is held within the rating
 
 
 @pytest.mark.parametrize("clearance", ["robot", "off"])
@@ -216,3 +259,40 @@ def test_the_reach_approaches_the_object_no_faster_than_the_limit_curve(clearanc
     else:
         assert excess > 0.01 and peak > 10.0, (excess, peak)
         assert "clearance_limited_steps" not in m
+
+
+def test_a_close_that_misses_the_object_is_refused_not_lifted_on_the_seed_model():
+    """The hand closes in the air beside the bottle (auto_grasp at a target 25 cm off it): with
+    the robot's contacts asked for and none with the bottle, no forces hold it, so the grasp
+    is refused (it used to plan on the seed's three-finger model and 'lift')."""
+    from sparsectl.plugin import Tick
+    from sparsectl.plugins.grasp.optim.hybrid import HybridMotionForcePlanner
+
+    cfg = {"scene": {"objects": [{"name": "water_bottle", "position": [-0.05, 0.35]}]}}
+    with bionic.BionicArm(cfg) as arm:
+        palm = arm.to_world(arm.end_effector())[:3, 3]
+        planner = HybridMotionForcePlanner(
+            {
+                "object_name": "water_bottle",
+                "target": (palm + [0.0, 0.0, 0.02]).tolist(),
+                "reach_tolerance": 0.01,
+                "auto_grasp": True,
+                "close_timeout": 1.0,
+            },
+            robot=arm,
+        ).open()
+        dt = 0.05
+        for i in range(120):
+            cmd = planner.step(Tick(i, i * dt, dt, [], arm.state()))
+            if cmd is None:
+                break
+            arm.apply(cmd)
+            arm.step(dt)
+        m = planner.metrics()
+        planner.close()
+    phases = [t.split(" ")[1] for t in m["transitions"]]
+    assert phases[-2:] == ["close->refused", "refused->done"], phases
+    refused = m["refused"]
+    assert refused["status"] == "too_few_contacts" and refused["contacts"] == 0
+    assert "grasp refused: 0 contact(s) with water_bottle" in refused["reason"]
+    assert "force_status" not in m  # no forces were planned
