@@ -306,6 +306,21 @@ def config_run(args: argparse.Namespace) -> int:
     summary = summarise(rows)
     tasks = {k: v for k, v in summary.items() if isinstance(v, dict) and "success_rate" in v}
     grasp_cfg = _section(run.grasp)
+    smooth = smoothness(emb, data, args.grid, grasp_cfg=grasp_cfg)
+    goals: dict[str, Any] = {
+        "success_ge_95pct": all((v["success_rate"] or 0) >= 0.95 for v in tasks.values())
+    }
+    if run.embedder.to_pose_method != "nearest":
+        # the smoothness goal compares the config's mapping with nearest-neighbour mapping
+        near_run = run.model_copy(deep=True)
+        near_run.embedder.to_pose_method = "nearest"
+        _, near_emb, _ = mapped(fitted, near_run)
+        near = smoothness(near_emb, data, args.grid, grasp_cfg=grasp_cfg)
+        mapped(fitted, run)  # back to the config's mapping
+        ratio = near["jump_p99_rad_per_extent"] / max(smooth["jump_p99_rad_per_extent"], 1e-12)
+        goals["p99_jump_nearest"] = near["jump_p99_rad_per_extent"]
+        goals["p99_jump_nearest_over_config"] = round(ratio, 2)
+        goals["p99_jump_3x_smaller"] = ratio >= 3.0
     results = {
         "config": args.config,
         "seeds": args.seeds,
@@ -314,13 +329,11 @@ def config_run(args: argparse.Namespace) -> int:
             key: {
                 "fit_s": round(fit_s, 3),
                 **summary,
-                "smoothness": smoothness(emb, data, args.grid, grasp_cfg=grasp_cfg),
+                "smoothness": smooth,
                 "per_user": [{t: r[f"grasp.tasks.{t}.outcome"] for t in tasks} for r in rows],
             }
         },
-        "goals": {
-            "success_ge_95pct": all((v["success_rate"] or 0) >= 0.95 for v in tasks.values())
-        },
+        "goals": goals,
     }
     if args.json:
         print(json.dumps(results, indent=2))

@@ -15,6 +15,11 @@ from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
+from sparsectl.plugins.grasp.subspace.calibration import (
+    HandCalibration,
+    fit_hand,
+    recorded_hand_points,
+)
 from sparsectl.plugins.grasp.subspace.extras import FittedEmbedding
 from sparsectl.plugins.grasp.subspace.retarget import HandRetargeter, make_retargeter
 from sparsectl.plugins.grasp.subspace.tasks import FINGER_NAMES, Task, named_pose
@@ -30,6 +35,29 @@ __all__ = ["FingerTargets", "JointFilter", "pinch_weight"]
 def pinch_weight(task: Task | None) -> float | None:
     """The retargeting's pinch weight a task holds (None: from the pose itself)."""
     return 1.0 if task is not None and task.pinch else None
+
+
+def recorded_hand(
+    config: SubspacePlanner.Config, data: PoseSequence | None
+) -> HandCalibration | None:
+    """The human hand calibrated from the training recording's markers, or None where the
+    retargeting takes the data's frame as the hand's and the knuckles from ``human_knuckles``
+    or the synthetic hand model: ``human_hand: model``, knuckles given in the config, data the
+    hand model generated itself (its frame and knuckles are the model's, exactly), or data
+    without the recording's markers (``auto``; ``fit`` then is an error)."""
+    if config.human_hand == "model" or config.human_knuckles is not None or data is None:
+        return None
+    meta = data.meta
+    recorded = (
+        meta.get("markers") is not None
+        and meta.get("feature") == "fingertips"
+        and meta.get("source") != "synthetic-hand"
+    )
+    if config.human_hand == "auto" and not recorded:
+        return None
+    tips, middles = recorded_hand_points(data)
+    mask = np.asarray(data.mask, bool)
+    return fit_hand(tips[mask], middles[mask])
 
 
 def human_knuckles(points: list[tuple[float, float, float]] | None) -> FloatArray:
@@ -81,9 +109,24 @@ class FingerTargets:
             pinch_open=config.pinch_open,
             contact_gap=config.contact_gap,
         )
+        self.hand: HandCalibration | None = None  # the recording's hand, when calibrated
         if isinstance(self.retarget, HandRetargeter):
             if config.calibrate and fit.poses is not None:
-                self.retarget.calibrate(fit.poses, human_knuckles(config.human_knuckles))
+                self.hand = recorded_hand(config, data)
+                if self.hand is None and config.reach == "length":
+                    raise ValueError(
+                        "reach 'length' needs the hand fitted from the recording (human_hand "
+                        "fit or auto on recorded markers, no human_knuckles)"
+                    )
+                if self.hand is None:
+                    self.retarget.calibrate(fit.poses, human_knuckles(config.human_knuckles))
+                else:
+                    self.retarget.calibrate(
+                        fit.poses,
+                        self.hand.knuckles,
+                        rotation=self.hand.rotation,
+                        lengths=None if config.reach == "range" else self.hand.lengths,
+                    )
             self.retarget.pinch_points()
         # interpolate: joints blends these; None: the blended pose is retargeted
         self._table: FloatArray | None = (

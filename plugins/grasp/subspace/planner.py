@@ -125,8 +125,25 @@ class SubspacePlanner(GraspPlanner["SubspacePlanner.Config"]):
         human_knuckles: list[tuple[float, float, float]] | None = Field(
             None,
             description="Human knuckles (thumb CMC, index/middle/ring MCP) in the data's hand "
-            "frame (m), for calibrating each finger's reach; null: the synthetic hand model's. "
-            "Set calibrate false for data in another frame without knowing them.",
+            "frame (m), for calibrating each finger's reach: an override of human_hand (the "
+            "data's frame is then taken as the hand's); null: see human_hand.",
+        )
+        human_hand: Literal["auto", "fit", "model"] = Field(
+            "auto",
+            description="Where the retargeting's human hand comes from: 'fit' calibrates it "
+            "from the training recording's markers (hand frame turned onto the open fingers "
+            "and their flexion axis, knuckles and finger lengths fitted over all frames, "
+            "docs/sparse-control.md); 'model' takes the data's frame as the hand's and the "
+            "synthetic hand model's knuckles; 'auto' fits recorded marker data and uses the "
+            "model for the model's own synthetic data. human_knuckles overrides both.",
+        )
+        reach: Literal["auto", "range", "length"] = Field(
+            "auto",
+            description="How a human knuckle-to-tip distance becomes the robot finger's: "
+            "'range' rescales the training data's 1-99 % range onto the robot finger's "
+            "[curled, straight]; 'length' (needs a fitted hand) takes the distance's fraction "
+            "of the finger's fitted straight length and curls the robot's middle joints in "
+            "proportion; 'auto': 'length' with a fitted hand, else 'range'.",
         )
         calibrate: bool = Field(
             True,
@@ -320,6 +337,13 @@ class SubspacePlanner(GraspPlanner["SubspacePlanner.Config"]):
                 if isinstance(em.get(k), (int, float))
             ]
             lines.append(f"  embedder {self.embedder.name()}: " + ", ".join(facts))
+        hand = self.fingers.hand
+        if hand is not None:
+            rep = hand.report()
+            lines.append(
+                f"  human hand fitted from the recording: frame turned {rep['frame_turn_deg']} "
+                f"deg, scale {rep['scale']}, knuckle fit RMS {rep['residual_mm'][1:]} mm"
+            )
         m = self.metrics()
         if "event_to_targets_ms" in m:
             lines.append(f"  cursor -> joint targets: p99 {m['event_to_targets_ms']['p99']:.3f} ms")

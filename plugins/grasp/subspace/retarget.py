@@ -92,6 +92,10 @@ class HandRetargeter:
         self.abduction_softening = float(abduction_softening)
         self._pinch_points: FloatArray | None = None
         self.human_knuckles: FloatArray | None = None
+        # columns: the human hand's x (open fingers), y (flexion axis), z in the data's frame
+        self.human_rotation: FloatArray = np.eye(3)
+        self._curl_linear = False  # reach by the robot's curl angle (calibrate with lengths)
+        self._mid_max = math.acos(getattr(ik, "_c_min", math.cos(65 * math.pi / 180)))
         self._range: FloatArray | None = None
         self._tree: Any = None
         self.last_error: FloatArray = np.zeros(4)
@@ -138,18 +142,29 @@ class HandRetargeter:
             self._tree = cKDTree(pts) if len(pts) else None
         return self._pinch_points
 
-    def calibrate(self, poses: FloatArray, knuckles: FloatArray, percentile: float = 1.0) -> None:
+    def calibrate(
+        self,
+        poses: FloatArray,
+        knuckles: FloatArray,
+        percentile: float = 1.0,
+        rotation: FloatArray | None = None,
+        lengths: FloatArray | None = None,
+    ) -> None:
         """Map each finger's human reach range (in ``poses``) onto the robot finger's range.
 
         With human ``knuckles`` (4, 3), a robot tip target keeps the human tip's direction from
-        its knuckle, and its distance is the human distance rescaled from the data's
-        [p, 100 - p] percentile range to the robot finger's [fully curled, straight] range.
+        its knuckle (turned by ``rotation``, the human hand's axes in the data's frame, onto
+        the robot's), and its distance is the human distance rescaled to the robot finger's
+        [fully curled, straight] range: from the data's [p, 100 - p] percentile range, or, with
+        the human straight ``lengths`` (4,), in proportion to them (a finger at 80 % of its
+        length is at 80 % of the robot's, within the robot's curl limit).
         """
         P = np.asarray(poses, float).reshape(-1, 4, 3)
         kn = np.asarray(knuckles, float).reshape(4, 3)
         d = np.linalg.norm(P - kn, axis=2)
         lo = np.percentile(d, percentile, axis=0)
         hi = np.percentile(d, 100 - percentile, axis=0)
+        self.human_rotation = np.eye(3) if rotation is None else np.asarray(rotation, float)
         ik = self.ik
         c = math.cos(65 * math.pi / 180)
         l1, l2, l3 = ik.l1, ik.l2, ik.l3
@@ -157,8 +172,20 @@ class HandRetargeter:
             l1 * l1 + l2 * l2 + l3 * l3 + 2 * l2 * (l1 + l3) * c + 2 * l1 * l3 * (2 * c * c - 1)
         )
         rmax = 0.995 * (l1 + l2 + l3)
+        self._curl_linear = lengths is not None
+        if lengths is not None:
+            hi = np.asarray(lengths, float).reshape(4)
+            lo = hi * (rmin / rmax)
         self.human_knuckles = kn
         self._range = np.array([lo, np.maximum(hi, lo + 1e-6), [rmin] * 4, [rmax] * 4])
+
+    def _reach_at(self, theta2: FloatArray) -> FloatArray:
+        """Knuckle-to-tip distance of a robot finger curled ``theta2`` (middle = distal)."""
+        l1, l2, l3 = self.ik.l1, self.ik.l2, self.ik.l3
+        c = np.cos(theta2)
+        return np.sqrt(
+            l1 * l1 + l2 * l2 + l3 * l3 + 2 * l2 * (l1 + l3) * c + 2 * l1 * l3 * (2 * c * c - 1)
+        )
 
     def targets(self, pose: FloatArray, pinch_weight: float | None = None) -> FloatArray:
         """Robot fingertip targets (4, 3) in the hand frame for a human pose (12,).
@@ -169,11 +196,19 @@ class HandRetargeter:
         """
         h = np.asarray(pose, float).reshape(4, 3)
         if self._range is not None and self.human_knuckles is not None:
-            v = h - self.human_knuckles
+            v = (h - self.human_knuckles) @ self.human_rotation
             d = np.maximum(np.linalg.norm(v, axis=1), 1e-9)
             lo, hi, rlo, rhi = self._range
             s = np.clip((d - lo) / (hi - lo), 0.0, 1.0)
-            t = self.ik.knuckles + (v / d[:, None]) * (rlo + s * (rhi - rlo))[:, None]
+            if self._curl_linear:
+                # the robot's curl (middle = distal joint) linear in the human reach fraction:
+                # a reach linear in it would need the curl's inverse, whose slope is infinite
+                # at a straight finger, and a nearly straight human finger's millimetre of
+                # noise then swung the robot's middle joints through half their range
+                r = np.minimum(self._reach_at((1.0 - s) * self._mid_max), rhi)
+            else:
+                r = rlo + s * (rhi - rlo)
+            t = self.ik.knuckles + (v / d[:, None]) * r[:, None]
         else:
             t = self.factor * h
         g = float(np.linalg.norm(h[1] - h[0]))
