@@ -50,7 +50,7 @@ benchmarks: install
 # each shipped config's layout in Rerun's web viewer, in headless Chromium: JSON with the time to
 # the first frame and the pixel checks; the PNGs go to docs/images (embedded in docs/review.md)
 screenshots: install
-	$(BIN)/python benchmarks/screenshots.py
+	$(BIN)/python benchmarks/screenshots.py --compare quickstart
 
 clean:
 	rm -rf build .pytest_cache .mypy_cache .ruff_cache

@@ -320,6 +320,15 @@ def view_checks(img: np.ndarray, regions: list[dict[str, Any]]) -> list[dict[str
         check["coloured"] = round(float((differs & saturated).mean()), 4)
         need_colour = r["kind"] in ("3d", "2d", "series", "image")
         check["ok"] = check["content"] > 0.002 and (not need_colour or check["coloured"] > 0.0005)
+        if r["kind"] == "series":
+            # the legend sits in the plot's top-right corner and is coloured too: the plotted
+            # marks must show beyond it (a series runs along the time axis, a sparse one is
+            # drawn as points), or an empty plot with a legend would pass
+            ch, cw = differs.shape
+            marks = differs & saturated
+            marks[: ch // 2, cw // 2 :] = False
+            check["plotted"] = round(float(marks.mean()), 4)
+            check["ok"] = check["ok"] and check["plotted"] > 0.0002
         if r["kind"] == "3d":
             ys, xs = np.nonzero(differs)
             if len(xs):

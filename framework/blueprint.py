@@ -102,8 +102,7 @@ class Style:
 
     ``query`` is an entity path or a one-level glob (``by_label/*``), relative to the plugin's
     root unless absolute. ``fields`` are the archetype's fields to override (radii below 0 are
-    UI points, constant on screen whatever the zoom). ``label_leaf`` labels each matched entity
-    with its own last path part (drawn once, at the centre of its points: a legend in place).
+    UI points, constant on screen whatever the zoom).
     ``trail_s`` shows the last seconds of ``sim_time`` instead of the latest row only
     (``math.inf``: everything up to the time cursor).
     """
@@ -111,7 +110,6 @@ class Style:
     query: str
     archetype: str
     fields: Mapping[str, Any] = field(default_factory=dict)
-    label_leaf: bool = False
     trail_s: float | None = None
 
 
@@ -842,8 +840,6 @@ def _rerun_view(v: View, recorded: Recorded | None, aspect: float = 1.0) -> Any:
         arch = getattr(rr, s.archetype)
         for path in _expand(s.query, recorded):
             fields = dict(s.fields)
-            if s.label_leaf:
-                fields.update(labels=[path.rsplit("/", 1)[-1]], show_labels=True)
             items = overrides.setdefault(path, [])
             if fields:
                 items.append(arch.from_fields(**fields))

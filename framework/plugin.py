@@ -333,8 +333,6 @@ class Embedder(Plugin[ConfigT]):
                 "**",
                 styles=[
                     Style("points", "Points2D", small),
-                    # points grouped by label: small, their label once at their centre
-                    Style("by_label/*", "Points2D", {"radii": -2.0}, label_leaf=True),
                     Style("trajectory", "LineStrips2D", {"radii": -0.5}),
                 ],
             )

@@ -58,26 +58,13 @@ def register(subparsers: Any) -> None:
 
 
 def label_colors(labels: np.ndarray) -> tuple[list[str], np.ndarray]:
-    """Distinct labels (sorted) and an (N, 3) uint8 colour per frame (tab10-like palette)."""
-    palette = np.array(
-        [
-            [31, 119, 180],
-            [255, 127, 14],
-            [44, 160, 44],
-            [214, 39, 40],
-            [148, 103, 189],
-            [140, 86, 75],
-            [227, 119, 194],
-            [127, 127, 127],
-            [188, 189, 34],
-            [23, 190, 207],
-        ],
-        dtype=np.uint8,
-    )
+    """Distinct labels (sorted) and an (N, 3) uint8 colour per frame: label k of n gets
+    :func:`sparsectl.recording.label_colour` (k, n), as in the recording and the mouse window."""
+    from sparsectl.recording import label_colour
+
     names = sorted(set(labels.tolist()))
-    index = {n: i for i, n in enumerate(names)}
-    ids = np.array([index[v] for v in labels.tolist()], dtype=np.int64)
-    return names, palette[ids % len(palette)]
+    palette = np.array([label_colour(k, len(names)) for k in range(len(names))], np.uint8)
+    return names, palette[np.searchsorted(names, labels)].reshape(-1, 3)
 
 
 def _strips(emb: np.ndarray, runs: np.ndarray | None) -> list[np.ndarray]:
@@ -127,17 +114,33 @@ def log_embedding(
     path: str = "",
     runs: np.ndarray | None = None,
 ) -> None:
-    """Log the embedding to a sparsectl recorder (points by label + the temporal lines, one
-    strip per run of adjacent frames)."""
+    """Log the embedding to a sparsectl recorder: the points coloured by label, each label's
+    name once at its points' centre, and the temporal lines (one strip per run of adjacent
+    frames).
+
+    Three entities whatever the number of labels: the points carry class ids, resolved by an
+    annotation context on the same entity. An entity per label (and the blueprint override
+    each then needs) made the web viewer take most of a minute to open a recording of 44
+    labels (docs/review.md)."""
     if not getattr(recorder, "enabled", False):
         return
     import rerun as rr
 
     names, colors = label_colors(labels)
+    ids = np.searchsorted(names, labels)
+    shown = [n or "unlabelled" for n in names]
     prefix = f"{path}/" if path else ""
+    context = rr.AnnotationContext(
+        [rr.AnnotationInfo(id=k, label=n, color=colors[ids == k][0]) for k, n in enumerate(shown)]
+    )
+    recorder.log(f"{prefix}points", context, static=True)
     recorder.log(
-        f"{prefix}points",
-        rr.Points2D(emb, colors=colors, radii=0.5 * _spacing(emb), labels=labels.tolist()),
+        f"{prefix}points", rr.Points2D(emb, class_ids=ids, radii=0.5 * _spacing(emb)), static=True
+    )
+    centres = np.array([emb[ids == k].mean(axis=0) for k in range(len(names))]).reshape(-1, 2)
+    recorder.log(
+        f"{prefix}label_names",
+        rr.Points2D(centres, class_ids=np.arange(len(names)), labels=shown, radii=0.0),
         static=True,
     )
     recorder.log(

@@ -182,7 +182,7 @@ def test_views_of_one_kind_and_name_merge_across_plugins_and_globs_expand(tmp_pa
         [
             (
                 "embedder",
-                [control_space("**", styles=[Style("by_label/*", "Points2D", label_leaf=True)])],
+                [control_space("**", styles=[Style("by_label/*", "Points2D", {"radii": -2.0})])],
             ),
             ("input", [control_space("cursor", styles=[Style("cursor", "Points2D", trail_s=2.0)])]),
         ]
@@ -199,11 +199,9 @@ def test_views_of_one_kind_and_name_merge_across_plugins_and_globs_expand(tmp_pa
     rec.close()
     views = read_blueprint(tmp_path / "r.rrd")
     over = views["Control space"]["overrides"]
-    assert over["/embedding/by_label/power"] == {
-        "Points2D:labels": ["power"],
-        "Points2D:show_labels": [True],
-    }
-    assert over["/embedding/by_label/precision"]["Points2D:labels"] == ["precision"]
+    # the glob became one override per recorded entity (Rerun's overrides take exact paths)
+    assert over["/embedding/by_label/power"] == {"Points2D:radii": [-2.0]}
+    assert over["/embedding/by_label/precision"] == {"Points2D:radii": [-2.0]}
     (trail,) = over["/input/cursor"]["VisibleTimeRanges:ranges"]
     assert trail["timeline"] == "sim_time" and trail["range"] == {"start": -2_000_000_000, "end": 0}
 

@@ -180,3 +180,20 @@ def test_the_quickstart_opens_filled_and_framed_in_headless_chromium(quickstart_
     stages = [opening[k] for k in ("page_s", "wasm_s", "viewer_s", "first_frame_s", "loaded_s")]
     assert None not in stages and stages == sorted(stages), opening
     assert result["first_frame_s"] == opening["first_frame_s"]
+
+
+def test_a_series_view_with_only_its_legend_fails_the_pixel_check():
+    shots = _screenshots_module()
+    h, w = 800, 1280
+    region = {"title": "Joint angles", "kind": "series", "box": (0.0, 0.0, 1.0, 1.0)}
+    img = np.full((h, w, 3), 30, np.uint8)  # the viewer's dark panel
+    top, bottom = shots.TOP_PX, h - shots.BOTTOM_PX
+    # a legend: coloured swatches and text in the top-right corner
+    img[top + 60 : top + 140, w - 260 : w - 40] = (220, 60, 60)
+    (legend_only,) = shots.view_checks(img, [region])
+    assert legend_only["coloured"] > 0.0005 and not legend_only["ok"], legend_only
+    # a plotted line across the time axis, in the lower half
+    y = (top + bottom) // 2 + 100
+    img[y : y + 3, 60 : w - 60] = (60, 200, 90)
+    (plotted,) = shots.view_checks(img, [region])
+    assert plotted["ok"] and plotted["plotted"] > legend_only["plotted"], plotted

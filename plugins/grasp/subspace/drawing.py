@@ -1,9 +1,9 @@
 """What the ``subspace`` planner draws in Rerun's ``/embedding`` view.
 
-Once, when the planner opens: the training points coloured by motion label, their sequence,
-and the named poses the tasks aim for. Every ``record_every`` ticks: the phase (a scalar), the
-cursor and the robot's pose seen from the control space. Rerun is imported only when a
-recording is on.
+Once, when the planner opens: the named poses the tasks aim for (the training points and their
+sequence are the embedder's own, its ``log_fitted``). Every ``record_every`` ticks: the phase
+(a scalar), the cursor and the robot's pose seen from the control space. Rerun is imported only
+when a recording is on.
 """
 
 from __future__ import annotations
@@ -15,7 +15,6 @@ import numpy as np
 from sparsectl.plugins.grasp.subspace.extras import FittedEmbedding
 from sparsectl.plugins.grasp.subspace.phases import PHASES, Phase
 from sparsectl.plugins.grasp.subspace.tasks import Task, named_control_point
-from sparsectl.recording import label_colour
 from sparsectl.types import FloatArray, PoseSequence
 
 if TYPE_CHECKING:
@@ -56,40 +55,29 @@ class ControlSpaceDrawing:
         self._q_logged: FloatArray | None = None  # the robot pose drawn last
 
     def control_space(self, tasks: list[Task]) -> None:
-        """The training points by label, their sequence, the tasks' named poses (static)."""
+        """The named poses the tasks aim for (static), one entity with a label each. The
+        training points and their sequence are the embedder's own (``log_fitted``)."""
         rec = self._rec
-        emb = self._fit.embedding
-        if not rec.enabled or emb is None or self._data is None:
+        if not rec.enabled or self._fit.embedding is None or self._data is None:
             return
         import rerun as rr
 
-        labels = np.asarray(self._data.labels).astype(str)[np.asarray(self._data.mask, bool)]
-        if len(labels) != len(emb):
-            return
-        names = sorted(set(labels.tolist()))
-        for k, name in enumerate(names):
-            colour = label_colour(k, len(names))
-            pts = emb[labels == name]
+        targets = [
+            name for task in tasks for name in (task.preshape, task.target) if name is not None
+        ]
+        targets = list(dict.fromkeys(targets))  # a pose two tasks aim for is drawn once
+        if targets:
             rec.log(
-                f"/embedding/by_label/{name or 'unlabelled'}",
-                rr.Points2D(pts, radii=0.012, colors=[colour]),
+                "/embedding/targets",
+                rr.Points2D(
+                    [named_control_point(self._embedder, self._data, name) for name in targets],
+                    radii=0.04,
+                    labels=targets,
+                    show_labels=True,
+                    colors=[[255, 200, 0]],
+                ),
                 static=True,
             )
-        rec.log(
-            "/embedding/sequence",
-            rr.LineStrips2D([emb], colors=[[160, 160, 160]], radii=0.002),
-            static=True,
-        )
-        for task in tasks:
-            for name in (task.preshape, task.target):
-                if name is None:
-                    continue
-                z = named_control_point(self._embedder, self._data, name)
-                rec.log(
-                    f"/embedding/targets/{name.replace('/', '_')}",
-                    rr.Points2D([z], radii=0.04, labels=[name], colors=[[255, 200, 0]]),
-                    static=True,
-                )
 
     def tick(self, index: int, phase: Phase, z: FloatArray | None, q: FloatArray | None) -> None:
         """Tick ``index``: the phase, the cursor ``z`` and the robot at joint targets ``q``."""

@@ -63,9 +63,7 @@ class SubspacePlanner(GraspPlanner["SubspacePlanner.Config"]):
             control_space(
                 "/embedding/**",
                 styles=[
-                    Style("/embedding/by_label/*", "Points2D", {"radii": -2.0}, label_leaf=True),
-                    Style("/embedding/targets/*", "Points2D", {"radii": -6.0}),
-                    Style("/embedding/sequence", "LineStrips2D", {"radii": -0.5}),
+                    Style("/embedding/targets", "Points2D", {"radii": -6.0}),
                     Style("/embedding/cursor", "Points2D", {"radii": -4.0}, trail_s=3.0),
                     Style("/embedding/robot", "Points2D", {"radii": -4.0}, trail_s=3.0),
                 ],

@@ -244,8 +244,10 @@ def test_power_grasp_of_the_bottle_end_to_end_with_the_recording(tmp_path):
         "/input/cursor",
         "/grasp/phase",
         "/grasp/outcome",
-        "/embedding/sequence",
-        "/embedding/by_label/power",
+        "/embedding/points",
+        "/embedding/label_names",
+        "/embedding/trajectory",
+        "/embedding/targets",
         "/embedding/cursor",
         "/robot/links/palm",
     ):
