@@ -39,14 +39,17 @@ def pinch_weight(task: Task | None) -> float | None:
 
 def recorded_hand(
     config: SubspacePlanner.Config, data: PoseSequence | None
-) -> HandCalibration | None:
-    """The human hand calibrated from the training recording's markers, or None where the
-    retargeting takes the data's frame as the hand's and the knuckles from ``human_knuckles``
-    or the synthetic hand model: ``human_hand: model``, knuckles given in the config, data the
-    hand model generated itself (its frame and knuckles are the model's, exactly), or data
-    without the recording's markers (``auto``; ``fit`` then is an error)."""
+) -> tuple[HandCalibration | None, str | None]:
+    """The human hand calibrated from the training recording's markers, and why not where it
+    is not. None where the retargeting takes the data's frame as the hand's and the knuckles
+    from ``human_knuckles`` or the synthetic hand model: ``human_hand: model``, knuckles given
+    in the config, data the hand model generated itself (its frame and knuckles are the
+    model's, exactly), or data without the recording's markers (``auto``; ``fit`` then is an
+    error). ``auto`` on a recording the fit cannot take (a marker map without proximal-phalanx
+    markers, a finger that never flexes) falls back to the model's hand, with the reason: the
+    run goes on and says so; ``fit`` raises it."""
     if config.human_hand == "model" or config.human_knuckles is not None or data is None:
-        return None
+        return None, None
     meta = data.meta
     recorded = (
         meta.get("markers") is not None
@@ -54,10 +57,15 @@ def recorded_hand(
         and meta.get("source") != "synthetic-hand"
     )
     if config.human_hand == "auto" and not recorded:
-        return None
-    tips, middles = recorded_hand_points(data)
-    mask = np.asarray(data.mask, bool)
-    return fit_hand(tips[mask], middles[mask])
+        return None, None
+    try:
+        tips, middles = recorded_hand_points(data)
+        mask = np.asarray(data.mask, bool)
+        return fit_hand(tips[mask], middles[mask]), None
+    except ValueError as exc:
+        if config.human_hand == "fit":
+            raise
+        return None, str(exc)
 
 
 def human_knuckles(points: list[tuple[float, float, float]] | None) -> FloatArray:
@@ -110,9 +118,10 @@ class FingerTargets:
             contact_gap=config.contact_gap,
         )
         self.hand: HandCalibration | None = None  # the recording's hand, when calibrated
+        self.hand_not_fitted: str | None = None  # why 'auto' fell back to the model's hand
         if isinstance(self.retarget, HandRetargeter):
             if config.calibrate and fit.poses is not None:
-                self.hand = recorded_hand(config, data)
+                self.hand, self.hand_not_fitted = recorded_hand(config, data)
                 if self.hand is None and config.reach == "length":
                     raise ValueError(
                         "reach 'length' needs the hand fitted from the recording (human_hand "

@@ -308,6 +308,10 @@ class SubspacePlanner(GraspPlanner["SubspacePlanner.Config"]):
             }
         if self.filter.jumps:
             out["max_joint_step_rad"] = round(float(max(self.filter.jumps)), 6)
+        if self.fingers.hand is not None:
+            out["human_hand"] = {"fitted": True, **self.fingers.hand.report()}
+        elif self.fingers.hand_not_fitted is not None:
+            out["human_hand"] = {"fitted": False, "reason": self.fingers.hand_not_fitted}
         return out
 
     def summary(self) -> str | None:
@@ -336,6 +340,11 @@ class SubspacePlanner(GraspPlanner["SubspacePlanner.Config"]):
             ]
             lines.append(f"  embedder {self.embedder.name()}: " + ", ".join(facts))
         hand = self.fingers.hand
+        if self.fingers.hand_not_fitted is not None:
+            lines.append(
+                "  human hand not fitted from the recording, the hand model's is used: "
+                + self.fingers.hand_not_fitted
+            )
         if hand is not None:
             rep = hand.report()
             lines.append(

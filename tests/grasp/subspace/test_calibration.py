@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -248,7 +249,7 @@ def test_which_data_get_a_fitted_hand():
     from sparsectl.plugins.grasp.subspace.planner import SubspacePlanner
 
     synthetic = build("datasets", {"type": "synthetic-hand"}, rng=np.random.default_rng(0)).load()
-    assert recorded_hand(SubspacePlanner.Config(), synthetic) is None
+    assert recorded_hand(SubspacePlanner.Config(), synthetic) == (None, None)
     with pytest.raises(ValueError, match="fingertip features with the recording's markers"):
         recorded_hand(
             SubspacePlanner.Config(human_hand="fit"),
@@ -265,12 +266,20 @@ def test_which_data_get_a_fitted_hand():
         run.dataset.model_copy(update={"path": str(RECORDING)}),
         rng=np.random.default_rng(0),
     ).load()
-    assert recorded_hand(run.grasp, data) is not None
+    hand, why_not = recorded_hand(run.grasp, data)
+    assert hand is not None and why_not is None
     knuckles = [
         (0.03, 0.06, -0.03),
         (0.066, 0.081, -0.005),
         (0.084, 0.048, -0.01),
         (0.086, 0.022, -0.015),
     ]
-    assert recorded_hand(run.grasp.model_copy(update={"human_knuckles": knuckles}), data) is None
-    assert recorded_hand(run.grasp.model_copy(update={"human_hand": "model"}), data) is None
+    given = run.grasp.model_copy(update={"human_knuckles": knuckles})
+    assert recorded_hand(given, data) == (None, None)
+    assert recorded_hand(run.grasp.model_copy(update={"human_hand": "model"}), data) == (None, None)
+    # a recording the fit cannot take: 'auto' runs on the model's hand and says why, 'fit' fails
+    other = dataclasses.replace(data, meta={**data.meta, "marker_map": "acme-glove"})
+    hand, why_not = recorded_hand(run.grasp, other)
+    assert hand is None and why_not is not None and "built-in marker maps" in why_not
+    with pytest.raises(ValueError, match="built-in marker maps"):
+        recorded_hand(run.grasp.model_copy(update={"human_hand": "fit"}), other)
