@@ -19,8 +19,11 @@ than docs/leap.md's 2.7 mm, measured there on the noisy synthetic stream).
 
 ``hands``: each hand link's peak contact force against its robot's documented limit in the
 quickstart's two grasps (DLR/HIT hand, with the wrist's clearance governor's counts; goal: both
-held with 0 ms above the limit, the hand's grip, docs/robots.md) and the bionic-arm bottle run
-(reported, not a goal met yet: see docs/robots.md).
+held with 0 ms above the limit, the hand's grip, docs/robots.md) and the bionic-arm bottle in
+``configs/bionic_arm_grasp.yaml`` and ``configs/semg_bionic_arm.yaml`` (the same scene, the
+latter with its own sEMG decoder settings; goal: nothing overlapping the arm at reset, every
+link within its Table-1 limit with 0 ms above, and the planner's refusal with its reason,
+docs/optimisation.md: 0.13 N m per finger cannot hold the 0.5 kg bottle).
 
     .venv/bin/python benchmarks/contact_safety.py --json [--quick] [--hands-only]
 """
@@ -76,7 +79,7 @@ def drive(
                 arm.apply(cmd)
             arm.step(1 / RATE)
         wall = time.perf_counter() - wall
-        gaps = {}
+        gaps: dict[str, float] = {}
         for c in arm.clearance():
             key = str(c["other"])
             gaps[key] = min(gaps.get(key, math.inf), float(c["distance"]))
@@ -231,19 +234,59 @@ def hands() -> dict[str, Any]:
                 "time_above_limit_ms": task.get("time_above_limit_ms"),
                 **_links_against_limits(task.get("link_contact_peaks_n", {}), limits),
             }
-        run = config.load(configs / "bionic_arm_grasp.yaml", ["record.rrd=false"])
-        m = execute(run, Path(tmp) / "bionic").metrics
-        robot, grasp = m["robot"], m["grasp"]
-        out["bionic_arm_bottle"] = {
-            "success": robot.get("grasp", {}).get("success"),
-            "refused": grasp.get("refused"),
-            "substeps_above_limit": robot["substeps_above_limit"],
-            "time_above_limit_ms": robot["time_above_limit_ms"],
-            **_links_against_limits(
-                robot["link_contact_peaks_n"], robot.get("link_contact_limits_n", {})
-            ),
-        }
+        for key, name in BIONIC_RUNS.items():
+            run = config.load(configs / f"{name}.yaml", ["record.rrd=false"])
+            m = execute(run, Path(tmp) / name).metrics
+            robot, grasp = m["robot"], m["grasp"]
+            limits = robot.get("link_contact_limits_n", {})
+            out[key] = {
+                "config": f"configs/{name}.yaml",
+                "success": robot.get("grasp", {}).get("success"),
+                "refused": grasp.get("refused"),
+                "transitions": grasp.get("transitions"),
+                "reset_overlaps": robot.get("reset_overlaps"),
+                "max_contact_force_n": robot["max_contact_force_n"],
+                "substeps_above_limit": robot["substeps_above_limit"],
+                "time_above_limit_ms": robot["time_above_limit_ms"],
+                # the arm's links and the palm have no limit of their own: a wrist resting on
+                # the table (the old semg_bionic_arm scene, 129 N) shows up only here
+                "links_without_limit_touching": sorted(
+                    k for k in robot["link_contact_peaks_n"] if k not in limits
+                ),
+                **_links_against_limits(robot["link_contact_peaks_n"], limits),
+            }
     return out
+
+
+BIONIC_RUNS = {"bionic_arm_bottle": "bionic_arm_grasp", "semg_bionic_arm_bottle": "semg_bionic_arm"}
+"""The bionic-arm configs of ``hands()``: result key -> config name."""
+
+
+def bionic_goal(r: dict[str, Any]) -> bool:
+    """A bionic-arm bottle run within its limits: nothing overlapping at reset, no link above
+    its limit in any substep (0 ms above) and the grasp refused with the planner's reason on
+    the contacts the close made (a close that missed the bottle, ``too_few_contacts``, is the
+    broken scene's outcome, not this one)."""
+    refused = r.get("refused") or {}
+    return (
+        r["reset_overlaps"] == []
+        and not r["links_above_limit"]
+        and r["substeps_above_limit"] == 0
+        and r["time_above_limit_ms"] == 0
+        and refused.get("status") not in (None, "too_few_contacts")
+        and str(refused.get("reason", "")).startswith("grasp refused")
+    )
+
+
+def hand_goals(h: dict[str, Any]) -> dict[str, bool]:
+    """The hands' goals from :func:`hands`' results."""
+    dlr = [h[t] for t in ("power-bottle", "precision-eraser")]
+    return {
+        "dlr_grasps_held_within_limits": all(
+            t["success"] and t["time_above_limit_ms"] == 0 for t in dlr
+        ),
+        "bionic_bottle_refused_within_limits": all(bionic_goal(h[k]) for k in BIONIC_RUNS),
+    }
 
 
 def main() -> None:
@@ -253,7 +296,8 @@ def main() -> None:
     ap.add_argument("--hands-only", action="store_true", help="only the hands' part")
     args = ap.parse_args()
     if args.hands_only:
-        print(json.dumps({"hands": hands()}, indent=2))
+        h = hands()
+        print(json.dumps({"hands": h, "goals": hand_goals(h)}, indent=2))
         return
     table = {"table": True}
     box = {"objects": [{"name": "carton", "position": [0.10, 0.15]}]}
@@ -285,10 +329,7 @@ def main() -> None:
         and out["box_pushed"]["admittance"]["force_stops"] == 0,
     }
     out["hands"] = hands()
-    dlr = [out["hands"][t] for t in ("power-bottle", "precision-eraser")]
-    out["goals"]["dlr_grasps_held_within_limits"] = all(
-        t["success"] and t["time_above_limit_ms"] == 0 for t in dlr
-    )
+    out["goals"].update(hand_goals(out["hands"]))
     print(json.dumps(out, indent=2))
 
 

@@ -26,6 +26,7 @@ contact point in the base (shoulder) frame for force optimisation (issue 9): see
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Any, Literal
 
 import numpy as np
@@ -36,7 +37,15 @@ from sparsectl.plugins.robots.bullet.proximity import ApproachLimit, SolidCleara
 from sparsectl.plugins.robots.bullet.robot import BulletRobot, BulletRobotConfig
 from sparsectl.plugins.robots.bullet.urdf import Coupling, Joint, Link, Model, Shape
 
-__all__ = ["BionicArm", "BionicGripLimit", "bionic_model", "ARM_JOINTS", "HAND_JOINTS", "FINGERS"]
+__all__ = [
+    "BionicArm",
+    "BionicGripLimit",
+    "ResetOverlapWarning",
+    "bionic_model",
+    "ARM_JOINTS",
+    "HAND_JOINTS",
+    "FINGERS",
+]
 
 DEG = math.pi / 180
 L_UPPER, L_FORE, L_HAND = 0.265, 0.335, 0.150
@@ -205,6 +214,10 @@ def bionic_model(name: str = "bionic_arm") -> Model:
     return model
 
 
+class ResetOverlapWarning(UserWarning):
+    """A scene body overlaps the robot at reset (:meth:`BionicArm.overlaps`)."""
+
+
 class BionicGripLimit(GripLimit):
     """The grip of the bionic hand: :class:`GripLimit` with this hand's forces as defaults, so
     that a config naming some fields keeps the others (docs/robots.md, bionic-arm). Each link
@@ -260,6 +273,14 @@ class BionicArm(SolidClearance, BulletRobot["BionicArm.Config"]):
             "levers (never above Table 1's 0.13 N m), speed from the distance "
             "(docs/robots.md, bionic-arm).",
         )
+        arm_force_limit: float = Field(
+            10.0,
+            gt=0,
+            le=200,
+            description="Contact-force limit (N) of the arm's links and the palm, which seed 003 "
+            "does not rate: seed 004's protective 10 N. The phalanges have their own, from "
+            "Table 1 (link_contact_limits_n in metrics).",
+        )
 
     hand_link = "palm_center"
     # one motor per finger drives both phalanges through the linkage (Sec. II): a gear
@@ -270,6 +291,7 @@ class BionicArm(SolidClearance, BulletRobot["BionicArm.Config"]):
     """The joints the grip limits: every finger motor and the thumb's roll, which swings the
     thumb onto what the fingers press against it."""
     _grip: FingerGrip | None = None
+    _reset_overlaps: tuple[dict[str, Any], ...] = ()
     finger_groups: dict[str, tuple[str, ...]] = {
         **{f: (f"{f}_",) for f in FINGERS},
         "palm": ("palm",),
@@ -278,11 +300,16 @@ class BionicArm(SolidClearance, BulletRobot["BionicArm.Config"]):
     def build_model(self) -> Model:
         return bionic_model()
 
+    def contact_limit(self) -> float:
+        """The arm's links and the palm (``arm_force_limit``): pressing the table with the
+        wrist counts as above the limit, as a phalanx over its own does."""
+        return float(self.config.arm_force_limit)
+
     def link_contact_limits(self) -> dict[str, float]:
         """Each phalanx's contact-force limit (N) from Table 1's 0.13 N m per finger: the force
         that torque presses with at the phalanx's far end, the finger stretched (lever: the
-        lower phalanx, or lower plus upper, from the active joint). The palm, pushed by the
-        arm, has none of its own."""
+        lower phalanx, or lower plus upper, from the active joint). The other links are held to
+        :meth:`contact_limit`."""
         out = {}
         for finger, (lower, upper) in PHALANX.items():
             out[f"{finger}_lower"] = FINGER_TORQUE / lower
@@ -295,6 +322,31 @@ class BionicArm(SolidClearance, BulletRobot["BionicArm.Config"]):
     def _after_reset(self) -> None:
         self._track_clearance()  # the arm's links, the palm and every phalanx
         self._grip = FingerGrip.attach(self, self.config.grip, self.grip_joints)
+        self._reset_overlaps = tuple(self.overlaps())
+        if self._reset_overlaps:
+            # reported, not refused: the first physics step pushes the bodies apart with an
+            # unbounded force (configs/semg_bionic_arm.yaml's bottle, 57.5 mm inside the
+            # forearm, was knocked off the table), so a scene built like that is a config error
+            # that every metric after it inherits
+            worst = min(self._reset_overlaps, key=lambda o: o["distance_m"])
+            msg = (
+                f"{self.name()}: at reset {len(self._reset_overlaps)} link(s) overlap scene "
+                f"bodies, deepest {worst['link']} {-worst['distance_m'] * 1000:.1f} mm inside "
+                f"{worst['other']!r}: move the object or the initial_joints"
+            )
+            warnings.warn(msg, ResetOverlapWarning, stacklevel=2)
+            self.recorder.text("log", msg, level="WARN")
+
+    def overlaps(self) -> list[dict[str, Any]]:
+        """Every (link, scene body) pair that interpenetrates now (PyBullet's closest points
+        at a negative distance): ``link``, ``other`` (label) and ``distance_m`` (< 0, the
+        depth), deepest first. Checked after each reset (``metrics()["reset_overlaps"]``)."""
+        found = [p for p in self._proximity.points(0.0) if p["distance"] < 0.0]
+        found.sort(key=lambda p: p["distance"])
+        return [
+            {"link": p["link"], "other": p["other"], "distance_m": round(p["distance"], 5)}
+            for p in found
+        ]
 
     def _after_substep(self, dt: float) -> None:
         if self._grip is not None:
@@ -302,6 +354,7 @@ class BionicArm(SolidClearance, BulletRobot["BionicArm.Config"]):
 
     def metrics(self) -> dict[str, Any]:
         out = super().metrics()
+        out["reset_overlaps"] = list(self._reset_overlaps)
         if self._grip is not None:
             out.update(self._grip.metrics(list(self.joint_names)))
         return out

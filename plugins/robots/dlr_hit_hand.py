@@ -475,6 +475,14 @@ class DlrHitHand(SolidClearance, BulletRobot["DlrHitHand.Config"]):
             description="Contact-force limit of every finger link (N): the DLR/HIT hand's "
             "rated fingertip force (10 N, docs/robots.md).",
         )
+        palm_force_limit: float = Field(
+            10.0,
+            gt=0,
+            le=200,
+            description="Contact-force limit of the palm (N), pressed by the wrist and by the "
+            "fingers' squeeze through the object: seed 004's protective 10 N (the hand's rating "
+            "is its fingertips').",
+        )
         approach: ApproachLimit = Field(
             default_factory=ApproachLimit,
             description="How fast the hand may approach a known surface, by its distance (the "
@@ -524,10 +532,13 @@ class DlrHitHand(SolidClearance, BulletRobot["DlrHitHand.Config"]):
         """The closed-form fingertip IK of this hand's geometry."""
         return FingertipIK(self.config.phalanx_scale)
 
+    def contact_limit(self) -> float:
+        """The palm's limit (``palm_force_limit``): the links without one of their own."""
+        return float(self.config.palm_force_limit)
+
     def link_contact_limits(self) -> dict[str, float]:
-        """Every finger link at ``link_force_limit``; the palm, pressed by the wrist and by the
-        fingers' squeeze through the object, has none of its own (the meter's limit is
-        infinite)."""
+        """Every finger link at ``link_force_limit``; the palm is held to
+        :meth:`contact_limit`."""
         limit = self.config.link_force_limit
         return {
             link.name: limit
