@@ -22,10 +22,13 @@ Prints JSON with:
   and mapping, p50/p99/max in ms (goal: p99 under 1 ms); ``latency_websocket``: the same chain
   on the messages a WebSocket client receives from a ``leap-serve`` process at 120 Hz on
   127.0.0.1; ``latency_paced``: the chain on datagrams handed over at 120 Hz without a socket
-  (the control: ``latency`` runs frames back to back, with warm caches).
+  (the control: ``latency`` runs frames back to back, with warm caches). The timed span is one
+  frame's work in the loop's thread; a garbage collection that starts in it is part of it
+  (``gc_during_frames`` counts them and says what a full collection costs after the input's
+  ``gc.freeze``); the WebSocket client's thread is not timed.
 - ``malformed``: 10,000 malformed datagrams over loopback UDP, counted and dropped.
 
-    .venv/bin/python benchmarks/leap.py --json [--quick]
+    .venv/bin/python benchmarks/leap.py --json [--quick] [--only latency latency_websocket ...]
 """
 
 from __future__ import annotations
@@ -215,11 +218,21 @@ def _chain(messages: Any) -> dict[str, Any]:
             states.append(planner.fsm.state)
     finally:
         gc.callbacks.remove(on_gc)
+    # what a full collection would cost a frame now, with the input's gc.freeze in effect (the
+    # objects alive at open are not walked), and how many objects the collector still tracks
+    tracked, frozen = len(gc.get_objects()), gc.get_freeze_count()
+    c0 = time.perf_counter()
+    gc.collect()
+    full_collection_ms = (time.perf_counter() - c0) * 1e3
     leap.close()
     ms = np.asarray(times[50:]) * 1e3  # skip warm-up
     cpu_ms = np.asarray(cpu[50:]) * 1e3
     state = np.asarray(states[50:])
     timed = [(g, pause) for f, g, pause in collections if f >= 50]
+    # the frames a collection ran in (the collector runs in the thread that allocates, inside
+    # the timed span, so these pauses are part of the percentiles above)
+    gc_frames = sorted({f - 50 for f, _, _ in collections if f >= 50})
+    without_gc = np.delete(cpu_ms, gc_frames)
     return {
         "frames": int(len(ms)),
         "rate_hz": 120,
@@ -242,6 +255,11 @@ def _chain(messages: Any) -> dict[str, Any]:
                 str(g): sum(1 for x, _ in timed if x == g) for g in range(3)
             },
             "longest_pause_ms": round(max((p for _, p in timed), default=0.0) * 1e3, 3),
+            "frames_with_a_collection": len(gc_frames),
+            "cpu_p99_ms_of_the_other_frames": round(float(np.percentile(without_gc, 99)), 4),
+            "full_collection_after_run_ms": round(full_collection_ms, 3),
+            "tracked_objects": tracked,
+            "frozen_objects": frozen,
         },
         "note": "wall-clock percentiles include time the process was preempted; on a shared, "
         "overloaded machine compare cpu_* (thread CPU time) and the load average below",
@@ -364,6 +382,18 @@ def malformed(seed: int, n: int = 10_000) -> dict[str, Any]:
     }
 
 
+PARTS = (
+    "people",
+    "synthetic",
+    "filter",
+    "latency",
+    "latency_paced",
+    "latency_websocket",
+    "malformed",
+    "real",
+)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print JSON (the only output format)")
@@ -376,19 +406,32 @@ def main() -> None:
         help="refit every leave-people-out model (else they are kept in the model cache, "
         "under their exact training data and settings)",
     )
+    ap.add_argument(
+        "--only",
+        nargs="+",
+        choices=PARTS,
+        default=list(PARTS),
+        help="run only these parts (default: all); the goals of the parts not run are left out",
+    )
     args = ap.parse_args()
+    n = 2000 if args.quick else 6000
+    runs = {
+        "people": lambda: people_out(Path(args.data), args.quick, not args.no_cache),
+        "synthetic": lambda: synthetic_accuracy(40 if args.quick else 200, args.seed),
+        "filter": lambda: filter_jitter(args.seed),
+        "latency": lambda: latency(args.seed, n),
+        "latency_paced": lambda: latency_paced(args.seed, n),
+        "latency_websocket": lambda: latency_websocket(args.seed, n),
+        "malformed": lambda: malformed(args.seed),
+        "real": lambda: real_accuracy(Path(args.data), args.quick),
+    }
     out: dict[str, Any] = {}
     t0 = time.perf_counter()
-    out["people"] = people_out(Path(args.data), args.quick, not args.no_cache)
-    out["synthetic"] = synthetic_accuracy(40 if args.quick else 200, args.seed)
-    out["filter"] = filter_jitter(args.seed)
-    out["latency"] = latency(args.seed, 2000 if args.quick else 6000)
-    out["latency_paced"] = latency_paced(args.seed, 2000 if args.quick else 6000)
-    out["latency_websocket"] = latency_websocket(args.seed, 2000 if args.quick else 6000)
-    out["malformed"] = malformed(args.seed)
-    out["real"] = real_accuracy(Path(args.data), args.quick)
+    for part in PARTS:  # in this order whatever the command line's
+        if part in args.only:
+            out[part] = runs[part]()
     goals: dict[str, bool] = {}
-    for variant in ("without_check", "with_check"):
+    for variant in ("without_check", "with_check") if "people" in out else ():
         res = out["people"].get(variant, {})
         per = res.get("per_class", {})
         gestures = [v["debounced"] for k, v in per.items() if k != "none"]
@@ -397,14 +440,20 @@ def main() -> None:
         goals[f"people_no_fsm_transition_from_reject_{variant}"] = (
             res.get("fsm_transitions_from_reject_shapes", 1) == 0
         )
+    checks = {
+        "websocket_p99_lt_1ms": ("latency_websocket", lambda r: r.get("p99_ms", 99) < 1.0),
+        "synthetic_accuracy_ge_0.98": (
+            "synthetic",
+            lambda r: r["input_debounced_accuracy"] >= 0.98,
+        ),
+        "real_accuracy_ge_0.90": ("real", lambda r: r.get("accuracy_smoothed_debounced", 0) >= 0.9),
+        "p99_lt_1ms": ("latency", lambda r: r["p99_ms"] < 1.0),
+        "cpu_p99_lt_1ms": ("latency", lambda r: r["cpu_p99_ms"] < 1.0),
+        "malformed_all_counted": ("malformed", lambda r: r["counted_malformed"] == 10_000),
+    }
     out["goals"] = {
         **goals,
-        "websocket_p99_lt_1ms": out["latency_websocket"].get("p99_ms", 99) < 1.0,
-        "synthetic_accuracy_ge_0.98": out["synthetic"]["input_debounced_accuracy"] >= 0.98,
-        "real_accuracy_ge_0.90": out["real"].get("accuracy_smoothed_debounced", 0) >= 0.90,
-        "p99_lt_1ms": out["latency"]["p99_ms"] < 1.0,
-        "cpu_p99_lt_1ms": out["latency"]["cpu_p99_ms"] < 1.0,
-        "malformed_all_counted": out["malformed"]["counted_malformed"] == 10_000,
+        **{name: check(out[part]) for name, (part, check) in checks.items() if part in out},
     }
     import os
 

@@ -42,21 +42,24 @@ def _norm(v: FloatArray) -> float:
     return math.sqrt(float(np.dot(v, v)))
 
 
-def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
-    return np.array(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
-
-
 def hand_quaternion(direction: FloatArray, palm_normal: FloatArray) -> FloatArray:
     """Orientation of a hand from its direction and palm normal (frame [s, d, n], s = d x n)."""
-    d = np.asarray(direction, float)
-    d = d / _norm(d)
-    n = np.asarray(palm_normal, float)
-    n = n - np.dot(n, d) * d  # the device's vectors are only nearly orthogonal
-    n = n / _norm(n)
-    s = _cross(d, n)
-    return matrix_to_quat(np.column_stack([s, d, n]))
+    # plain floats: this runs for every mapped frame, and numpy's per-call overhead on 3-vectors
+    # was most of its cost (issue 17's 1 ms per frame)
+    dx, dy, dz = np.asarray(direction, float).tolist()
+    r = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if not r > 0:
+        raise ValueError(f"hand direction {direction} has a zero or NaN length")
+    dx, dy, dz = dx / r, dy / r, dz / r
+    nx, ny, nz = np.asarray(palm_normal, float).tolist()
+    along = nx * dx + ny * dy + nz * dz  # the device's vectors are only nearly orthogonal
+    nx, ny, nz = nx - along * dx, ny - along * dy, nz - along * dz
+    r = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if not r > 0:
+        raise ValueError(f"palm normal {palm_normal} is parallel to the direction, or NaN")
+    nx, ny, nz = nx / r, ny / r, nz / r
+    sx, sy, sz = dy * nz - dz * ny, dz * nx - dx * nz, dx * ny - dy * nx
+    return matrix_to_quat(((sx, dx, nx), (sy, dy, ny), (sz, dz, nz)))
 
 
 # --------------------------------------------------------------------------- calibration
@@ -241,12 +244,13 @@ class MotionMapper:
         clipped |= bool((boxed != new_p).any())
         self.position = boxed
         if self.rotation != "off":
-            axis, theta = quat_to_axis_angle(dq)  # Eqs. 14-15
             if self.rotation == "yaw":
                 # twist of dq about the vertical: angle of its z-projection
                 theta = 2.0 * math.atan2(float(dq[2]), float(dq[3]))
                 theta = (theta + math.pi) % (2 * math.pi) - math.pi
                 axis = np.array([0.0, 0.0, 1.0])
+            else:
+                axis, theta = quat_to_axis_angle(dq)  # Eqs. 14-15
             theta_m = self.k_rot * theta  # Eq. 16
             wmax = self.limits.max_angular_speed * max(dt, 1e-6)
             if abs(theta_m) > wmax:

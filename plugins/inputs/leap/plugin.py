@@ -22,6 +22,7 @@ leap-train``), loaded, not trained, when the input opens; it has a reject output
 
 from __future__ import annotations
 
+import gc
 import logging
 import sys
 import time
@@ -68,6 +69,30 @@ __all__ = ["LeapInput", "train_default_classifier"]
 log = logging.getLogger(__name__)
 
 _MODEL_CACHE: dict[tuple[Any, ...], GestureMLP] = {}
+
+_FREEZES = [0]
+"""How many open inputs have frozen the garbage collector's long-lived objects."""
+
+
+def _freeze_long_lived() -> None:
+    """Move every object alive now out of the collector's generations (``gc.freeze``).
+
+    By the time the input has opened, the process holds what lives for the whole run: the
+    imported modules, the model, the robot's scene. A full (generation 2) collection walks all
+    of them, and one took 46-62 ms in the latency benchmark, inside a frame whose budget is 1 ms
+    at p99 (issue 17). Frozen objects are never walked; what the loop allocates afterwards is
+    collected as usual (the collector stays on). Frozen cyclic garbage is not freed, so the last
+    input to close gives the objects back (:func:`_thaw`): a process that opens many inputs in
+    turn (the tests) does not accumulate them.
+    """
+    gc.freeze()
+    _FREEZES[0] += 1
+
+
+def _thaw() -> None:
+    _FREEZES[0] -= 1
+    if _FREEZES[0] == 0:
+        gc.unfreeze()
 
 
 def train_default_classifier(
@@ -277,6 +302,7 @@ class LeapInput(InputDevice["LeapInput.Config"]):
         self._rec = self.recorder
         self._rx: Any = None
         self._sender: Any = None
+        self._frozen = False
         self._reset_counters()
 
     def _reset_counters(self) -> None:
@@ -381,6 +407,9 @@ class LeapInput(InputDevice["LeapInput.Config"]):
                 self._sender = LeapSender(
                     lambda: (f for _, f in frames), self.port, cfg.host, loop=False
                 ).start()
+        if not self._frozen:  # the loop's first tick comes next
+            _freeze_long_lived()
+            self._frozen = True
         return self
 
     def _announce(self, text: str) -> None:
@@ -398,6 +427,9 @@ class LeapInput(InputDevice["LeapInput.Config"]):
         if self._rx is not None:
             self._rx.close()
             self._rx = None
+        if self._frozen:
+            self._frozen = False
+            _thaw()
 
     # ------------------------------------------------------------------ sources
 

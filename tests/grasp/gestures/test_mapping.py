@@ -42,6 +42,46 @@ def test_hand_quaternion_frame() -> None:
     np.testing.assert_allclose(m[:, 0], [-1, 0, 0], atol=1e-12)
 
 
+def test_hand_quaternion_is_the_frame_scipy_gives(rng: np.random.Generator) -> None:
+    for _ in range(300):
+        d = rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        n = rng.normal(size=3)
+        n -= (n @ d) * d
+        n = n / np.linalg.norm(n) + rng.normal(scale=0.02, size=3)  # only nearly orthogonal
+        if rng.random() < 0.5:  # device units: not unit length either
+            d, n = d * 3.0, n * 0.5
+        du = d / np.linalg.norm(d)
+        nu = n - (n @ du) * du
+        nu /= np.linalg.norm(nu)
+        expected = Rotation.from_matrix(np.column_stack([np.cross(du, nu), du, nu]))
+        np.testing.assert_allclose(
+            hand_quaternion(d, n), expected.as_quat(canonical=True), rtol=0, atol=1e-14
+        )
+    with pytest.raises(ValueError, match="parallel"):
+        hand_quaternion(np.array([0, 0, -1.0]), np.array([0, 0, 2.0]))
+
+
+@pytest.mark.parametrize("rotation", ["yaw", "full"])
+def test_a_mapping_step_builds_no_scipy_rotation(
+    rotation: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The per-frame path is float arithmetic: a scipy ``Rotation`` per quaternion call cost
+    most of a 120 Hz frame's 1 ms (issue 17)."""
+    m = _mapper(rotation=rotation)
+    r = Rotation.from_rotvec([0.1, 0.2, -0.05])
+    d1, n1 = r.apply(D), r.apply(N)
+
+    def refuse(*args: object, **kwargs: object) -> None:
+        raise AssertionError("a scipy Rotation was built in a mapping step")
+
+    for name in ("from_quat", "from_matrix", "from_rotvec", "from_euler"):
+        monkeypatch.setattr(Rotation, name, refuse)
+    m.step(np.zeros(3), D, N, 0.01)
+    m.step(np.array([0.01, 0.2, 0.0]), d1, n1, 0.01)
+    assert not np.allclose(m.orientation, [1, 0, 0, 0])  # it turned
+
+
 def test_point_on_plane_analytic() -> None:
     # from (0, 0, 1) along (1, 0, -1): meets z = 0 at (1, 0, 0)
     p = point_on_plane(np.array([0, 0, 1.0]), np.array([1, 0, -1.0]))

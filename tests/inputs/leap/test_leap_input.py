@@ -54,6 +54,41 @@ def test_the_old_kalman_choice_is_accepted_with_a_deprecation_warning() -> None:
         assert leap.poll(0.0) is not None
 
 
+def test_open_inputs_keep_the_long_lived_objects_out_of_the_collector() -> None:
+    """``gc.freeze`` at open: a full collection (46-62 ms in the latency benchmark) then does not
+    walk the imports, the model or anything else alive before the first tick; the last input
+    to close gives them back, so cyclic garbage among them is freed after all."""
+    import gc
+    import weakref
+
+    class Cycle:
+        pass
+
+    before = gc.get_freeze_count()
+    cycle = Cycle()
+    cycle.me = cycle  # type: ignore[attr-defined]
+    alive = weakref.ref(cycle)
+    a = LeapInput({"synthetic": SYNTH}, rng=np.random.default_rng(0)).open()
+    b = LeapInput({"synthetic": SYNTH}, rng=np.random.default_rng(1))
+    try:
+        assert gc.get_freeze_count() > before
+        assert not any(o is cycle for o in gc.get_objects())  # not walked by collections
+        del cycle
+        gc.collect()
+        assert alive() is not None  # frozen garbage stays while frozen
+        b.open()
+        a.close()  # b is still open: still frozen
+        gc.collect()
+        assert alive() is not None and gc.get_freeze_count() > before
+    finally:
+        a.close()
+        b.close()
+    if before == 0:  # no input was open before this test: all given back
+        assert gc.get_freeze_count() == 0
+        gc.collect()
+        assert alive() is None
+
+
 def test_synthetic_gestures_accuracy_and_jitter() -> None:
     cfg = {"synthetic": SYNTH, **FAST}
     with LeapInput(cfg, rng=np.random.default_rng(0)) as leap:
