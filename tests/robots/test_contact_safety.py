@@ -122,13 +122,17 @@ def test_the_grip_force_is_closed_loop_and_a_held_can_is_not_a_surface() -> None
         ({"type": "aubo-i5", "force_limit": -5}, "force_limit"),
         ({"type": "aubo-i5", "grip_force": 12}, "grip_force 12.0 N exceeds force_limit 10.0 N"),
         ({"type": "aubo-i5", "approach": {"contact_speed": 0}}, "contact_speed"),
+        ({"type": "bionic-arm", "arm_force_limit": 0}, "arm_force_limit"),
+        ({"type": "dlr-hit-hand", "palm_force_limit": -1}, "palm_force_limit"),
+        ({"type": "dlr-hit-hand", "link_force_limit": 0}, "link_force_limit"),
     ],
 )
 def test_a_bad_force_limit_is_a_one_line_config_error(robot: dict, message: str) -> None:
     from sparsectl import config
     from sparsectl.config import ConfigError
 
-    doc = {"robot": robot, "grasp": {"type": "prm", "goal": [0.2, 0.0, 1.0]}}
+    grasp = {"type": "prm", "goal": [0.2, 0.0, 1.0]} if robot["type"] == "aubo-i5" else None
+    doc = {"robot": robot, "grasp": grasp or {"type": "posture"}}
     with pytest.raises(ConfigError) as info:
         config.validate(doc, source="c.yaml")
     problems = info.value.problems
