@@ -21,6 +21,7 @@ planner built by hand without a robot (tests) uses the commanded pose as the ref
 
 from __future__ import annotations
 
+import math
 import typing
 from typing import Any, ClassVar, Literal
 
@@ -44,6 +45,9 @@ from sparsectl.types import Event, RobotCommand
 __all__ = ["GestureMapping"]
 
 FloatArray = NDArray[np.float64]
+
+_UP = np.array([0.0, 0.0, 1.0])  # the table's normal (read only: point_on_plane copies nothing)
+_UP.flags.writeable = False
 
 
 class GestureMapping(GraspPlanner["GestureMapping.Config"]):
@@ -160,6 +164,7 @@ class GestureMapping(GraspPlanner["GestureMapping.Config"]):
         self.gesture = "G21"
         self.gripper: float | None = None
         self.last_command: RobotCommand | None = None
+        self._command_key: tuple[bytes, bytes, float | None] | None = None  # of last_command
         self.reported: list[dict[str, Any]] = []
         self._started = False
         self._ticks = 0
@@ -286,9 +291,12 @@ class GestureMapping(GraspPlanner["GestureMapping.Config"]):
 
     def pointed_spot(self, hand: HandFrameEvent) -> FloatArray | None:
         """Where the index finger points on the table (world), Eqs. 5-7, or None."""
+        # Runs for every pointing frame: the finiteness checks are on floats and the norm is
+        # np.linalg.norm's own arithmetic (sqrt of the vector's dot with itself), without the
+        # array calls around them that cost more than the arithmetic for a frame at a time.
         cal = self.config.calibration
-        tip = hand.fingertips[1]
-        if not np.all(np.isfinite(tip)):
+        tip = np.asarray(hand.fingertips[1], float)  # no copy of the input's arrays
+        if not all(map(math.isfinite, tip.tolist())):
             return None
         direction = np.asarray(hand.direction, float)
         if hand.joints is not None:
@@ -298,13 +306,13 @@ class GestureMapping(GraspPlanner["GestureMapping.Config"]):
                 start = hand.joints[1, a]
                 end = hand.joints[1, b] if b is not None else tip
                 d = end - start
-                if np.all(np.isfinite(d)) and np.linalg.norm(d) > 1e-3:
+                if all(map(math.isfinite, d.tolist())) and math.sqrt(d.dot(d)) > 1e-3:
                     direction = d
                     break
         return point_on_plane(
             cal.point(tip),
             cal.vector(direction),
-            np.array([0.0, 0.0, 1.0]),
+            _UP,
             self.table_height(),
             self.config.max_point_range,
         )
@@ -375,7 +383,8 @@ class GestureMapping(GraspPlanner["GestureMapping.Config"]):
                 if any(float(n @ m) > 0.99 for m in self.mapper.latched)
             ]
             ref = self._ref[0] + self.config.k * (p_world - self._ref[1])
-            self._err_cmd.append(float(np.linalg.norm(self.mapper.position - ref)))
+            err = self.mapper.position - ref
+            self._err_cmd.append(math.sqrt(err.dot(err)))  # np.linalg.norm's arithmetic
             self._score_actual()
             self._pending_ref = ref
         else:
@@ -384,20 +393,29 @@ class GestureMapping(GraspPlanner["GestureMapping.Config"]):
         if hand is not None:
             self._hand_t = hand.t
         self._log(tick, prev_state, pointed)
-        cmd = RobotCommand(
-            wrist=Pose(self.mapper.position.copy(), self.mapper.orientation.copy()),
-            gripper=self.gripper,
-        )
         if self.fsm.state == "hold" and self.last_command is not None:
             return self.last_command  # keep the last safe command
-        self.last_command = cmd
+        # Outside mapping the pose rarely changes: the last command is given again when the
+        # pose is the same to the bit and the gripper the same (a Pose checks and normalises
+        # its arrays, several array operations for every frame). Commands are frozen, and
+        # their arrays are copies that nothing here writes to.
+        mp = self.mapper
+        key = (mp.position.tobytes(), mp.orientation.tobytes(), self.gripper)
+        last = self.last_command
+        if last is not None and key == self._command_key:
+            return last
+        cmd = RobotCommand(
+            wrist=Pose(mp.position.copy(), mp.orientation.copy()), gripper=self.gripper
+        )
+        self.last_command, self._command_key = cmd, key
         return cmd
 
     def _govern(self, before: tuple[FloatArray, FloatArray], dt: float) -> None:
         """A non-finite step never reaches the robot (counted; the command stays where it
         was); a finite one is limited by the clearance to what the robot knows is there."""
         mp = self.mapper
-        if not (np.all(np.isfinite(mp.position)) and np.all(np.isfinite(mp.orientation))):
+        # on floats: np.all(np.isfinite(...)) twice was more than the step's arithmetic
+        if not all(map(math.isfinite, mp.position.tolist() + mp.orientation.tolist())):
             self._rejected += 1
             mp.position, mp.orientation = before
             mp.anchor()  # the next finite hand sample starts a new increment

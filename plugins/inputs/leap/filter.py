@@ -87,9 +87,27 @@ class HandFilter:
         Returns the filtered palm (or None), the filtered tips (5, 3) (NaN where no track) and
         which tips have a live track (measured now or coasting).
         """
+        est = self.step_floats(
+            t, None if palm is None else palm.tolist(), None if tips is None else tips.tolist()
+        )
+        return (
+            np.array(est[0]) if self.live[0] else None,
+            np.array(est[1:]),
+            np.array(self.live[1:]),
+        )
+
+    def step_floats(
+        self, t: float, palm: list[float] | None, tips: list[list[float]] | None
+    ) -> list[list[float]]:
+        """:meth:`step` on floats: palm [x, y, z] or None, tips five [x, y, z] (NaN: missing)
+        or None; returns the six estimates, palm first ([NaN] * 3 where no track; ``live``
+        says which points have one). For a caller that reads the numbers as floats anyway
+        (the input's per-frame path), the arrays of :meth:`step` would be three array
+        operations more for each frame. The lists returned are the filter's own state (and a
+        shared NaN row): read them, do not change them."""
         t = float(t)
-        points: list[list[float] | None] = [None if palm is None else palm.tolist()]
-        points += [None] * 5 if tips is None else tips.tolist()
+        points: list[list[float] | None] = [palm]
+        points += [None] * 5 if tips is None else tips
         q, r, est = self.q, self.r, []
         for i, point in enumerate(points):
             z = _NAN3 if point is None else point
@@ -135,11 +153,7 @@ class HandFilter:
             if seen:
                 self.t_last[i] = t
             est.append(self.pos[i] if live else _NAN3)
-        return (
-            np.array(est[0]) if self.live[0] else None,
-            np.array(est[1:]),
-            np.array(self.live[1:]),
-        )
+        return est
 
     def state(self) -> dict[str, Any]:
         return {"palm_velocity": list(self.vel[0]) if self.live[0] else None}

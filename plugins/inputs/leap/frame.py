@@ -349,19 +349,33 @@ def _parse_frame(obj: Any, slow: bool) -> LeapFrame:
     if len(raw_pointables) > MAX_POINTABLES:
         raise MalformedFrame("too_many", f"{len(raw_pointables)} pointables")
     for i, p in enumerate(raw_pointables):
-        where = f"pointables[{i}]"
-        if type(p) is not dict:
-            raise MalformedFrame("wrong_type", f"{where} is not an object")
-        for key in ("handId", "type", "tipPosition"):
-            if key not in p:
-                raise MalformedFrame("missing", f"{where}.{key}")
-        hand_id = _int(p, "handId", where)
-        ftype = _int(p, "type", where)
-        if not 0 <= ftype <= 4:
-            raise MalformedFrame("out_of_range", f"{where}.type = {ftype} (0 thumb .. 4 pinky)")
-        ext = p.get("extended", True)
-        if type(ext) is not bool:
-            raise MalformedFrame("wrong_type", f"{where}.extended must be true or false")
+        # A valid pointable's checks first, without naming it (about 40 pointables a second
+        # per finger: the name is made only for an error, or on the slow pass)
+        if (
+            not slow
+            and type(p) is dict
+            and "tipPosition" in p
+            and type(hand_id := p.get("handId")) is int
+            and type(ftype := p.get("type")) is int
+            and -(2**63) <= hand_id <= 2**63
+            and 0 <= ftype <= 4
+            and type(ext := p.get("extended", True)) is bool
+        ):
+            where = ""
+        else:
+            where = f"pointables[{i}]"
+            if type(p) is not dict:
+                raise MalformedFrame("wrong_type", f"{where} is not an object")
+            for key in ("handId", "type", "tipPosition"):
+                if key not in p:
+                    raise MalformedFrame("missing", f"{where}.{key}")
+            hand_id = _int(p, "handId", where)
+            ftype = _int(p, "type", where)
+            if not 0 <= ftype <= 4:
+                raise MalformedFrame("out_of_range", f"{where}.type = {ftype} (0 thumb .. 4 pinky)")
+            ext = p.get("extended", True)
+            if type(ext) is not bool:
+                raise MalformedFrame("wrong_type", f"{where}.extended must be true or false")
         if slow:
             tip = _take(p, "tipPosition", where)
             direction = _take(p, "direction", where, unit=True)
@@ -401,26 +415,30 @@ def _parse_frame(obj: Any, slow: bool) -> LeapFrame:
     # recordings were parsed, (x^2 + z^2) + y^2 (the model depends on these bits;
     # tests/inputs/leap/test_frames.py compares them with einsum's); every position is finite
     # and of sane size (NaN and inf compare false), and is scaled to SI.
+    # The converted numbers go straight into one flat list, the array's contents in order.
+    flat: list[float] = []
     try:
         for start in range(0, len(vectors), _HAND_ROWS):
-            for i in range(start, start + _UNIT_ROWS):
-                v = vectors[i]
-                if v is not _NAN_ROW:
-                    x, y, z = v
-                    n = math.sqrt((x * x + z * z) + y * y)
-                    if not 0.5 < n < 1.5:  # also NaN and inf
-                        raise _Retry
-                    vectors[i] = [x / n, y / n, z / n]
-            for i in range(start + _UNIT_ROWS, start + _HAND_ROWS):
-                v = vectors[i]
-                if v is not _NAN_ROW:
-                    x, y, z = v
-                    if not (abs(x) <= MAX_ABS_MM and abs(y) <= MAX_ABS_MM and abs(z) <= MAX_ABS_MM):
-                        raise _Retry
-                    vectors[i] = [x * MM, y * MM, z * MM]
+            for v in vectors[start : start + _UNIT_ROWS]:
+                if v is _NAN_ROW:
+                    flat += _NAN_ROW
+                    continue
+                x, y, z = v
+                n = math.sqrt((x * x + z * z) + y * y)
+                if not 0.5 < n < 1.5:  # also NaN and inf
+                    raise _Retry
+                flat += (x / n, y / n, z / n)
+            for v in vectors[start + _UNIT_ROWS : start + _HAND_ROWS]:
+                if v is _NAN_ROW:
+                    flat += _NAN_ROW
+                    continue
+                x, y, z = v
+                if not (abs(x) <= MAX_ABS_MM and abs(y) <= MAX_ABS_MM and abs(z) <= MAX_ABS_MM):
+                    raise _Retry
+                flat += (x * MM, y * MM, z * MM)
     except OverflowError:  # an int too large for a float
         raise _Retry from None
-    arr = np.array(list(chain.from_iterable(vectors))).reshape(len(blocks), _HAND_ROWS, 3)
+    arr = np.array(flat).reshape(len(blocks), _HAND_ROWS, 3)
     out = []
     for k in hands.values():
         b = arr[k]
@@ -455,6 +473,16 @@ def decode_message(data: bytes | str, max_bytes: int = 65507) -> Any:
     """
     if len(data) > max_bytes:
         raise MalformedFrame("oversized", f"{len(data)} bytes > {max_bytes}")
+    # First pydantic-core's parser (pydantic's own dependency): the same values as json's, floats
+    # to the bit (tests/inputs/leap/test_frames.py), in about half the time. Whatever it refuses
+    # (NaN and Infinity among them, lone surrogates, deep nesting) goes to json for the verdict.
+    # It reads the bytes and refuses any that are not UTF-8 (outside strings they are not JSON,
+    # inside them it checks), so what it accepts needs no decoding first: the text is made only
+    # for json's verdict, and bytes that are not UTF-8 are still `not_utf8` (test_frames.py).
+    try:
+        return from_json(data, allow_inf_nan=False)
+    except ValueError:
+        pass
     if isinstance(data, bytes):
         try:
             text = data.decode("utf-8")
@@ -462,13 +490,6 @@ def decode_message(data: bytes | str, max_bytes: int = 65507) -> Any:
             raise MalformedFrame("not_utf8", str(exc)) from None
     else:
         text = data
-    # First pydantic-core's parser (pydantic's own dependency): the same values as json's, floats
-    # to the bit (tests/inputs/leap/test_frames.py), in about half the time. Whatever it refuses
-    # (NaN and Infinity among them, lone surrogates, deep nesting) goes to json for the verdict.
-    try:
-        return from_json(data, allow_inf_nan=False)
-    except ValueError:
-        pass
     try:
         return _DECODER.decode(text)
     except MalformedFrame:

@@ -28,6 +28,7 @@ __all__ = [
     "hand_axes",
     "shape_features",
     "tracking_failure",
+    "row_tracking_failure",
     "Gesture",
     "N_FEATURES",
     "bending_angles",
@@ -278,7 +279,7 @@ def shape_features(hand: LeapHand) -> NDArray[np.float64]:
             x, y, z = v[0] - u[0], v[1] - u[1], v[2] - u[2]
             length = math.sqrt((x * x + z * z) + y * y)
             lengths.append(length)
-            m = _floor(length, 1e-9)
+            m = 1e-9 if length < 1e-9 else length  # _floor(length, 1e-9), inlined (15 a frame)
             bones.append((x / m, y / m, z / m))
         if f == 2:
             size = (lengths[0] + lengths[1]) + lengths[2]
@@ -299,9 +300,18 @@ def shape_features(hand: LeapHand) -> NDArray[np.float64]:
         m = _floor(math.sqrt((x * x + y * y) + z * z), 1e-9)
         flat.append((x / m, y / m, z / m))
     # the 17 angles: mcp (proximal bone against its metacarpal), pip and dip, spread
-    cos = [_dot(p, m) for p, m in zip(prox, metacarpals, strict=True)]
-    cos += [_dot(fb[b], fb[b + 1]) for fb in units for b in (0, 1)]
-    cos += [_dot(flat[i], flat[i + 1]) for i in range(3)]
+    # _dot's sums, inlined: 17 calls a frame
+    cos = [
+        (p[0] * m[0] + p[2] * m[2]) + p[1] * m[1] for p, m in zip(prox, metacarpals, strict=True)
+    ]
+    for u, v, w in units:
+        cos += (
+            (u[0] * v[0] + u[2] * v[2]) + u[1] * v[1],
+            (v[0] * w[0] + v[2] * w[2]) + v[1] * w[1],
+        )
+    cos += [
+        (u[0] * v[0] + u[2] * v[2]) + u[1] * v[1] for u, v in zip(flat[:-1], flat[1:], strict=True)
+    ]
     angle = np.arccos([-1.0 if c < -1.0 else 1.0 if c > 1.0 else c for c in cos]).tolist()
     t0 = tips[0]
     thumb_d = []  # thumb tip to the other tips (NaN where a tip is not given)
@@ -329,12 +339,21 @@ def tracking_failure(x: NDArray[np.float64]) -> NDArray[np.bool_]:
     frame gives no decision instead of a guess (the input and the evaluation skip it).
     """
     x = np.asarray(x, dtype=np.float64)
-    # the features it reads, one entry per row: columns of N rows, or one row's floats (the
-    # input asks once a frame, where arrays of one element cost more than the arithmetic)
-    v = x[:14].tolist() if x.ndim == 1 else np.moveaxis(x[..., :14], -1, 0)
+    if x.ndim == 1:
+        return np.asarray(row_tracking_failure(x))
+    v = np.moveaxis(x[..., :14], -1, 0)  # the features it reads, a column of N rows each
     # index..little: bent at the mcp (0..3), nearly straight at pip + dip (6..13, in pairs)
     failed = sum((v[i] > 0.9) & (v[6 + 2 * i] + v[7 + 2 * i] < 0.6) for i in range(4))
     return np.asarray(failed >= 3)
+
+
+def row_tracking_failure(x: NDArray[np.float64]) -> bool:
+    """:func:`tracking_failure` of one row (67,), as a bool: the same test on the row's
+    floats (the input asks once a frame, where arrays of one element cost more than the
+    arithmetic)."""
+    v = x[:14].tolist()
+    failed = sum((v[i] > 0.9) & (v[6 + 2 * i] + v[7 + 2 * i] < 0.6) for i in range(4))
+    return failed >= 3
 
 
 FEATURE_SETS: dict[str, Callable[[LeapHand], NDArray[np.float64]]] = {

@@ -21,6 +21,10 @@ from numpy.typing import NDArray
 
 from sparsectl.plugins.inputs.leap.gesture_features import REJECT
 
+# the ufunc behind np.clip (same numbers, without np.clip's Python-level dispatch); numpy 2
+# names its core _core, numpy 1 core, and the stubs name neither
+_clip: np.ufunc = (getattr(np, "_core", None) or getattr(np, "core")).umath.clip  # noqa: B009
+
 __all__ = ["DecisionRule", "GestureMLP", "Debouncer", "ProbabilitySmoother"]
 
 
@@ -82,8 +86,12 @@ class DecisionRule:
 
         The same rule on the frame's floats (the input calls this once a frame, where the
         arrays of :meth:`candidates` cost ten times as much)."""
-        k = int(np.argmax(p))  # argmax's choice among ties, as in candidates
-        row = np.ravel(p).tolist()
+        row = np.ravel(p).tolist() if type(p) is not np.ndarray or p.ndim != 1 else p.tolist()
+        total = sum(row)
+        if total == total:  # no NaN: the first of the largest, argmax's choice among ties
+            k = row.index(max(row))
+        else:  # max() of floats with a NaN depends on where it stands; argmax takes the first
+            k = int(np.argmax(p))
         conf = row[k]
         r = _reject_index(classes)
         p_reject = row[r] if r >= 0 else 0.0
@@ -180,10 +188,36 @@ class GestureMLP:
         self._sk = clf
         return self
 
+    def _one_sample_layers(self) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
+        """The layers for :meth:`predict_proba` of one sample: each hidden layer's weights and
+        bias negated (contiguous), then the output layer's as they are.
+
+        Negated, because the sigmoid needs ``-clip(a, -60, 60)`` of the activation ``a = h W +
+        b``, and ``h (-W) + (-b)`` is ``-a`` to the bit (rounding to nearest is symmetric in
+        sign, also in BLAS's fused multiply-adds) with ``clip`` symmetric: one array operation
+        fewer per layer. Rebuilt when ``weights_`` or ``biases_`` hold other arrays (fit,
+        load); arrays changed in place are not noticed (nothing here does that)."""
+        key = (*self.weights_, *self.biases_)
+        cached = self.__dict__.get("_one_sample")
+        if (
+            cached is None
+            or len(cached[0]) != len(key)
+            or any(a is not b for a, b in zip(cached[0], key, strict=True))
+        ):
+            pairs = list(zip(self.weights_, self.biases_, strict=True))
+            layers = [(np.ascontiguousarray(-w), -b) for w, b in pairs[:-1]]
+            layers.append((np.ascontiguousarray(pairs[-1][0]), pairs[-1][1]))
+            cached = (key, layers)
+            self._one_sample = cached
+        return cached[1]
+
     def predict_proba(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
         """Class probabilities (N, C) or (C,) for one sample (Eqs. 1-4)."""
         if not self.fitted:
             raise RuntimeError("GestureMLP is not trained: call fit() or load() first")
+        x = np.asarray(X, float)
+        if x.ndim == 1 and len(self.classes_) > 2:
+            return self._predict_one(x)
         # every step makes or works in place on a fresh array: at run time this is one frame,
         # where the cost is the number of array operations, not their size
         h = (np.asarray(X, float) - self.mean_) / self.scale_
@@ -197,6 +231,30 @@ class GestureMLP:
         z -= np.maximum.reduce(z, axis=-1, keepdims=True)
         np.exp(z, out=z)
         z /= np.add.reduce(z, axis=-1, keepdims=True)
+        return z
+
+    def _predict_one(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """:meth:`predict_proba` of one sample (C,), the same numbers to the bit in fewer
+        array operations (the input calls this once a frame, where a frame that comes alone
+        pays several microseconds for each operation, not for its 67 or 32 values): ``np.dot``
+        instead of the ``@`` ufunc (the same BLAS product), the negated hidden layers of
+        :meth:`_one_sample_layers`, the clip as numpy's ``clip`` ufunc (np.clip's Python
+        wrapper costs more than the clipping) and reductions to scalars."""
+        layers = self._one_sample_layers()
+        h = (x - self.mean_) / self.scale_
+        for w, b in layers[:-1]:
+            a = np.dot(h, w)  # -(h W)
+            a += b  # -(h W + b)
+            _clip(a, -60.0, 60.0, out=a)
+            np.exp(a, out=a)
+            a += 1.0
+            h = np.divide(1.0, a, out=a)
+        w, b = layers[-1]
+        z = np.dot(h, w)
+        z += b
+        z -= np.maximum.reduce(z)
+        np.exp(z, out=z)
+        z /= np.add.reduce(z)
         return z
 
     def predict(self, X: NDArray[np.float64]) -> NDArray[np.str_]:

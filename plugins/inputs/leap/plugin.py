@@ -24,12 +24,14 @@ from __future__ import annotations
 
 import gc
 import logging
+import math
 import sys
 import time
 import warnings
 from collections import Counter
 from collections.abc import Iterator, Sequence
 from dataclasses import replace
+from itertools import chain
 from pathlib import Path
 from typing import Any, ClassVar, Literal
 
@@ -51,7 +53,7 @@ from sparsectl.plugins.inputs.leap.gesture_features import (
     GESTURE_NAMES,
     NO_HAND,
     hand_features,
-    tracking_failure,
+    row_tracking_failure,
 )
 from sparsectl.plugins.inputs.leap.gesture_mlp import (
     Debouncer,
@@ -67,6 +69,15 @@ from sparsectl.types import Event
 __all__ = ["LeapInput", "train_default_classifier"]
 
 log = logging.getLogger(__name__)
+
+
+def _any_finite(a: Any) -> bool:
+    """``np.isfinite(a).any()`` of a (5, 4, 3) joints array: on its floats, which for a frame
+    with joints stops at the first one (two array operations cost more, a frame at a time)."""
+    if a.ndim != 3:
+        return bool(np.isfinite(a).any())
+    return any(map(math.isfinite, chain.from_iterable(chain.from_iterable(a.tolist()))))
+
 
 _MODEL_CACHE: dict[tuple[Any, ...], GestureMLP] = {}
 
@@ -571,7 +582,7 @@ class LeapInput(InputDevice["LeapInput.Config"]):
             self._score(frame, NO_HAND)
             return None
         feats = self._featurize(hand)
-        if self._check_tracking and tracking_failure(feats):
+        if self._check_tracking and row_tracking_failure(feats):
             # no decision: as a frame not received, the held gesture stays (training.py scores
             # these frames the same way)
             self.counts["tracking_failures"] += 1
@@ -585,12 +596,19 @@ class LeapInput(InputDevice["LeapInput.Config"]):
                 self.confidence = self._deb.confidence
         palm, tips = hand.palm_position, hand.tips
         if self.config.filter:
-            fp, ftips, live = self._filter.step(frame.timestamp, hand.palm_position, hand.tips)
-            if fp is not None:
-                palm = fp
-            tips = np.where(live[:, None], ftips, hand.tips)
+            # on floats (HandFilter.step_floats), as the filter works: the arrays of its step()
+            # and np.where to merge them cost more than the filter for a frame that comes alone
+            raw_tips = hand.tips.tolist()
+            filt = self._filter
+            est = filt.step_floats(frame.timestamp, hand.palm_position.tolist(), raw_tips)
+            live = filt.live
+            if live[0]:
+                palm = np.array(est[0])
+            # a tip with a track is its estimate, one without is the measurement (NaN if none)
+            tips = np.array([est[i + 1] if live[i + 1] else raw_tips[i] for i in range(5)])
             self._jitter_score(frame, palm, hand.palm_position)
         self._score(frame, self.current)
+        joints = hand.joints[:, :4]
         return HandFrameEvent(
             t=t,
             palm_position=palm,
@@ -599,7 +617,7 @@ class LeapInput(InputDevice["LeapInput.Config"]):
             fingertips=tips,
             grab_strength=hand.grab_strength,
             pinch_strength=hand.pinch_strength,
-            joints=hand.joints[:, :4] if np.isfinite(hand.joints[:, :4]).any() else None,
+            joints=joints if _any_finite(joints) else None,
         )
 
     def _log(self, hand: HandFrameEvent) -> None:

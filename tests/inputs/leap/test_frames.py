@@ -324,6 +324,33 @@ def test_decode_gives_the_json_values_to_the_bit() -> None:
         assert info.value.reason == reason
 
 
+@pytest.mark.parametrize(
+    "bad",
+    [
+        b'{"a": "\xff"}',
+        b'{"a": "\xc3"}',  # a truncated sequence
+        b'{"a\xff": 1}',  # in a key
+        b'{"a": 1}\xff',  # after the value
+        b"\xff{}",  # before it
+        b'{"a": 1} \x80',
+        b'{"a": "\xed\xa0\x80"}',  # an encoded surrogate
+        b'{"a": "\xed\xb2\x80"}',
+        b'{"a": "\xf4\x90\x80\x80"}',  # beyond U+10FFFF
+        b'{"a": "\xc0\xaf"}',  # overlong
+    ],
+)
+def test_bytes_that_are_not_utf8_are_not_utf8_wherever_they_stand(bad: bytes) -> None:
+    """decode_message decodes the text only when the fast parser refuses the bytes: that
+    parser must refuse every datagram that is not UTF-8, so the reason stays ``not_utf8``."""
+    from sparsectl.plugins.inputs.leap.frame import decode_message
+
+    with pytest.raises(UnicodeDecodeError):
+        bad.decode("utf-8")
+    with pytest.raises(MalformedFrame) as info:
+        decode_message(bad)
+    assert info.value.reason == "not_utf8"
+
+
 # --------------------------------------------------------------------------- the reference:
 # the same filter written with six filterpy KalmanFilter objects (the product runs it in floats)
 
