@@ -883,7 +883,10 @@ def _rerun_view(v: View, recorded: Recorded | None, aspect: float = 1.0) -> Any:
     if v.kind in ("2d", "image"):
         return rrb.Spatial2DView(**common)
     if v.kind == "series":
-        return rrb.TimeSeriesView(**common, plot_legend=rrb.PlotLegend(visible=True))
+        # the viewer shows a plot's legend by default: an explicit PlotLegend would be one more
+        # blueprint message per plot, and every message delays the web viewer's first frame
+        # (docs/review.md)
+        return rrb.TimeSeriesView(**common)
     if v.kind == "document":
         return rrb.TextDocumentView(**common)
     return rrb.TextLogView(**common)
