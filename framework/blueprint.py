@@ -327,6 +327,8 @@ class Recorded:
             return
         a = _floats(values)
         a = a[np.isfinite(a)]
+        if component.endswith(":radii"):
+            a = a[a >= 0]  # negative radii are UI points: constant on screen, no size in the scene
         if not a.size:
             return
         if component in _POSITIONS:

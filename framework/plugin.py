@@ -323,20 +323,12 @@ class Embedder(Plugin[ConfigT]):
 
     @classmethod
     def views(cls, config: Any) -> list[View]:
-        """Default: the control space, the fitted points small (constant on screen) and
-        unlabelled: a label per point hides the path drawn over them."""
-        from sparsectl.blueprint import Style, control_space
+        """Default: the control space. How its points are drawn (small, constant on screen,
+        no label per point: a label per point hides the path drawn over them) is in the data
+        the embedder logs (``log_fitted``)."""
+        from sparsectl.blueprint import control_space
 
-        small = {"radii": -2.0, "show_labels": False}
-        return [
-            control_space(
-                "**",
-                styles=[
-                    Style("points", "Points2D", small),
-                    Style("trajectory", "LineStrips2D", {"radii": -0.5}),
-                ],
-            )
-        ]
+        return [control_space("**")]
 
     @classmethod
     def _get_param_names(cls) -> list[str]:
@@ -413,7 +405,10 @@ class Embedder(Plugin[ConfigT]):
             return
         import rerun as rr
 
-        self.recorder.log("points", rr.Points2D(np.asarray(emb), radii=0.01), static=True)
+        # small and unlabelled, in UI points (constant on screen): a label per point hides the
+        # path drawn over them
+        points = rr.Points2D(np.asarray(emb), radii=-2.0, show_labels=False)
+        self.recorder.log("points", points, static=True)
 
     # ---- persistence: arrays of the fitted state in .npz, the rest as JSON metadata
 

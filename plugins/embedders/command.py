@@ -134,8 +134,13 @@ def log_embedding(
         [rr.AnnotationInfo(id=k, label=n, color=colors[ids == k][0]) for k, n in enumerate(shown)]
     )
     recorder.log(f"{prefix}points", context, static=True)
+    # sizes in UI points (negative radii: constant on screen whatever the zoom) and no label
+    # per point, in the data rather than as blueprint overrides: each override is blueprint
+    # messages more for the web viewer to take in before its first frame (docs/review.md)
     recorder.log(
-        f"{prefix}points", rr.Points2D(emb, class_ids=ids, radii=0.5 * _spacing(emb)), static=True
+        f"{prefix}points",
+        rr.Points2D(emb, class_ids=ids, radii=-2.0, show_labels=False),
+        static=True,
     )
     centres = np.array([emb[ids == k].mean(axis=0) for k in range(len(names))]).reshape(-1, 2)
     recorder.log(
@@ -144,17 +149,10 @@ def log_embedding(
         static=True,
     )
     recorder.log(
-        f"{prefix}trajectory", rr.LineStrips2D(_strips(emb, runs), colors=[[0, 0, 0]]), static=True
+        f"{prefix}trajectory",
+        rr.LineStrips2D(_strips(emb, runs), colors=[[0, 0, 0]], radii=-0.5),
+        static=True,
     )
-
-
-def _spacing(emb: np.ndarray) -> float:
-    from scipy.spatial import cKDTree
-
-    if emb.shape[0] < 2:
-        return 1.0
-    d, _ = cKDTree(emb).query(emb, k=2)
-    return float(np.median(d[:, 1])) or 1.0
 
 
 def save_embedding(out_dir: Path, seq: Any, emb: np.ndarray) -> list[Path]:

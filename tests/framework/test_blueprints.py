@@ -108,11 +108,9 @@ def test_a_run_of_the_doubles_opens_on_the_views_of_what_it_recorded(
     }
     assert views["robot: joints"]["contents"] == ["/robot/joints/**"]
     assert views["Loop tick (ms)"]["contents"] == ["/metrics/**"]
-    # the embedder's fitted points drawn small and unlabelled (a label per point hid the path)
-    assert views["Control space"]["overrides"]["/embedding/points"] == {
-        "Points2D:radii": [-2.0],
-        "Points2D:show_labels": [False],
-    }
+    # the embedder's fitted points are drawn small and unlabelled by their own data (a label
+    # per point hid the path), so the layout needs no override for them
+    assert "/embedding/points" not in views["Control space"].get("overrides", {})
 
 
 def test_the_hand_and_its_objects_are_framed_from_the_recorded_extent(tmp_path):
@@ -401,3 +399,14 @@ def test_a_series_of_one_or_two_samples_is_drawn_as_points(tmp_path):
     rec.close()
     over = read_blueprint(tmp_path / "r.rrd")["Task success"]["overrides"]
     assert over == {"/grasp/success/once": {"SeriesPoints:marker_sizes": [5.0]}}
+
+
+def test_ui_point_radii_give_no_scene_extent():
+    """Negative radii are UI points (constant on screen): they must not widen the framed box
+    (a Leap hand's tips drawn at -3 UI points would have framed a 3 m margin)."""
+    rec = Recorded()
+    rec.add("/input/hand/tips", "Points3D:positions", np.array([[0.0, 0.2, 0.0], [0.05, 0.2, 0.0]]))
+    rec.add("/input/hand/tips", "Points3D:radii", np.array([-3.0]))
+    assert rec.sizes.get("/input/hand/tips", {}) == {}
+    rec.add("/input/hand/tips", "Points3D:radii", np.array([0.004]))
+    assert rec.sizes["/input/hand/tips"] == {"radii": 0.004}

@@ -71,7 +71,7 @@ class ControlSpaceDrawing:
                 "/embedding/targets",
                 rr.Points2D(
                     [named_control_point(self._embedder, self._data, name) for name in targets],
-                    radii=0.04,
+                    radii=-6.0,  # UI points: constant on screen whatever the zoom
                     labels=targets,
                     show_labels=True,
                     colors=[[255, 200, 0]],
@@ -94,7 +94,7 @@ class ControlSpaceDrawing:
             "/embedding/cursor",
             rr.Points2D,
             positions=z.reshape(1, 2),
-            radii=0.03,
+            radii=-4.0,  # UI points
             colors=_PLANNER_CURSOR_RGB,
         )
         self._robot_in_space(rr, q)
@@ -119,6 +119,6 @@ class ControlSpaceDrawing:
             "/embedding/robot",
             rr.Points2D,
             positions=np.reshape(zr, (1, 2)),
-            radii=0.025,
+            radii=-4.0,  # UI points
             colors=_ROBOT_RGB,
         )

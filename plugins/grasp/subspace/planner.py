@@ -63,9 +63,8 @@ class SubspacePlanner(GraspPlanner["SubspacePlanner.Config"]):
             control_space(
                 "/embedding/**",
                 styles=[
-                    Style("/embedding/targets", "Points2D", {"radii": -6.0}),
-                    Style("/embedding/cursor", "Points2D", {"radii": -4.0}, trail_s=3.0),
-                    Style("/embedding/robot", "Points2D", {"radii": -4.0}, trail_s=3.0),
+                    Style("/embedding/cursor", "Points2D", trail_s=3.0),
+                    Style("/embedding/robot", "Points2D", trail_s=3.0),
                 ],
             ),
             series("Grasp phase", "phase_index", unit="phase index"),

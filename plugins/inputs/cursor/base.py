@@ -66,9 +66,9 @@ class CursorDevice(InputDevice[CursorConfigT]):
                 "click",
                 "goal",
                 styles=[
-                    Style("cursor", "Points2D", {"radii": -3.0}, trail_s=3.0),
-                    Style("click", "Points2D", {"radii": -5.0}, trail_s=1e6),
-                    Style("goal", "Points2D", {"radii": -4.0}),
+                    # sizes are in the data (UI points); the trails are the view's
+                    Style("cursor", "Points2D", trail_s=3.0),
+                    Style("click", "Points2D", trail_s=1e6),
                 ],
             )
         ]
@@ -98,9 +98,9 @@ class CursorDevice(InputDevice[CursorConfigT]):
 
             # row(): one event per tick is buffered as raw values (no archetype per event)
             pos = ev.z.reshape(1, 2)
-            rec.row("cursor", rr.Points2D, positions=pos, radii=0.02, colors=_CURSOR_RGB)
+            rec.row("cursor", rr.Points2D, positions=pos, radii=-3.0, colors=_CURSOR_RGB)
             if click:
-                rec.row("click", rr.Points2D, positions=pos, radii=0.035, colors=_CLICK_RGB)
+                rec.row("click", rr.Points2D, positions=pos, radii=-5.0, colors=_CLICK_RGB)
             if reset:
                 rec.text("log", f"t={t:.3f} s: the person asked to start the trial over")
         return ev

@@ -267,7 +267,7 @@ class SimulatedUser(CursorDevice["SimulatedUser.Config"]):
                 "goal",
                 rr.Points2D,
                 positions=self.goal.reshape(1, 2),
-                radii=self.width / 2,
+                radii=-4.0,  # UI points (the target's size is the task's, not drawn)
                 colors=[[0, 200, 80]],
             )
         return [ev]

@@ -164,8 +164,8 @@ class LeapInput(InputDevice["LeapInput.Config"]):
             eye=(0.0, 0.6, 1.0),
             up=(0.0, 1.0, 0.0),
             styles=(
-                Style("hand/palm", "Points3D", {"radii": [-3.0]}, trail_s=math.inf),
-                Style("hand/tips", "Points3D", {"radii": [-3.0]}),
+                # sizes are in the data (UI points); the palm's trail is the view's
+                Style("hand/palm", "Points3D", trail_s=math.inf),
             ),
         )
         return [
@@ -628,8 +628,8 @@ class LeapInput(InputDevice["LeapInput.Config"]):
         import rerun as rr
 
         tips = hand.fingertips[np.isfinite(hand.fingertips).all(axis=1)]
-        rec.log("hand/palm", rr.Points3D([hand.palm_position], radii=0.008))
-        rec.log("hand/tips", rr.Points3D(tips, radii=0.005))
+        rec.log("hand/palm", rr.Points3D([hand.palm_position], radii=-3.0))
+        rec.log("hand/tips", rr.Points3D(tips, radii=-3.0))
         rec.scalar("confidence", self.confidence)
 
     def _set_label(self, label: str, conf: float, t: float, reason: str = "") -> None:
