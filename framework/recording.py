@@ -58,6 +58,17 @@ SLOT_ENTITY = {
 METRICS_ENTITY = "/metrics"
 
 
+class _Combined:
+    """Several archetypes as one Rerun entity (``as_component_batches``): one log call, one
+    message."""
+
+    def __init__(self, parts: tuple[Any, ...]) -> None:
+        self._parts = parts
+
+    def as_component_batches(self) -> list[Any]:
+        return [b for part in self._parts for b in part.as_component_batches()]
+
+
 def label_colour(k: int, n: int) -> list[int]:
     """The RGB colour (0-255) of label ``k`` of ``n``, evenly spaced on the hue wheel: every
     view of one run (the recording, the mouse window) colours a label alike."""
@@ -341,8 +352,12 @@ class Recorder:
             self._stream.set_time("sim_time", duration=c.sim_time)
             c.applied = c.generation
 
-    def log(self, path: str, entity: Any, *, static: bool = False) -> None:
-        """Log a Rerun archetype at ``path`` (relative to the prefix) at the current time."""
+    def log(self, path: str, entity: Any, *extra: Any, static: bool = False) -> None:
+        """Log a Rerun archetype at ``path`` (relative to the prefix) at the current time;
+        ``extra`` archetypes go in the same message (each message costs a viewer opening the
+        recording time, docs/review.md)."""
+        if extra:
+            entity = _Combined((entity, *extra))
         b = self._batcher
         full = self.entity(path)
         if b is not None and not static:
@@ -429,7 +444,7 @@ class NullRecorder(Recorder):
     def set_time(self, tick: int, sim_time: float) -> None:
         pass
 
-    def log(self, path: str, entity: Any, *, static: bool = False) -> None:
+    def log(self, path: str, entity: Any, *extra: Any, static: bool = False) -> None:
         pass
 
     def scalar(self, path: str, value: float) -> None:

@@ -166,9 +166,11 @@ def write_review(
     every column fills as the data arrives.
 
     ``compact`` merges each entity's rows into chunks of up to 2 MB (Rerun's object-store
-    profile) first: the web viewer takes in messages for at most 10 ms a frame (then draws
-    the next one), and under software rendering a frame can take a second, so a recording
-    arrives in about as many frames as it has chunks once each takes 10 ms; the recorder
+    thresholds, without its split of an entity's archetypes by size, which made two messages
+    of an entity's points and its annotation context) first: the web viewer takes in
+    messages for at most 10 ms a frame (then draws the next one), and under software
+    rendering a frame can take a second, so a recording arrives in about as many frames as
+    it has chunks once each takes 10 ms; the recorder
     flushes every entity every second of wall time (the pick-and-place run: 530 chunks, 86
     compacted). docs/review.md has what it measured.
     """
@@ -176,6 +178,16 @@ def write_review(
     from rerun.chunk import OptimizationProfile, RrdReader
 
     from sparsectl.blueprint import SUMMARY_LEAF, Comparison
+
+    store = OptimizationProfile.OBJECT_STORE
+    review_chunks = OptimizationProfile(
+        max_bytes=store.max_bytes,
+        max_rows=store.max_rows,
+        max_rows_if_unsorted=store.max_rows_if_unsorted,
+        extra_passes=store.extra_passes,
+        gop_batching=store.gop_batching,
+        split_size_ratio=None,  # every message costs the viewer time; none split off
+    )
 
     readers = [RrdReader(str(r.rrd)) for r in runs]
     stores = []
@@ -188,7 +200,7 @@ def write_review(
     def chunks(k: int) -> Iterable[Any]:
         stream = readers[k].stream(store=stores[k])
         if compact:
-            return stream.collect(optimize=OptimizationProfile.OBJECT_STORE).stream()
+            return stream.collect(optimize=review_chunks).stream()
         return stream
 
     if len(runs) == 1:

@@ -133,15 +133,12 @@ def log_embedding(
     context = rr.AnnotationContext(
         [rr.AnnotationInfo(id=k, label=n, color=colors[ids == k][0]) for k, n in enumerate(shown)]
     )
-    recorder.log(f"{prefix}points", context, static=True)
     # sizes in UI points (negative radii: constant on screen whatever the zoom) and no label
-    # per point, in the data rather than as blueprint overrides: each override is blueprint
-    # messages more for the web viewer to take in before its first frame (docs/review.md)
-    recorder.log(
-        f"{prefix}points",
-        rr.Points2D(emb, class_ids=ids, radii=-2.0, show_labels=False),
-        static=True,
-    )
+    # per point, in the data rather than as blueprint overrides; the context and the points in
+    # one log call, one message: every message delays the web viewer's first frame
+    # (docs/review.md)
+    points = rr.Points2D(emb, class_ids=ids, radii=-2.0, show_labels=False)
+    recorder.log(f"{prefix}points", context, points, static=True)
     centres = np.array([emb[ids == k].mean(axis=0) for k in range(len(names))]).reshape(-1, 2)
     recorder.log(
         f"{prefix}label_names",
