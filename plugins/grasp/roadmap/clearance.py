@@ -113,22 +113,12 @@ class ClearanceGovernor:
         which no link's nearest point approaches its surface faster than the curve allows at
         that point's distance. Needs the robot's ``kinematics`` (Jacobians in its base frame);
         a held object's points (``held:<label>``) move with the links that hold it."""
-        robot = typing.cast(Kinematic, self.robot)
         curve = self.robot.approach
-        base, rot = robot.base_pose()
         scale = 1.0
-        for c in self._surfaces():
-            link = str(c["link"])
-            if link.startswith("held:"):
-                continue
-            jac = robot.jacobian(link, q)
-            origin = robot.forward_kinematics(link, q)[:3, 3]
-            arm = rot.T @ (np.asarray(c["position"], float) - base) - origin
-            # the point's velocity: the link origin's plus the link's rotation about it
-            v = rot @ (jac[:3] @ qdot + np.cross(jac[3:] @ qdot, arm))
-            approach = -float(v @ np.asarray(c["normal"], float))
+        for row, d, _ in self._approach_rows(q):
+            approach = float(row @ qdot)
             if approach > 0:
-                scale = min(scale, curve.speed(float(c["distance"])) / approach)
+                scale = min(scale, curve.speed(d) / approach)
         if scale < 1.0:
             self.limited += 1
         return scale
@@ -165,11 +155,18 @@ class ClearanceGovernor:
             if np.any(w <= 0):
                 raise ValueError("joint_velocity: weights must be positive")
             free = free / w
-        rows, bounds, stops, pairs = self._approach_rows(q, dt)
+        curve = self.robot.approach
+        near = self._approach_rows(q)
         self.stopped = []
-        if not rows:
+        if not near:
             return qdot.copy()
-        A, b = np.array(rows), np.array(bounds)
+        # each point's allowance this tick: the curve's speed, and no further than the stand-off
+        stop = [max(d - curve.standoff, 0.0) / dt if dt > 0 else 0.0 for _, d, _ in near]
+        speed = [curve.speed(d) for _, d, _ in near]
+        A = np.array([row for row, _, _ in near])
+        b = np.minimum(speed, stop)
+        stops = [st < sp for st, sp in zip(stop, speed, strict=True)]
+        pairs = [pair for _, _, pair in near]
         # x = qdot - M A^T lam, lam >= 0 (M = W^-1 on the free joints, 0 elsewhere)
         MA = A * free  # rows a_i M
         gram = MA @ A.T
@@ -196,36 +193,27 @@ class ClearanceGovernor:
             self.clamped += 1
         return x
 
-    def _approach_rows(
-        self, q: np.ndarray, dt: float
-    ) -> tuple[list[np.ndarray], list[float], list[bool], list[tuple[str, str]]]:
-        """For each near point of a robot link: its approach velocity per unit joint velocity
-        (row, in the robot's joint order), the approach it may have this tick (m/s), whether
-        that is the stand-off's (not the curve's), and the (link, surface) pair."""
+    def _approach_rows(self, q: np.ndarray) -> list[tuple[np.ndarray, float, tuple[str, str]]]:
+        """For each near point of a robot link (a held object's skipped): its approach velocity
+        per unit joint velocity (a row in the robot's joint order, so ``row @ qdot`` is how fast
+        it closes on its surface), its distance (m) and the (link, surface) pair. Needs the
+        robot's ``kinematics`` (Jacobians in its base frame)."""
         robot = typing.cast(Kinematic, self.robot)
-        curve = self.robot.approach
         base, rot = robot.base_pose()
-        rows: list[np.ndarray] = []
-        bounds: list[float] = []
-        stops: list[bool] = []
-        pairs: list[tuple[str, str]] = []
+        out: list[tuple[np.ndarray, float, tuple[str, str]]] = []
         for c in self._surfaces():
             link = str(c["link"])
             if link.startswith("held:"):
                 continue
-            d = float(c["distance"])
             jac = robot.jacobian(link, q)
             origin = robot.forward_kinematics(link, q)[:3, 3]
             arm = rot.T @ (np.asarray(c["position"], float) - base) - origin
             # the point's velocity per joint: the link origin's plus the link's rotation
             # about it (v = Jv qdot + (Jw qdot) x arm = (Jv - [arm]x Jw) qdot), in the world
             lin = rot @ (jac[:3] - np.cross(arm, jac[3:].T).T)
-            rows.append(-np.asarray(c["normal"], float) @ lin)
-            stop = max(d - curve.standoff, 0.0) / dt if dt > 0 else 0.0
-            bounds.append(min(curve.speed(d), stop))
-            stops.append(stop < curve.speed(d))
-            pairs.append((link, str(c["other"])))
-        return rows, bounds, stops, pairs
+            row = -np.asarray(c["normal"], float) @ lin
+            out.append((row, float(c["distance"]), (link, str(c["other"]))))
+        return out
 
     def metrics(self) -> dict[str, Any]:
         return {
