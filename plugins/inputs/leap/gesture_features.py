@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -342,18 +343,20 @@ def tracking_failure(x: NDArray[np.float64]) -> NDArray[np.bool_]:
     if x.ndim == 1:
         return np.asarray(row_tracking_failure(x))
     v = np.moveaxis(x[..., :14], -1, 0)  # the features it reads, a column of N rows each
-    # index..little: bent at the mcp (0..3), nearly straight at pip + dip (6..13, in pairs)
-    failed = sum((v[i] > 0.9) & (v[6 + 2 * i] + v[7 + 2 * i] < 0.6) for i in range(4))
-    return np.asarray(failed >= 3)
+    return np.asarray(_occluded_fingers(v) >= 3)
 
 
 def row_tracking_failure(x: NDArray[np.float64]) -> bool:
     """:func:`tracking_failure` of one row (67,), as a bool: the same test on the row's
     floats (the input asks once a frame, where arrays of one element cost more than the
     arithmetic)."""
-    v = x[:14].tolist()
-    failed = sum((v[i] > 0.9) & (v[6 + 2 * i] + v[7 + 2 * i] < 0.6) for i in range(4))
-    return failed >= 3
+    return bool(_occluded_fingers(x[:14].tolist()) >= 3)
+
+
+def _occluded_fingers(v: Any) -> Any:
+    """How many of index..little are bent at the mcp (features 0..3) and nearly straight at
+    pip + dip (6..13, in pairs): one count from a row's floats, or per row from columns."""
+    return sum((v[i] > 0.9) & (v[6 + 2 * i] + v[7 + 2 * i] < 0.6) for i in range(4))
 
 
 FEATURE_SETS: dict[str, Callable[[LeapHand], NDArray[np.float64]]] = {
