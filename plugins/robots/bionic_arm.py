@@ -337,17 +337,6 @@ class BionicArm(SolidClearance, BulletRobot["BionicArm.Config"]):
             warnings.warn(msg, ResetOverlapWarning, stacklevel=2)
             self.recorder.text("log", msg, level="WARN")
 
-    def overlaps(self) -> list[dict[str, Any]]:
-        """Every (link, scene body) pair that interpenetrates now (PyBullet's closest points
-        at a negative distance): ``link``, ``other`` (label) and ``distance_m`` (< 0, the
-        depth), deepest first. Checked after each reset (``metrics()["reset_overlaps"]``)."""
-        found = [p for p in self._proximity.points(0.0) if p["distance"] < 0.0]
-        found.sort(key=lambda p: p["distance"])
-        return [
-            {"link": p["link"], "other": p["other"], "distance_m": round(p["distance"], 5)}
-            for p in found
-        ]
-
     def _after_substep(self, dt: float) -> None:
         if self._grip is not None:
             self._grip.follow(self)

@@ -164,6 +164,18 @@ class SolidClearance:
         (see :meth:`Proximity.points`)."""
         return self._proximity.points(self.config.approach.radius)
 
+    def overlaps(self) -> list[dict[str, Any]]:
+        """Every (link, scene body) pair that interpenetrates now (PyBullet's closest points
+        at a negative distance): ``link``, ``other`` (label) and ``distance_m`` (< 0, the
+        depth), deepest first. The bionic arm checks it after each reset
+        (``metrics()["reset_overlaps"]``)."""
+        found = [p for p in self._proximity.points(0.0) if p["distance"] < 0.0]
+        found.sort(key=lambda p: p["distance"])
+        return [
+            {"link": p["link"], "other": p["other"], "distance_m": round(p["distance"], 5)}
+            for p in found
+        ]
+
     def _track_clearance(self) -> None:
         # what moves: every link with shapes (not shapeless frames such as knuckles and tips)
         solid = tuple(link.name for link in self.model.links if link.shapes)
