@@ -57,7 +57,9 @@ def _extensions() -> list:
                 module,
                 [rel],
                 include_dirs=[numpy.get_include()],
-                extra_compile_args=["-O3", "-fopenmp"],
+                # no FMA contraction (the default where the ISA has FMA, as on aarch64): the
+                # kernels give the same bits on every machine
+                extra_compile_args=["-O3", "-ffp-contract=off", "-fopenmp"],
                 extra_link_args=["-fopenmp"],
                 define_macros=[("NPY_NO_DEPRECATED_API", "NPY_1_7_API_VERSION")],
             )

@@ -35,6 +35,9 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic_core import from_json
 
+from sparsectl.plugins.inputs.leap._frame_scan import LAYOUT as _SCAN_LAYOUT  # type: ignore[import-not-found,unused-ignore]
+from sparsectl.plugins.inputs.leap._frame_scan import scan_frame  # type: ignore[import-not-found,unused-ignore]
+
 __all__ = [
     "FINGERS",
     "JITTER_MM",
@@ -192,6 +195,11 @@ _NAN_JOINTS = (_NAN_ROW,) * len(JOINTS)
 _ZERO_ROW = [0.0] * 3
 _EMPTY_BLOCK = [_NAN_ROW] * _HAND_ROWS
 _EMPTY_BLOCK[_VELOCITY] = _ZERO_ROW
+# the compiled scan fills the same blocks with the same limits
+assert _SCAN_LAYOUT == (
+    *(_NORMAL, _DIRECTION, _TIP_DIRS, _PALM, _VELOCITY, _TIPS, _JOINTS, _UNIT_ROWS, _HAND_ROWS),
+    *(MAX_HANDS, MAX_POINTABLES, MAX_ABS_MM, MM),
+)
 
 
 def _spare_block(
@@ -441,26 +449,36 @@ def _parse_frame(obj: Any, slow: bool) -> LeapFrame:
     arr = np.array(flat).reshape(len(blocks), _HAND_ROWS, 3)
     out = []
     for k in hands.values():
-        b = arr[k]
         hid, htype, grab, pinch = info[k]  # type: ignore[misc]
-        out.append(
-            LeapHand(
-                id=hid,
-                type=htype,
-                palm_position=b[_PALM],
-                palm_normal=b[_NORMAL],
-                direction=b[_DIRECTION],
-                palm_velocity=b[_VELOCITY],
-                grab_strength=grab,
-                pinch_strength=pinch,
-                present=np.array(present[k]),
-                tips=b[_TIPS:_JOINTS],
-                tip_directions=b[_TIP_DIRS:_PALM],
-                extended=np.array(extended[k]),
-                joints=b[_JOINTS:].reshape(5, 5, 3),
-            )
-        )
+        out.append(_hand(arr[k], hid, htype, grab, pinch, present[k], extended[k]))
     return LeapFrame(id=fid, timestamp=float(ts) * 1e-6, hands=out)
+
+
+def _hand(
+    b: NDArray[np.float64],
+    hid: int,
+    htype: str,
+    grab: float,
+    pinch: float,
+    present: list[bool],
+    extended: list[bool],
+) -> LeapHand:
+    """A hand whose arrays are views of its block ``b`` (rows as in _HAND_ROWS)."""
+    return LeapHand(
+        id=hid,
+        type=htype,
+        palm_position=b[_PALM],
+        palm_normal=b[_NORMAL],
+        direction=b[_DIRECTION],
+        palm_velocity=b[_VELOCITY],
+        grab_strength=grab,
+        pinch_strength=pinch,
+        present=np.array(present),
+        tips=b[_TIPS:_JOINTS],
+        tip_directions=b[_TIP_DIRS:_PALM],
+        extended=np.array(extended),
+        joints=b[_JOINTS:].reshape(5, 5, 3),
+    )
 
 
 def decode_message(data: bytes | str, max_bytes: int = 65507) -> Any:
@@ -506,7 +524,30 @@ def parse_datagram(data: bytes | str, max_bytes: int = 65507) -> LeapFrame:
     MalformedFrame
         reasons of :func:`decode_message` and of :func:`parse_frame`.
     """
+    frame = scan_datagram(data, max_bytes)
+    if frame is not None:
+        return frame
     return parse_frame(decode_message(data, max_bytes))
+
+
+def scan_datagram(data: bytes | str, max_bytes: int = 65507) -> LeapFrame | None:
+    """The frame of a message that is a plain valid frame, read in one compiled pass
+    (``_frame_scan``: the same frame as :func:`parse_frame` gives, to the bit, at a fraction of
+    its cost when the caches are cold); None for anything else (a protocol message, a frame
+    it is not sure of, a malformed one), which :func:`decode_message` and :func:`parse_frame`
+    then decide."""
+    if len(data) > max_bytes:
+        return None
+    if isinstance(data, str):
+        if not data.isascii():
+            return None
+        data = data.encode("ascii")
+    scanned = scan_frame(data)
+    if scanned is None:
+        return None
+    fid, ts, info, arr = scanned
+    hands = [_hand(b, *h) for b, h in zip(arr, info, strict=True)]
+    return LeapFrame(id=fid, timestamp=float(ts) * 1e-6, hands=hands)
 
 
 def reject_json_constant(name: str) -> float:

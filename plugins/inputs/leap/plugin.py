@@ -47,6 +47,7 @@ from sparsectl.plugins.inputs.leap.frame import (
     decode_message,
     parse_frame,
     pick_hand,
+    scan_datagram,
 )
 from sparsectl.plugins.inputs.leap.gesture_features import (
     FEATURE_SETS,
@@ -515,11 +516,14 @@ class LeapInput(InputDevice["LeapInput.Config"]):
                 self.counts["datagrams"] += 1
                 t0 = time.perf_counter()
                 try:
-                    obj = decode_message(data, cfg.max_datagram_bytes)
-                    if is_protocol_message(obj):  # a service's version or device event
-                        self.counts["protocol_messages"] += 1
-                        continue
-                    frames.append(parse_frame(obj))
+                    frame = scan_datagram(data, cfg.max_datagram_bytes)
+                    if frame is None:  # not a plain valid frame: the general path decides
+                        obj = decode_message(data, cfg.max_datagram_bytes)
+                        if is_protocol_message(obj):  # a service's version or device event
+                            self.counts["protocol_messages"] += 1
+                            continue
+                        frame = parse_frame(obj)
+                    frames.append(frame)
                     parse_s.append(time.perf_counter() - t0)
                 except MalformedFrame as exc:
                     self.malformed[exc.reason] += 1
