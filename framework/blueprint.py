@@ -270,7 +270,16 @@ _COUNTED = "Scalars:scalars"
 """The component whose rows :class:`Recorded` counts (a series of one sample is invisible as a
 line: :data:`SPARSE_ROWS`)."""
 SPARSE_ROWS = 2
-"""A series with at most this many samples is drawn as points."""
+"""A series with at most this many samples is drawn as points (:func:`sparse_style`)."""
+
+
+def sparse_style() -> Any:
+    """How a sparse series is drawn: points of 5 UI points."""
+    import rerun as rr
+
+    return rr.SeriesPoints(marker_sizes=[5.0])
+
+
 _ROTATIONS = {"Transform3D:quaternion", "Transform3D:mat3x3", "Transform3D:rotation_axis_angle"} | {
     f"{shape}:{rot}"
     for shape in ("Boxes3D", "Ellipsoids3D", "Capsules3D", "Cylinders3D")
@@ -373,6 +382,15 @@ class Recorded:
         """Recorded entities that a view of ``kind`` can show."""
         shows = SHOWS[kind]
         return sorted(p for p, a in self.archetypes.items() if a & shows)
+
+    def sparse_series(self) -> list[str]:
+        """Series of at most :data:`SPARSE_ROWS` samples not yet styled as points (a line
+        through one or two samples is (almost) nothing on screen)."""
+        return [
+            p
+            for p in self.paths("series")
+            if 0 < self.rows.get(p, 0) <= SPARSE_ROWS and "SeriesPoints" not in self.archetypes[p]
+        ]
 
     def extent(self, queries: Sequence[str]) -> tuple[np.ndarray, np.ndarray] | None:
         """World-space box of the 3-D content at the entities ``queries`` select, over the
@@ -862,10 +880,11 @@ def _rerun_view(v: View, recorded: Recorded | None, aspect: float = 1.0) -> Any:
     for path in hidden:
         overrides.setdefault(path, []).append(rrb.EntityBehavior(visible=False))
     if v.kind == "series" and recorded is not None:
-        # a line through one or two samples is (almost) nothing on screen: draw them as points
-        for path in recorded.paths("series"):
-            if selected(v.contents, path) and 0 < recorded.rows.get(path, 0) <= SPARSE_ROWS:
-                overrides.setdefault(path, []).append(rr.SeriesPoints(marker_sizes=[5.0]))
+        # a run's recorder styles its sparse series as points in the data (RunRecorder.close);
+        # a recording made before that gets the style here
+        for path in recorded.sparse_series():
+            if selected(v.contents, path):
+                overrides.setdefault(path, []).append(sparse_style())
     common: dict[str, Any] = {"name": v.title, "origin": v.origin, "contents": list(v.contents)}
     if overrides:
         common["overrides"] = overrides

@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from sparsectl.blueprint import Layout, Recorded
+from sparsectl.blueprint import Layout, Recorded, sparse_style
 
 SLOT_ENTITY = {
     "dataset": "/dataset",
@@ -553,10 +553,18 @@ class RunRecorder(Recorder):
         try:
             if self._batcher is not None:
                 self._batcher.flush()
+            self._style_sparse_series()
             self._send_blueprint()
         finally:
             self._stream.flush()
             self._stream.disconnect()
+
+    def _style_sparse_series(self) -> None:
+        """The points style for each series of one or two samples, in the data: one message
+        an entity, where a blueprint override is three, and every message delays the web
+        viewer's first frame (docs/review.md)."""
+        for path in self.recorded.sparse_series():
+            self.log(path, sparse_style(), static=True)
 
     def _send_blueprint(self) -> None:
         try:

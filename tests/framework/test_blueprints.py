@@ -397,7 +397,28 @@ def test_a_series_of_one_or_two_samples_is_drawn_as_points(tmp_path):
         rec.scalar("/grasp/success/every_tick", k % 2)
     rec.scalar("/grasp/success/once", 1.0)
     rec.close()
-    over = read_blueprint(tmp_path / "r.rrd")["Task success"]["overrides"]
+    import rerun as rr
+    from rerun.chunk import RrdReader
+
+    # the style is in the data (one message), not a blueprint override (three)
+    assert not read_blueprint(tmp_path / "r.rrd")["Task success"].get("overrides")
+    styled = {}
+    for chunk in RrdReader(str(tmp_path / "r.rrd")).stream().to_chunks():
+        if chunk.is_static:
+            batch = chunk.to_record_batch()
+            for name in batch.schema.names:
+                if name.startswith("SeriesPoints:"):
+                    styled[str(chunk.entity_path)] = batch.column(name).to_pylist()
+    assert styled == {"/grasp/success/once": [[5.0]]}
+    # a recording made without it (an older run's) gets the override from the layout
+    recorded = Recorded()
+    recorded.add("/grasp/success/once", "Scalars:scalars", np.array([1.0]))
+    recorded.add("/grasp/success/every_tick", "Scalars:scalars", np.zeros(5))
+    old = rr.RecordingStream("sparsectl")
+    old.set_sinks(rr.FileSink(str(tmp_path / "old.rrd")))
+    old.send_blueprint(layout.blueprint(recorded))
+    old.disconnect()
+    over = read_blueprint(tmp_path / "old.rrd")["Task success"]["overrides"]
     assert over == {"/grasp/success/once": {"SeriesPoints:marker_sizes": [5.0]}}
 
 

@@ -160,7 +160,8 @@ def test_bad_rows_fail_at_the_call_or_are_reported_not_fatal(tmp_path: Path) -> 
         rec.close()
     assert any(issubclass(w.category, RecordingWarning) for w in caught)
     assert rec.stats()["errors"] and "/p: 1 rows not recorded" in rec.stats()["errors"][0]
-    assert recorded_rows(tmp_path / "bad.rrd")["/ok"] == 1
+    # its one sample, and the points style a series of one sample gets at close
+    assert recorded_rows(tmp_path / "bad.rrd")["/ok"] == 2
 
 
 class RowInput(InputDevice[Any]):

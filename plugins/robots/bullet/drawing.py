@@ -25,6 +25,7 @@ PLURAL = {"box": "boxes", "capsule": "capsules", "cylinder": "cylinders", "spher
 """Entity name of each primitive kind's batch (``geometry/<plural>``)."""
 
 _MAX_ARROW_N = 50.0  # contact arrows are drawn 5 mm per newton up to this force
+_NO_VECTORS, _NO_COLORS = np.empty((0, 3)), np.empty((0, 3), np.uint8)  # a tick without contacts
 
 
 class RobotDrawing:
@@ -90,7 +91,6 @@ class RobotDrawing:
         self._movable = [
             (label, scene.bodies[label]) for label, spec in scene.specs.items() if spec.mass > 0
         ]
-        self._clear: Any = None  # one rr.Clear for every tick without contacts
 
     def log_static(self, targets: np.ndarray) -> None:
         """Sizes, colours and labels of every shape, the series names, the static scene; then
@@ -208,10 +208,10 @@ class RobotDrawing:
                 vectors=normals * force[:, None] * 0.005,
                 colors=[[255, 80, 0]],
             )
-        else:
-            if self._clear is None:
-                self._clear = rr.Clear(recursive=False)
-            rec.log("contacts", self._clear)
+        else:  # no arrows: an empty row of the same columns, so that the rows stay one chunk
+            rec.row(
+                "contacts", rr.Arrows3D, origins=_NO_VECTORS, vectors=_NO_VECTORS, colors=_NO_COLORS
+            )
 
 
 def shape_archetype(shape: Shape) -> Any:
