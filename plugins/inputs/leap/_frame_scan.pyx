@@ -36,21 +36,10 @@ cdef extern from "Python.h":
 
 # row layout of a hand's block: frame.py's _NORMAL, _DIRECTION, _TIP_DIRS, _PALM, _VELOCITY,
 # _TIPS, _JOINTS (checked against them at import in frame.py)
-DEF NORMAL = 0
-DEF DIRECTION = 1
-DEF TIP_DIRS = 2
-DEF PALM = 7
-DEF VELOCITY = 8
-DEF TIPS = 9
-DEF JOINTS = 14
-DEF UNIT_ROWS = 7
-DEF HAND_ROWS = 39
-DEF MAX_HANDS = 4
-DEF MAX_POINTABLES = 40
-DEF MAX_DEPTH = 32
-DEF MAX_ABS_MM = 5000.0
-DEF MM = 1e-3
-DEF TWO53 = 9007199254740992.0
+cdef enum:
+    NORMAL = 0, DIRECTION = 1, TIP_DIRS = 2, PALM = 7, VELOCITY = 8, TIPS = 9, JOINTS = 14
+    UNIT_ROWS = 7, HAND_ROWS = 39, MAX_HANDS = 4, MAX_POINTABLES = 40, MAX_DEPTH = 32
+cdef double MAX_ABS_MM = 5000.0, MM = 1e-3
 
 LAYOUT = (NORMAL, DIRECTION, TIP_DIRS, PALM, VELOCITY, TIPS, JOINTS, UNIT_ROWS, HAND_ROWS,
           MAX_HANDS, MAX_POINTABLES, MAX_ABS_MM, MM)
@@ -70,7 +59,6 @@ cdef struct Hand:
     int present[5]
     int extended[5]
     double rows[HAND_ROWS][3]
-    int given[HAND_ROWS]    # the vector was in the message
 
 
 cdef inline void ws(Scan *s) noexcept nogil:
@@ -234,70 +222,82 @@ cdef int number(Scan *s, double *out, bint *is_int, long long *as_int) noexcept:
     return 0
 
 
+cdef inline bint literal(Scan *s, const char *word) noexcept nogil:
+    """``word`` next (after whitespace): past it, True; else nothing consumed, False."""
+    cdef Py_ssize_t i = 0
+    ws(s)
+    while word[i] != 0:
+        if s.p + i >= s.end or s.p[i] != <unsigned char>word[i]:
+            return False
+        i += 1
+    s.p += i
+    return True
+
+
+cdef inline bint opened(Scan *s, unsigned char open_, unsigned char close) noexcept nogil:
+    """``open_`` next: True when members follow, False when ``close`` follows at once (past
+    both) or ``open_`` is not there (bad)."""
+    if not expect(s, open_):
+        return False
+    if peek(s, close):
+        s.p += 1
+        return False
+    return True
+
+
+cdef inline bint more(Scan *s, unsigned char close) noexcept nogil:
+    """After a member: True at a comma (another member follows), False at ``close`` (past it)
+    or on anything else (bad)."""
+    if s.bad:
+        return False
+    if peek(s, 44):
+        s.p += 1
+        return True
+    expect(s, close)
+    return False
+
+
+cdef inline void once(Scan *s, unsigned int *seen, unsigned int bit) noexcept nogil:
+    """A known key, once: a key given twice is the general path's (JSON's last one wins)."""
+    if seen[0] & bit:
+        s.bad = True
+    seen[0] |= bit
+
+
 cdef void skip_value(Scan *s, int depth) noexcept:
     cdef double d
     cdef bint i
     cdef long long v
     cdef const unsigned char *k
-    cdef unsigned char c
     if depth > MAX_DEPTH:
         s.bad = True
         return
-    ws(s)
-    if s.p >= s.end:
-        s.bad = True
-        return
-    c = s.p[0]
-    if c == 34:
+    if peek(s, 34):
         skip_string(s)
-    elif c == 123:  # '{'
-        s.p += 1
-        if peek(s, 125):
-            s.p += 1
-            return
-        while not s.bad:
-            if key(s, &k) < 0:
-                return
-            skip_value(s, depth + 1)
-            if peek(s, 44):
-                s.p += 1
-            elif expect(s, 125):
-                return
-    elif c == 91:  # '['
-        s.p += 1
-        if peek(s, 93):
-            s.p += 1
-            return
-        while not s.bad:
-            skip_value(s, depth + 1)
-            if peek(s, 44):
-                s.p += 1
-            elif expect(s, 93):
-                return
-    elif c == 116 and s.end - s.p >= 4 and s.p[1] == 114 and s.p[2] == 117 and s.p[3] == 101:
-        s.p += 4
-    elif c == 102 and s.end - s.p >= 5 and s.p[1] == 97 and s.p[2] == 108 and s.p[3] == 115 \
-            and s.p[4] == 101:
-        s.p += 5
-    elif c == 110 and s.end - s.p >= 4 and s.p[1] == 117 and s.p[2] == 108 and s.p[3] == 108:
-        s.p += 4
-    else:
+    elif peek(s, 123):
+        if opened(s, 123, 125):
+            while key(s, &k) >= 0:
+                skip_value(s, depth + 1)
+                if not more(s, 125):
+                    break
+    elif peek(s, 91):
+        if opened(s, 91, 93):
+            while True:
+                skip_value(s, depth + 1)
+                if not more(s, 93):
+                    break
+    elif not (literal(s, b"true") or literal(s, b"false") or literal(s, b"null")):
         number(s, &d, &i, &v)
 
 
 cdef bint boolean(Scan *s, int *out) noexcept nogil:
-    ws(s)
-    if s.end - s.p >= 4 and s.p[0] == 116 and s.p[1] == 114 and s.p[2] == 117 and s.p[3] == 101:
-        s.p += 4
+    if literal(s, b"true"):
         out[0] = 1
-        return True
-    if s.end - s.p >= 5 and s.p[0] == 102 and s.p[1] == 97 and s.p[2] == 108 \
-            and s.p[3] == 115 and s.p[4] == 101:
-        s.p += 5
+    elif literal(s, b"false"):
         out[0] = 0
-        return True
-    s.bad = True
-    return False
+    else:
+        s.bad = True
+    return not s.bad
 
 
 cdef bint integer(Scan *s, long long *out) noexcept:
@@ -353,15 +353,36 @@ cdef bint strength(Scan *s, double *out) noexcept:
     return True
 
 
+# the vectors of a hand and of a pointable: key, row (in the hand's block; a pointable's in
+# its own rows: tip, direction, then the joints as frame.py's JOINTS), unit vector or position
+cdef const char *HAND_KEYS[4]
+cdef int HAND_ROW[4]
+cdef bint HAND_UNIT[4]
+cdef const char *POINTABLE_KEYS[7]
+cdef bint POINTABLE_UNIT[7]
+# module-level tuples: their bytes, which the C pointers point into, live as long as the module
+_HAND_VECTORS = (
+    (b"palmPosition", PALM, 0), (b"palmNormal", NORMAL, 1), (b"direction", DIRECTION, 1),
+    (b"palmVelocity", VELOCITY, 0),
+)
+_POINTABLE_VECTORS = (
+    (b"tipPosition", 0), (b"direction", 1), (b"carpPosition", 0), (b"mcpPosition", 0),
+    (b"pipPosition", 0), (b"dipPosition", 0), (b"btipPosition", 0),
+)
+for _i, (_key, _row, _unit) in enumerate(_HAND_VECTORS):
+    HAND_KEYS[_i], HAND_ROW[_i], HAND_UNIT[_i] = _key, _row, _unit
+for _i, (_key, _unit) in enumerate(_POINTABLE_VECTORS):
+    POINTABLE_KEYS[_i], POINTABLE_UNIT[_i] = _key, _unit
+
+
 cdef bint hand(Scan *s, Hand *h) noexcept:
     cdef const unsigned char *k
     cdef int n, r, j
-    cdef unsigned int seen = 0, bit
+    cdef unsigned int seen = 0
     for r in range(HAND_ROWS):
         h.rows[r][0] = NAN
         h.rows[r][1] = NAN
         h.rows[r][2] = NAN
-        h.given[r] = 0
     h.rows[VELOCITY][0] = 0.0
     h.rows[VELOCITY][1] = 0.0
     h.rows[VELOCITY][2] = 0.0
@@ -371,136 +392,84 @@ cdef bint hand(Scan *s, Hand *h) noexcept:
     h.type = 2
     h.grab = 0.0
     h.pinch = 0.0
-    if not expect(s, 123):
+    if not opened(s, 123, 125):
+        s.bad = True  # not an object, or one without an id: the general path names it
         return False
-    if peek(s, 125):
-        s.bad = True  # no id: general path (missing)
-        return False
-    while not s.bad:
+    while True:
         n = key(s, &k)
         if n < 0:
             return False
-        bit = 0
         if is_key(k, n, b"id"):
-            bit = 1
+            once(s, &seen, 1)
             integer(s, &h.id)
         elif is_key(k, n, b"type"):
-            bit = 2
-            ws(s)
-            if s.end - s.p >= 6 and s.p[0] == 34 and s.p[1] == 108 and s.p[2] == 101 \
-                    and s.p[3] == 102 and s.p[4] == 116 and s.p[5] == 34:
+            once(s, &seen, 2)
+            if literal(s, b'"left"'):
                 h.type = 0
-                s.p += 6
-            elif s.end - s.p >= 7 and s.p[0] == 34 and s.p[1] == 114 and s.p[2] == 105 \
-                    and s.p[3] == 103 and s.p[4] == 104 and s.p[5] == 116 and s.p[6] == 34:
+            elif literal(s, b'"right"'):
                 h.type = 1
-                s.p += 7
-            elif s.end - s.p >= 9 and s.p[0] == 34 and s.p[1] == 117 and s.p[2] == 110 \
-                    and s.p[3] == 107 and s.p[4] == 110 and s.p[5] == 111 and s.p[6] == 119 \
-                    and s.p[7] == 110 and s.p[8] == 34:
+            elif literal(s, b'"unknown"'):
                 h.type = 2
-                s.p += 9
             else:
                 s.bad = True
-        elif is_key(k, n, b"palmPosition"):
-            bit = 4
-            vector(s, h.rows[PALM], False)
-        elif is_key(k, n, b"palmNormal"):
-            bit = 8
-            vector(s, h.rows[NORMAL], True)
-        elif is_key(k, n, b"direction"):
-            bit = 16
-            vector(s, h.rows[DIRECTION], True)
-        elif is_key(k, n, b"palmVelocity"):
-            bit = 32
-            vector(s, h.rows[VELOCITY], False)
         elif is_key(k, n, b"grabStrength"):
-            bit = 64
+            once(s, &seen, 64)
             strength(s, &h.grab)
         elif is_key(k, n, b"pinchStrength"):
-            bit = 128
+            once(s, &seen, 128)
             strength(s, &h.pinch)
         else:
-            skip_value(s, 2)
-        if bit:
-            if seen & bit:  # a key twice: JSON's last-wins is the general path's business
-                s.bad = True
-            seen |= bit
-        if s.bad:
-            return False
-        if peek(s, 44):
-            s.p += 1
-        elif expect(s, 125):
+            for j in range(4):
+                if is_key(k, n, HAND_KEYS[j]):
+                    once(s, &seen, (<unsigned int>4) << j)
+                    vector(s, h.rows[HAND_ROW[j]], HAND_UNIT[j])
+                    break
+            else:
+                skip_value(s, 2)
+        if not more(s, 125):
             break
-    if s.bad or (seen & 29) != 29:  # id, palmPosition, palmNormal, direction
+    if (seen & 29) != 29:  # id, palmPosition, palmNormal, direction
         s.bad = True
-        return False
-    return True
+    return not s.bad
 
 
 cdef bint pointable(Scan *s, Hand *hands, int n_hands) noexcept:
     cdef const unsigned char *k
-    cdef int n, i, f = -1, ext = 1
+    cdef int n, i, f, ext = 1
     cdef long long hand_id = 0, ftype = 0
-    cdef unsigned int seen = 0, bit
-    cdef double rows[7][3]   # tip, direction, carp, mcp, pip, dip, btip
+    cdef unsigned int seen = 0
+    cdef double rows[7][3]   # in POINTABLE_KEYS order
     cdef int given[7]
     cdef Hand *h
     for i in range(7):
         given[i] = 0
-    if not expect(s, 123):
-        return False
-    if peek(s, 125):
+    if not opened(s, 123, 125):
         s.bad = True
         return False
-    while not s.bad:
+    while True:
         n = key(s, &k)
         if n < 0:
             return False
-        bit = 0
         if is_key(k, n, b"handId"):
-            bit = 1
+            once(s, &seen, 1)
             integer(s, &hand_id)
         elif is_key(k, n, b"type"):
-            bit = 2
+            once(s, &seen, 2)
             integer(s, &ftype)
-        elif is_key(k, n, b"tipPosition"):
-            bit = 4
-            given[0] = vector(s, rows[0], False)
-        elif is_key(k, n, b"direction"):
-            bit = 8
-            given[1] = vector(s, rows[1], True)
         elif is_key(k, n, b"extended"):
-            bit = 16
+            once(s, &seen, 4)
             boolean(s, &ext)
-        elif is_key(k, n, b"carpPosition"):
-            bit = 32
-            given[2] = vector(s, rows[2], False)
-        elif is_key(k, n, b"mcpPosition"):
-            bit = 64
-            given[3] = vector(s, rows[3], False)
-        elif is_key(k, n, b"pipPosition"):
-            bit = 128
-            given[4] = vector(s, rows[4], False)
-        elif is_key(k, n, b"dipPosition"):
-            bit = 256
-            given[5] = vector(s, rows[5], False)
-        elif is_key(k, n, b"btipPosition"):
-            bit = 512
-            given[6] = vector(s, rows[6], False)
         else:
-            skip_value(s, 2)
-        if bit:
-            if seen & bit:
-                s.bad = True
-            seen |= bit
-        if s.bad:
-            return False
-        if peek(s, 44):
-            s.p += 1
-        elif expect(s, 125):
+            for i in range(7):
+                if is_key(k, n, POINTABLE_KEYS[i]):
+                    once(s, &seen, (<unsigned int>8) << i)
+                    given[i] = vector(s, rows[i], POINTABLE_UNIT[i])
+                    break
+            else:
+                skip_value(s, 2)
+        if not more(s, 125):
             break
-    if s.bad or (seen & 7) != 7 or not (0 <= ftype <= 4):
+    if s.bad or (seen & 11) != 11 or not (0 <= ftype <= 4):  # handId, type, tipPosition
         s.bad = True
         return False
     for i in range(n_hands):
@@ -538,7 +507,7 @@ def scan_frame(const unsigned char[::1] data not None):
     cdef Hand hands[MAX_HANDS]
     cdef int n_hands = 0, n_pointables = 0, n, i, j, r
     cdef const unsigned char *k
-    cdef unsigned int seen = 0, bit
+    cdef unsigned int seen = 0
     cdef long long fid = 0, ts_int = 0
     cdef double ts = 0.0
     cdef bint ts_is_int = False
@@ -549,71 +518,44 @@ def scan_frame(const unsigned char[::1] data not None):
     s.p = &data[0]
     s.end = s.p + data.shape[0]
     s.bad = False
-    if not expect(&s, 123):
+    if not opened(&s, 123, 125):
         return None
-    if peek(&s, 125):
-        return None
-    while not s.bad:
+    while True:
         n = key(&s, &k)
         if n < 0:
             return None
-        bit = 0
         if is_key(k, n, b"id"):
-            bit = 1
+            once(&s, &seen, 1)
             integer(&s, &fid)
         elif is_key(k, n, b"timestamp"):
-            bit = 2
+            once(&s, &seen, 2)
             number(&s, &ts, &ts_is_int, &ts_int)
         elif is_key(k, n, b"hands"):
-            bit = 4
-            if expect(&s, 91):
-                if peek(&s, 93):
-                    s.p += 1
-                else:
-                    while not s.bad:
-                        if n_hands == MAX_HANDS:
-                            s.bad = True
-                            break
-                        if not hand(&s, &hands[n_hands]):
-                            break
-                        for j in range(n_hands):
-                            if hands[j].id == hands[n_hands].id:
-                                s.bad = True  # a hand id twice: general path
-                        n_hands += 1
-                        if peek(&s, 44):
-                            s.p += 1
-                        elif expect(&s, 93):
-                            break
+            once(&s, &seen, 4)
+            if opened(&s, 91, 93):
+                while n_hands < MAX_HANDS and hand(&s, &hands[n_hands]):
+                    for j in range(n_hands):
+                        if hands[j].id == hands[n_hands].id:
+                            s.bad = True  # a hand id twice: general path
+                    n_hands += 1
+                    if not more(&s, 93):
+                        break
+                else:  # more hands than a frame has, or a bad one
+                    s.bad = True
         elif is_key(k, n, b"pointables"):
-            bit = 8
             if not (seen & 4):  # before the hands: general path
                 s.bad = True
-            elif expect(&s, 91):
-                if peek(&s, 93):
-                    s.p += 1
+            once(&s, &seen, 8)
+            if not s.bad and opened(&s, 91, 93):
+                while n_pointables < MAX_POINTABLES and pointable(&s, hands, n_hands):
+                    n_pointables += 1
+                    if not more(&s, 93):
+                        break
                 else:
-                    while not s.bad:
-                        if n_pointables == MAX_POINTABLES:
-                            s.bad = True
-                            break
-                        if not pointable(&s, hands, n_hands):
-                            break
-                        n_pointables += 1
-                        if peek(&s, 44):
-                            s.p += 1
-                        elif expect(&s, 93):
-                            break
+                    s.bad = True
         else:
             skip_value(&s, 1)
-        if bit:
-            if seen & bit:
-                s.bad = True
-            seen |= bit
-        if s.bad:
-            return None
-        if peek(&s, 44):
-            s.p += 1
-        elif expect(&s, 125):
+        if not more(&s, 125):
             break
     if s.bad or (seen & 7) != 7:
         return None

@@ -8,6 +8,7 @@ allows (ints, ``-0``, exponents, whitespace, unknown keys), and on thousands of 
 
 from __future__ import annotations
 
+import dataclasses
 import gzip
 import json
 import math
@@ -19,6 +20,7 @@ import pytest
 
 from sparsectl.plugins.inputs.leap.frame import (
     LeapFrame,
+    LeapHand,
     MalformedFrame,
     decode_message,
     parse_datagram,
@@ -28,17 +30,8 @@ from sparsectl.plugins.inputs.leap.frame import (
 from sparsectl.plugins.inputs.leap.synth import SynthConfig, SyntheticLeap
 from sparsectl.plugins.inputs.leap.udp import encode_frame
 
-ARRAYS = (
-    "palm_position",
-    "palm_normal",
-    "direction",
-    "palm_velocity",
-    "present",
-    "tips",
-    "tip_directions",
-    "extended",
-    "joints",
-)
+SCALARS = ("id", "type", "grab_strength", "pinch_strength")
+ARRAYS = tuple(f.name for f in dataclasses.fields(LeapHand) if f.name not in SCALARS)
 
 
 def general(data: bytes | str) -> LeapFrame | str:
@@ -53,12 +46,7 @@ def assert_same(a: LeapFrame, b: LeapFrame) -> None:
     assert (a.id, a.timestamp, len(a.hands)) == (b.id, b.timestamp, len(b.hands))
     assert type(a.id) is int and type(a.timestamp) is float
     for x, y in zip(a.hands, b.hands, strict=True):
-        assert (x.id, x.type, x.grab_strength, x.pinch_strength) == (
-            y.id,
-            y.type,
-            y.grab_strength,
-            y.pinch_strength,
-        )
+        assert [getattr(x, n) for n in SCALARS] == [getattr(y, n) for n in SCALARS]
         assert math.copysign(1, x.grab_strength) == math.copysign(1, y.grab_strength)
         for name in ARRAYS:
             u, v = getattr(x, name), getattr(y, name)
