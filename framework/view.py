@@ -151,6 +151,12 @@ def run_layout(run: Run, registry: Any = None) -> tuple[Any, Any]:
         return Layout.for_slots(FAMILIES), recorded
 
 
+REVIEW_CHUNK_BYTES = 64 * 2**20
+"""The review's chunks grow to this size (Rerun's object-store profile stops at 2 MB): the web
+viewer takes in one message whatever its size before it checks its 10 ms budget, so a run's
+camera images in a few large messages arrive in fewer frames than in many small ones."""
+
+
 def write_review(
     runs: list[Run], path: Path, registry: Any = None, *, compact: bool = True
 ) -> list[dict[str, Any]]:
@@ -165,14 +171,14 @@ def write_review(
     :class:`sparsectl.blueprint.Comparison` layout; the runs' chunks are interleaved so that
     every column fills as the data arrives.
 
-    ``compact`` merges each entity's rows into chunks of up to 2 MB (Rerun's object-store
-    thresholds, without its split of an entity's archetypes by size, which made two messages
-    of an entity's points and its annotation context) first: the web viewer takes in
-    messages for at most 10 ms a frame (then draws the next one), and under software
-    rendering a frame can take a second, so a recording arrives in about as many frames as
-    it has chunks once each takes 10 ms; the recorder
-    flushes every entity every second of wall time (the pick-and-place run: 530 chunks, 86
-    compacted). docs/review.md has what it measured.
+    ``compact`` merges each entity's rows into chunks of up to :data:`REVIEW_CHUNK_BYTES`
+    (Rerun's object-store thresholds otherwise, without its split of an entity's archetypes
+    by size, which made two messages of an entity's points and its annotation context)
+    first: the web viewer takes in messages for at most 10 ms a frame (then draws the next
+    one), and under software rendering a frame costs over half a second, so a recording
+    arrives in about as many frames as it has chunks once each takes 10 ms; the recorder
+    flushes every entity every second of wall time (the pick-and-place run: 530 chunks, 87
+    compacted at 2 MB, 54 at 64 MB). docs/review.md has what it measured.
     """
     import rerun as rr
     from rerun.chunk import OptimizationProfile, RrdReader
@@ -181,7 +187,7 @@ def write_review(
 
     store = OptimizationProfile.OBJECT_STORE
     review_chunks = OptimizationProfile(
-        max_bytes=store.max_bytes,
+        max_bytes=REVIEW_CHUNK_BYTES,
         max_rows=store.max_rows,
         max_rows_if_unsorted=store.max_rows_if_unsorted,
         extra_passes=store.extra_passes,
