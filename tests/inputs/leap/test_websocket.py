@@ -76,6 +76,9 @@ def test_handshake_and_frames_through_the_input(capsys: pytest.CaptureFixture[st
             assert f"leap: listening on {server.url}" in capsys.readouterr().err
             events = _poll_until(leap, server.finished)
             time.sleep(0.1)
+            # the frames still in flight when the server finished sending, then none: the
+            # next poll is past timeout_s after the last frame
+            events += leap.poll(50.0)
             events += leap.poll(100.0)
             m = leap.metrics()
     # the client's v6 hello, in order, before any frame (the server closes a stream that has
