@@ -32,6 +32,7 @@ free.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import shutil
 import threading
@@ -155,6 +156,21 @@ class _Batcher:
         self.chunks = 0
         self.errors: list[str] = []
         self.recorded = Recorded()
+        self.statics: dict[str, str] = {}  # path -> digest of what was last logged there statically
+
+    def repeats_static(self, path: str, batches: list[Any]) -> bool:
+        """Whether ``batches`` are what was last logged statically at ``path`` (a robot that
+        resets for each task logs its shapes again; the same static data twice is a message
+        the viewer reads for nothing). Remembers them otherwise."""
+        h = hashlib.blake2b(digest_size=16)
+        for b in batches:
+            h.update(str(b.component_descriptor()).encode())
+            h.update(repr(b.as_arrow_array().to_pylist()).encode())
+        digest = h.hexdigest()
+        if self.statics.get(path) == digest:
+            return True
+        self.statics[path] = digest
+        return False
 
     def observe(self, path: str, batches: Any) -> None:
         """Tell the layout what reached ``path`` (component batches or columns)."""
@@ -360,6 +376,9 @@ class Recorder:
             entity = _Combined((entity, *extra))
         b = self._batcher
         full = self.entity(path)
+        if static and b is not None and hasattr(entity, "as_component_batches"):
+            if b.repeats_static(full, entity.as_component_batches()):
+                return
         if b is not None and not static:
             batches = getattr(entity, "as_component_batches", None)
             if batches is not None:

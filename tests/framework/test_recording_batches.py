@@ -219,3 +219,24 @@ def test_a_row_names_its_archetype_without_importing_rerun(tmp_path: Path) -> No
     with pytest.raises(ValueError, match="rerun has no archetype 'Pointz2D'"):
         bad.row("cursor", "Pointz2D", positions=[[0, 0]])
     bad.close()
+
+
+def test_the_same_static_data_twice_is_logged_once(tmp_path: Path) -> None:
+    """A robot that resets for each task logs its shapes again: the same static data at a path
+    is sent once; other data, or the first data again after it, is sent."""
+    from rerun.chunk import RrdReader
+
+    rec = RunRecorder(tmp_path / "s.rrd")
+    names = rr.SeriesLines(names=["a", "b"])
+    rec.log("/q", names, static=True)
+    rec.log("/q", rr.SeriesLines(names=["a", "b"]), static=True)  # equal: not sent again
+    rec.log("/r", names, static=True)  # another path
+    rec.log("/q", rr.SeriesLines(names=["a", "c"]), static=True)
+    rec.log("/q", names, static=True)  # back to the first: sent
+    rec.close()
+    sent: dict[str, list[Any]] = {}  # the SDK may put a path's static rows in one chunk
+    for c in RrdReader(str(tmp_path / "s.rrd")).stream().to_chunks():
+        if c.is_static and str(c.entity_path) in ("/q", "/r"):
+            rows = c.to_record_batch().column("SeriesLines:names").to_pylist()
+            sent.setdefault(str(c.entity_path), []).extend(rows)
+    assert sent == {"/q": [["a", "b"], ["a", "c"], ["a", "b"]], "/r": [["a", "b"]]}
