@@ -164,8 +164,16 @@ class _Batcher:
         the viewer reads for nothing). Remembers them otherwise."""
         h = hashlib.blake2b(digest_size=16)
         for b in batches:
-            h.update(str(b.component_descriptor()).encode())
-            h.update(repr(b.as_arrow_array().to_pylist()).encode())
+            arr = b.as_arrow_array()
+            # the array's type, extent and raw buffers: equal digests are equal data (a static
+            # point cloud hashed as Python lists took longer than it took to log)
+            h.update(f"{b.component_descriptor()}|{arr.type}|{arr.offset}|{len(arr)}".encode())
+            for buf in arr.buffers():  # each with its length: no two lists hash alike
+                if buf is None:
+                    h.update(b"none;")
+                else:
+                    h.update(b"%d;" % buf.size)
+                    h.update(buf)
         digest = h.hexdigest()
         if self.statics.get(path) == digest:
             return True
@@ -376,24 +384,24 @@ class Recorder:
             entity = _Combined((entity, *extra))
         b = self._batcher
         full = self.entity(path)
-        if static and b is not None and hasattr(entity, "as_component_batches"):
-            if b.repeats_static(full, entity.as_component_batches()):
-                return
-        if b is not None and not static:
-            batches = getattr(entity, "as_component_batches", None)
-            if batches is not None:
-                parts = batches()
-                if not _recursive_clear(parts):
-                    b.add_batches(full, parts)
+        batches = getattr(entity, "as_component_batches", None)
+        parts = batches() if b is not None and batches is not None else None  # built once
+        if b is not None and parts is not None:
+            if static:
+                if b.repeats_static(full, parts):
                     return
-                b.flush()  # a recursive Clear acts on children: everything before goes first
+            elif not _recursive_clear(parts):
+                b.add_batches(full, parts)
+                return
             else:
-                b.flush_path(full)
+                b.flush()  # a recursive Clear acts on children: everything before goes first
+        elif b is not None and not static:
+            b.flush_path(full)
         if not static:
             self._apply_time()
         self._stream.log(full, entity, static=static)
-        if b is not None and hasattr(entity, "as_component_batches"):
-            b.observe(full, entity.as_component_batches())
+        if b is not None and parts is not None:
+            b.observe(full, parts)
 
     def row(self, path: str, archetype: Any, **fields: Any) -> None:
         """Log one row of ``archetype`` from its raw field values, at the current time.
