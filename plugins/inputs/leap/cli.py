@@ -228,4 +228,16 @@ def train_main(args: argparse.Namespace) -> int:
         f"frames -> {out} (report {report_path})"
         + (f"; skipped labels not in the class map: {', '.join(skipped)}" if skipped else "")
     )
+    audit = report["label_audit"]
+    if audit:
+        # Trained on as given, but a user should know which labels the device did not see.
+        print(
+            f"{len(audit)} sequences' skeletons contradict their labels (index..little "
+            "straight, label vs skeleton, share of frames; the report's label_audit): "
+            + ", ".join(
+                f"{a['person']}/{a['recorded']} ({a['label']} {a['fingers']} vs "
+                f"{a['skeleton']}, {a['share']:.0%})"
+                for a in audit
+            )
+        )
     return 0

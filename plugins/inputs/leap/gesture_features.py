@@ -23,6 +23,7 @@ __all__ = [
     "GESTURES",
     "GESTURE_NAMES",
     "FEATURE_SETS",
+    "skeleton_fingers",
     "NO_HAND",
     "REJECT",
     "N_SHAPE_FEATURES",
@@ -351,6 +352,22 @@ def row_tracking_failure(x: NDArray[np.float64]) -> bool:
     floats (the input asks once a frame, where arrays of one element cost more than the
     arithmetic)."""
     return bool(_occluded_fingers(x[:14].tolist()) >= 3)
+
+
+STRAIGHT_RAD = 0.9
+CURLED_RAD = 1.75
+
+
+def skeleton_fingers(x: NDArray[np.float64]) -> NDArray[np.int8]:
+    """Per :func:`shape_features` row (N, 67), whether the skeleton's index..little fingers are
+    straight (1), curled (0) or neither (-1): their bending summed over mcp, pip and dip below
+    :data:`STRAIGHT_RAD` (about 50 degrees; an extended finger of the shared data bends 15-47)
+    or above :data:`CURLED_RAD` (100 degrees; a folded one 120-205). The device's extension
+    flags are its own guess from the same skeleton and flip more (the shared data's README); the
+    thumb is left out, as its model varies most between people and poses."""
+    x = np.asarray(x, dtype=np.float64)
+    bend = np.stack([x[:, i] + x[:, 6 + 2 * i] + x[:, 7 + 2 * i] for i in range(4)], axis=1)
+    return np.where(bend < STRAIGHT_RAD, 1, np.where(bend > CURLED_RAD, 0, -1)).astype(np.int8)
 
 
 def _occluded_fingers(v: Any) -> Any:

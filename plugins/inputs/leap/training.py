@@ -46,6 +46,7 @@ from sparsectl.plugins.inputs.leap.gesture_features import (
     NO_HAND,
     REJECT,
     gesture_of_pattern,
+    skeleton_fingers,
     tracking_failure,
 )
 from sparsectl.plugins.inputs.leap.gesture_mlp import (
@@ -64,6 +65,7 @@ __all__ = [
     "collect_recordings",
     "fit_model",
     "decided_labels",
+    "label_audit",
     "leave_people_out",
     "load_train_config",
     "select_decision",
@@ -330,6 +332,51 @@ def collect_recordings(
     return out, info
 
 
+AUDIT_MIN_SHARE = 0.6
+"""A sequence's skeleton contradicts its label when it shows another set of straight fingers
+in at least this share of its frames."""
+
+
+def label_audit(
+    recordings: Sequence[Recording], features: str, min_share: float = AUDIT_MIN_SHARE
+) -> list[dict[str, Any]]:
+    """The gesture sequences whose skeleton contradicts their label: in at least
+    ``min_share`` of the frames the device's skeleton has other index..little fingers straight
+    and curled than the gesture (:func:`skeleton_fingers` against :data:`GESTURES`' pattern;
+    the thumb is not judged), e.g. a V sign recorded with the ring finger straight, which is
+    three fingers to the device. Such a label asks a classifier for a shape that the device did
+    not report. They are listed (in the training report, and in the evaluation, which gives
+    the figures on the other sequences beside those on all), never dropped: which sequences
+    to learn from is not chosen by how well they fit. Needs the joints (``shape`` features);
+    for other feature sets the list is empty."""
+    if features != "shape":
+        return []
+    out = []
+    for r in recordings:
+        if r.label not in GESTURES or not len(r.X):
+            continue
+        fingers = skeleton_fingers(r.X)
+        seen = fingers[(fingers >= 0).all(axis=1)]
+        if not len(seen):
+            continue
+        patterns = Counter("".join(map(str, row)) for row in seen.tolist())
+        pattern, n = patterns.most_common(1)[0]
+        expected = GESTURES[r.label].pattern[1:]
+        if pattern != expected and n >= min_share * len(r.X):
+            out.append(
+                {
+                    "person": r.person,
+                    "recorded": r.source,
+                    "label": r.label,
+                    "fingers": expected,  # index..little, 1 straight
+                    "skeleton": pattern,
+                    "share": round(n / len(r.X), 3),
+                    "frames": len(r.X),
+                }
+            )
+    return out
+
+
 def synthetic_recordings(cfg: SyntheticTraining, features: str) -> list[Recording]:
     """Labelled synthetic frames: the nine gestures, and shapes that are none of them."""
     from sparsectl.plugins.inputs.leap.synth import SynthConfig, SyntheticLeap
@@ -468,6 +515,7 @@ def train(
             k: dict(sorted(v.items())) for k, v in sorted(counts.items())
         },
         "training_accuracy_raw": _raw_accuracy(model, recs + synth),
+        "label_audit": label_audit(recs, features),
         "weights_sha256": weights.hexdigest(),
         "classes": list(model.classes_),
     }
@@ -612,8 +660,10 @@ def leave_people_out(
     Both with Leap's tracking failures counted (``without_check``: the frames are decided as
     any other) and as no decision (``with_check``: left out of the accuracies, counted).
     With all people tested, ``selected_on_all`` is the rule the same selection makes on every
-    person's held-out predictions: the one to ship (``cfg.decision``). ``cache`` keeps the
-    fold models (:func:`fit_model`).
+    person's held-out predictions: the one to ship (``cfg.decision``). ``device_agrees`` gives
+    the same figures without the sequences :func:`label_audit` lists (``label_audit``), to
+    tell a classifier's misses from labels the device did not see. ``cache`` keeps the fold
+    models (:func:`fit_model`).
     """
     all_people = sorted({r.person for r in recordings})
     people = all_people if people is None else list(people)
@@ -630,11 +680,19 @@ def leave_people_out(
             if r.person in excluded and len(r.X)
         ]
 
+    audit = label_audit(recordings, features)
+    contradicted = {(a["person"], a["recorded"]) for a in audit}
     variants = {"without_check": False, "with_check": True}
-    out: dict[str, Any] = {"people": people, "folds": len(people), "nested": nested}
+    out: dict[str, Any] = {
+        "people": people,
+        "folds": len(people),
+        "nested": nested,
+        "label_audit": audit,
+    }
     outer: dict[str, Predictions] = {}
     for name, check in variants.items():
         counts: dict[str, Counter[str]] = defaultdict(Counter)
+        agreeing: dict[str, Counter[str]] = defaultdict(Counter)  # label_audit's others
         transitions: list[dict[str, Any]] = []
         per_fold: dict[str, dict[str, Any]] = {}
         for person in people:
@@ -654,6 +712,9 @@ def leave_people_out(
             res = _score(outer[person], rule)
             for lab, c in res["counts"].items():
                 counts[lab].update(c)
+            kept = [it for it in outer[person] if (it[0].person, it[0].source) not in contradicted]
+            for lab, c in _score(kept, rule)["counts"].items():
+                agreeing[lab].update(c)
             transitions += res["transitions"]
             per_fold[person] = {
                 "rule": rule.as_dict(),
@@ -668,6 +729,10 @@ def leave_people_out(
                     "debounced": round(_accuracy(c), 4),
                 }
                 for lab, c in sorted(counts.items())
+            },
+            "device_agrees": {
+                lab: {"frames": c["frames"], "debounced": round(_accuracy(c), 4)}
+                for lab, c in sorted(agreeing.items())
             },
             "per_person": per_fold,
             "fsm_transitions_from_reject_shapes": len(transitions),

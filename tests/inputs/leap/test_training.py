@@ -17,6 +17,7 @@ from sparsectl.plugins.inputs.leap.gesture_features import (
     GESTURE_NAMES,
     REJECT,
     shape_features,
+    skeleton_fingers,
     tracking_failure,
 )
 from sparsectl.plugins.inputs.leap.gesture_mlp import DecisionRule, GestureMLP
@@ -27,6 +28,7 @@ from sparsectl.plugins.inputs.leap.training import (
     TrainConfig,
     collect_recordings,
     decided_labels,
+    label_audit,
     leave_people_out,
     load_train_config,
     select_decision,
@@ -132,6 +134,37 @@ def test_leap_train_is_reproducible_and_writes_a_report(tmp_path: Path) -> None:
     model = GestureMLP.load(outs[0])
     assert {"G1", "G2", REJECT} <= set(model.classes_)  # and the synthetic frames' gestures
     assert model.provenance["data_sha256"] == report["data_sha256"]
+    assert report["label_audit"] == []  # every sequence's skeleton is its label's shape
+
+
+def _recording(label: str, frames: list[LeapFrame], source: str) -> Recording:
+    X = np.stack([shape_features(f.hands[0]) for f in frames])
+    return Recording("r", label, X, np.arange(len(X)) / 60, len(X), "p", source)
+
+
+def test_the_skeleton_says_which_fingers_are_straight() -> None:
+    for gesture, fingers in (("G1", [1, 0, 0, 0]), ("G2", [0, 0, 0, 0]), ("G6", [1, 1, 1, 0])):
+        X = np.stack([shape_features(f.hands[0]) for f in _frames(gesture, 0.3, 5)])
+        got = skeleton_fingers(X)
+        assert (got == fingers).all(axis=1).mean() > 0.9, (gesture, got)
+
+
+def test_the_label_audit_lists_sequences_whose_skeleton_is_another_shape() -> None:
+    three, two = _frames("G6", 0.5, 1), _frames("G3", 0.5, 2)
+    recs = [
+        _recording("G3", three, "two"),  # a "V sign" held with the ring finger straight
+        _recording("G3", two, "two_ok"),
+        _recording(REJECT, three, "ok"),  # reject shapes have no pattern to contradict
+        # three fingers in 9 of 20 frames, the most of any shape but under 0.6
+        _recording("G3", three[:9] + two[:7] + _frames("G1", 0.1, 3)[:4], "mixed"),
+    ]
+    audit = label_audit(recs, "shape")
+    assert [(a["recorded"], a["fingers"], a["skeleton"]) for a in audit] == [
+        ("two", "1100", "1110")
+    ]
+    assert audit[0]["share"] > 0.9 and audit[0]["frames"] == len(three)
+    assert [a["recorded"] for a in label_audit(recs, "shape", min_share=0.4)] == ["two", "mixed"]
+    assert label_audit(recs, "bending+geometry") == []  # no joints: nothing to judge by
 
 
 @pytest.mark.parametrize(
@@ -255,6 +288,19 @@ def test_one_person_left_out(shared_data: Path) -> None:
     per = res["without_check"]["per_class"]
     assert set(per) == {*GESTURE_NAMES, REJECT}
     assert all(v["debounced"] > 0.6 for v in per.values()), per
+    # user_06's V sign has the ring finger straight in every frame (three fingers to the
+    # device), user_10's "four" is curled and its "three" has four fingers straight
+    audit = {(a["person"], a["recorded"]): a["skeleton"] for a in res["label_audit"]}
+    assert {
+        ("user_06", "two"): "1110",
+        ("user_10", "four"): "0000",
+        ("user_10", "three"): "1111",
+    }.items() <= audit.items()
+    # user_03 has no such sequence: the figures without them are the figures
+    agrees = res["without_check"]["device_agrees"]
+    assert {k: v["debounced"] for k, v in agrees.items()} == {
+        k: v["debounced"] for k, v in per.items()
+    }
 
 
 def _seq(label: str, P: list[list[float]], person: str = "p") -> Recording:
