@@ -11,6 +11,11 @@ Prints JSON with:
   >= 0.95 rejected); the state machine's transitions and actions caused by replaying all
   reject shapes (goal: none); the rule chosen on all 12 (``selected_on_all``: the shipped one).
   The fold models are cached (``--no-cache``: refit all 78).
+- ``unseen``: the shipped model (``--model``: another), with its decision rule, on labelled
+  recordings of people it was not trained on (``--unseen PATH...``, laid out as the shared
+  data, whose class map it reads from the model's training report; ``sparsectl leap-eval``
+  gives the same): the same figures and goals as ``people``, by person and class, and the
+  label audit. Skipped without ``--unseen``.
 - ``synthetic``: gesture accuracy on a long seeded synthetic stream (9 gestures, transitions,
   no-hand periods, seed 004's jitter, dropped frames) with the shipped model: per frame on
   steady frames, and the leap input's debounced output (goal: at least 98% of frames).
@@ -29,6 +34,7 @@ Prints JSON with:
 - ``malformed``: 10,000 malformed datagrams over loopback UDP, counted and dropped.
 
     .venv/bin/python benchmarks/leap.py --json [--quick] [--only latency latency_websocket ...]
+    .venv/bin/python benchmarks/leap.py --json --only unseen --unseen DATA/users13-25
 """
 
 from __future__ import annotations
@@ -36,6 +42,7 @@ from __future__ import annotations
 import argparse
 import json
 import socket
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -74,6 +81,16 @@ def people_out(data: Path, quick: bool, use_cache: bool) -> dict[str, Any]:
     res["shipped_decision"] = cfg.decision.model_dump()
     res["synthetic_frames"] = int(sum(len(r.X) for r in synth))
     return res
+
+
+def unseen_people(paths: list[str], model: str | None) -> dict[str, Any]:
+    """The shipped model (or ``model``) with its decision rule on labelled recordings of
+    people it was not trained on (``leap-eval``'s figures)."""
+    from sparsectl.plugins.inputs.leap.training import evaluate_on_recordings
+
+    if not paths:
+        return {"skipped": "no --unseen PATH: recordings of people the model was not trained on"}
+    return evaluate_on_recordings(paths, None, model)
 
 
 def synthetic_accuracy(segments: int, seed: int) -> dict[str, Any]:
@@ -382,8 +399,11 @@ def malformed(seed: int, n: int = 10_000) -> dict[str, Any]:
     }
 
 
+VARIANTS = ("without_check", "with_check")
+
 PARTS = (
     "people",
+    "unseen",
     "synthetic",
     "filter",
     "latency",
@@ -407,6 +427,15 @@ def main() -> None:
         "under their exact training data and settings)",
     )
     ap.add_argument(
+        "--unseen",
+        nargs="+",
+        default=[],
+        metavar="PATH",
+        help="labelled recordings of people the model was not trained on (the first folder "
+        "under each PATH is the person; the class map is the model's training config's)",
+    )
+    ap.add_argument("--model", help="the model for --unseen (default: the shipped one)")
+    ap.add_argument(
         "--only",
         nargs="+",
         choices=PARTS,
@@ -417,6 +446,7 @@ def main() -> None:
     n = 2000 if args.quick else 6000
     runs = {
         "people": lambda: people_out(Path(args.data), args.quick, not args.no_cache),
+        "unseen": lambda: unseen_people(args.unseen, args.model),
         "synthetic": lambda: synthetic_accuracy(40 if args.quick else 200, args.seed),
         "filter": lambda: filter_jitter(args.seed),
         "latency": lambda: latency(args.seed, n),
@@ -427,19 +457,23 @@ def main() -> None:
     }
     out: dict[str, Any] = {}
     t0 = time.perf_counter()
+    from sparsectl.errors import UserError
+
     for part in PARTS:  # in this order whatever the command line's
         if part in args.only:
-            out[part] = runs[part]()
+            try:
+                out[part] = runs[part]()
+            except UserError as exc:  # data given on the command line that cannot be read
+                print(f"leap.py: error: {exc}", file=sys.stderr)
+                raise SystemExit(2) from None
     goals: dict[str, bool] = {}
-    for variant in ("without_check", "with_check") if "people" in out else ():
-        res = out["people"].get(variant, {})
-        per = res.get("per_class", {})
-        gestures = [v["debounced"] for k, v in per.items() if k != "none"]
-        goals[f"people_every_gesture_ge_0.90_{variant}"] = bool(gestures) and min(gestures) >= 0.9
-        goals[f"people_reject_ge_0.95_{variant}"] = per.get("none", {}).get("debounced", 0) >= 0.95
-        goals[f"people_no_fsm_transition_from_reject_{variant}"] = (
-            res.get("fsm_transitions_from_reject_shapes", 1) == 0
-        )
+    from sparsectl.plugins.inputs.leap.training import issue_goals
+
+    judged = {f"people_{{}}_{v}": out.get("people", {}).get(v) for v in VARIANTS}
+    judged["unseen_{}"] = out.get("unseen")
+    for pattern, figures in judged.items():
+        if figures and "per_class" in figures:  # a part skipped (no data) is not judged
+            goals.update({pattern.format(k): v for k, v in issue_goals(figures).items()})
     checks = {
         "websocket_p99_lt_1ms": ("latency_websocket", lambda r: r.get("p99_ms", 99) < 1.0),
         "synthetic_accuracy_ge_0.98": (

@@ -10,6 +10,9 @@
 - ``sparsectl leap-train PATH... --out model.json [--config FILE]`` trains the gesture
   classifier on labelled recordings in any layout (see :mod:`.training`) and writes the model
   and its training report.
+- ``sparsectl leap-eval PATH... [--model FILE] [--config FILE] [--json]`` gives a model's
+  figures (issue 17's, by person and class, with its decision rule) on labelled recordings,
+  e.g. of people it was not trained on.
 
 Registered through the ``sparsectl.commands`` entry point (``register(subparsers)``).
 """
@@ -21,7 +24,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-__all__ = ["register", "send_main", "serve_main", "record_main", "train_main"]
+__all__ = ["register", "send_main", "serve_main", "record_main", "train_main", "eval_main"]
 
 
 def _port(text: str) -> int:
@@ -77,6 +80,18 @@ def register(sub: Any) -> None:
     p.add_argument("--stride", type=int, help="use every n-th recorded frame (overrides)")
     p.add_argument("--seed", type=int, help="seed of the weight initialisation (overrides)")
     p.set_defaults(func=train_main)
+
+    p = sub.add_parser(
+        "leap-eval",
+        help="a gesture model's figures on labelled recordings of people (by person and class)",
+    )
+    p.add_argument("paths", nargs="+", metavar="PATH", help="recordings or folders of them")
+    p.add_argument("--model", help="the model (default: the shipped one)")
+    p.add_argument(
+        "--config", help="class map and labels (YAML; default: the model's training config)"
+    )
+    p.add_argument("--json", action="store_true", help="print the whole result as JSON")
+    p.set_defaults(func=eval_main)
 
 
 def _frames(args: argparse.Namespace, source: str) -> Any:
@@ -240,4 +255,41 @@ def train_main(args: argparse.Namespace) -> int:
                 for a in audit
             )
         )
+    return 0
+
+
+def eval_main(args: argparse.Namespace) -> int:
+    """Run ``leap-eval``; returns the exit code (0: the figures were made, met or not)."""
+    import json
+
+    from sparsectl.plugins.inputs.leap.training import evaluate_on_recordings
+
+    res = evaluate_on_recordings(args.paths, args.config, args.model)
+    if args.json:
+        print(json.dumps(res, indent=1))
+        return 0
+    people = res["people"]
+    print(
+        f"{res['model'] or args.model}: {len(people)} people, {res['files']} files, rule "
+        + ", ".join(f"{k} {v}" for k, v in res["decision"].items())
+    )
+    if res["people_trained_on"]:
+        print(f"trained on {', '.join(res['people_trained_on'])}: not figures of new users")
+    print(f"{'class':6} {'frames':>7} {'no dec.':>7} {'raw':>6} {'decided':>7}  worst person")
+    for lab, v in res["per_class"].items():
+        worst = min(((p[lab], q) for q, p in res["per_person"].items() if lab in p), default=None)
+        print(
+            f"{lab:6} {v['frames']:7d} {v['no_decision']:7d} {v['raw']:6.3f} "
+            f"{v['debounced']:7.3f}  " + (f"{worst[1]} {worst[0]:.3f}" if worst else "")
+        )
+    for a in res["label_audit"]:
+        print(
+            f"label audit: {a['person']}/{a['recorded']} ({a['label']}): index..little "
+            f"{a['skeleton']} in {a['share']:.0%} of frames, the label's {a['fingers']}"
+        )
+    print(
+        f"reject shapes' state-machine transitions: {res['fsm_transitions_from_reject_shapes']}; "
+        + "goals: "
+        + ", ".join(f"{k} {'yes' if v else 'no'}" for k, v in res["goals"].items())
+    )
     return 0

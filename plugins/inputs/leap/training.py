@@ -25,6 +25,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import os
 from collections import Counter, defaultdict
 from collections.abc import Iterable, Sequence
 from dataclasses import replace
@@ -55,6 +56,7 @@ from sparsectl.plugins.inputs.leap.gesture_mlp import (
     GestureMLP,
     ProbabilitySmoother,
 )
+from sparsectl.plugins.inputs.leap.model_store import DEFAULT_MODEL
 from sparsectl.plugins.inputs.leap.recordings import RECORDING_SUFFIXES, load_recording
 
 __all__ = [
@@ -65,6 +67,9 @@ __all__ = [
     "collect_recordings",
     "fit_model",
     "decided_labels",
+    "evaluate_model",
+    "evaluate_on_recordings",
+    "issue_goals",
     "label_audit",
     "leave_people_out",
     "load_train_config",
@@ -239,13 +244,13 @@ def _recording_files(path: Path) -> list[tuple[Path, Path]]:
     if not path.is_dir():
         raise UserError(f"{path}: no such file or folder")
     out = []
-    for f in sorted(path.rglob("*")):
-        if not f.is_file():
-            continue
-        name = f.name.lower().removesuffix(".gz")
-        if name.endswith(RECORDING_SUFFIXES):
-            out.append((path, f))
-    return out
+    # os.walk, not rglob: a data folder is often a tree of symbolic links to the recordings
+    for folder, _, names in os.walk(path, followlinks=True):
+        for n in names:
+            f = Path(folder) / n
+            if f.is_file() and n.lower().removesuffix(".gz").endswith(RECORDING_SUFFIXES):
+                out.append((path, f))
+    return sorted(out)
 
 
 def _strip_suffixes(name: str) -> str:
@@ -643,6 +648,127 @@ def select_decision(preds: Predictions, rules: Sequence[DecisionRule]) -> Decisi
     return min(rules, key=key)
 
 
+def _figures(
+    counts: dict[str, Counter[str]],
+    agreeing: dict[str, Counter[str]],
+    per_person: dict[str, dict[str, Any]],
+    transitions: list[dict[str, Any]],
+) -> dict[str, Any]:
+    """An evaluation's figures from its counts (:func:`_score`): per class on all sequences and
+    on those the label audit does not list, per person, and the reject shapes' transitions."""
+    return {
+        "per_class": {
+            lab: {
+                "frames": c["frames"],
+                "no_decision": c["no_decision"],
+                "raw": round(c["raw"] / c["frames"], 4),
+                "debounced": round(_accuracy(c), 4),
+            }
+            for lab, c in sorted(counts.items())
+        },
+        "device_agrees": {
+            lab: {"frames": c["frames"], "debounced": round(_accuracy(c), 4)}
+            for lab, c in sorted(agreeing.items())
+        },
+        "per_person": per_person,
+        "fsm_transitions_from_reject_shapes": len(transitions),
+        "fsm_transitions_by_person": dict(Counter(t["person"] for t in transitions)),
+        "fsm_transition_examples": transitions[:10],
+    }
+
+
+def _uncontradicted(preds: Predictions, audit: Sequence[dict[str, Any]]) -> Predictions:
+    """``preds`` without the sequences that the label audit lists."""
+    listed = {(a["person"], a["recorded"]) for a in audit}
+    return [it for it in preds if (it[0].person, it[0].source) not in listed]
+
+
+def issue_goals(figures: dict[str, Any]) -> dict[str, bool]:
+    """Issue 17's goals on an evaluation's figures: every gesture >= 0.90 of its frames after
+    the decision, reject shapes >= 0.95 rejected, and no state-machine transition caused by
+    one. A class without frames is not judged."""
+    per = figures["per_class"]
+    gestures = [v["debounced"] for k, v in per.items() if k != REJECT]
+    return {
+        "every_gesture_ge_0.90": bool(gestures) and min(gestures) >= 0.9,
+        "reject_ge_0.95": per.get(REJECT, {}).get("debounced", 0.0) >= 0.95,
+        "no_fsm_transition_from_reject": figures["fsm_transitions_from_reject_shapes"] == 0,
+    }
+
+
+def evaluate_model(
+    model: GestureMLP,
+    recordings: Sequence[Recording],
+    rule: DecisionRule | None = None,
+) -> dict[str, Any]:
+    """A trained model's figures on labelled recordings, by person and class, with its own
+    decision rule (``rule``: another; a model without one: :class:`DecisionRule`'s
+    defaults), scored as :func:`leave_people_out` scores a fold. On people the model was
+    not trained on, this is the estimate for new users; on its own training people, it is
+    optimistic. The recordings must have the model's features (:func:`collect_recordings`
+    with ``features: <model.features>``)."""
+    rule = rule or model.decision or DecisionRule()
+    preds: Predictions = [
+        (r, model.predict_proba(r.X), model.classes_) for r in recordings if len(r.X)
+    ]
+    audit = label_audit(recordings, model.features)
+    res = _score(preds, rule)
+    agreeing = _score(_uncontradicted(preds, audit), rule)["counts"]
+    per_person = {}
+    for person in sorted({r.person for r, _, _ in preds}):
+        own = _score([it for it in preds if it[0].person == person], rule)["counts"]
+        per_person[person] = {lab: round(_accuracy(c), 4) for lab, c in sorted(own.items())}
+    figures = _figures(res["counts"], agreeing, per_person, res["transitions"])
+    return {
+        "model": model.provenance.get("file", ""),
+        "features": model.features,
+        "decision": rule.as_dict(),
+        "people": sorted(per_person),
+        "label_audit": audit,
+        **figures,
+        "goals": issue_goals(figures),
+    }
+
+
+def evaluate_on_recordings(
+    paths: Sequence[str | Path], config: str | Path | None = None, model: str | Path | None = None
+) -> dict[str, Any]:
+    """``leap-eval``: :func:`evaluate_model` of a saved model (None: the shipped one) on the
+    labelled recordings under ``paths``, read with the class map and labels of ``config``
+    (None: the config in the model's training report, so the shipped model reads recordings
+    laid out as the data it was trained on). Says which of the recordings' people the model
+    was trained on (from that report): their figures are not those of new users."""
+    from sparsectl.plugins.inputs.leap.model_store import load_model
+
+    try:
+        m = load_model(model)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    report_path = Path(model if model is not None else DEFAULT_MODEL).with_suffix(".report.json")
+    report = json.loads(report_path.read_text("utf-8")) if report_path.is_file() else {}
+    if config is not None:
+        cfg = load_train_config(config)
+    elif "config" in report:
+        cfg = TrainConfig.model_validate(report["config"])
+    else:
+        cfg = TrainConfig()
+    recs, info = collect_recordings(paths, cfg.model_copy(update={"features": m.features}))
+    if not any(len(r.X) for r in recs):
+        raise UserError(
+            "no labelled frames in the recordings: give the class map (--config) for their "
+            f"labels {sorted(info['skipped_labels'])}"
+        )
+    res = evaluate_model(m, recs)
+    trained_on = set(report.get("people", ()))
+    return {
+        **res,
+        "files": info["files"],
+        "data_sha256": info["data_sha256"],
+        "skipped_labels": info["skipped_labels"],
+        "people_trained_on": sorted(trained_on & set(res["people"])),
+    }
+
+
 def leave_people_out(
     recordings: Sequence[Recording],
     cfg: TrainConfig,
@@ -681,7 +807,6 @@ def leave_people_out(
         ]
 
     audit = label_audit(recordings, features)
-    contradicted = {(a["person"], a["recorded"]) for a in audit}
     variants = {"without_check": False, "with_check": True}
     out: dict[str, Any] = {
         "people": people,
@@ -712,33 +837,14 @@ def leave_people_out(
             res = _score(outer[person], rule)
             for lab, c in res["counts"].items():
                 counts[lab].update(c)
-            kept = [it for it in outer[person] if (it[0].person, it[0].source) not in contradicted]
-            for lab, c in _score(kept, rule)["counts"].items():
+            for lab, c in _score(_uncontradicted(outer[person], audit), rule)["counts"].items():
                 agreeing[lab].update(c)
             transitions += res["transitions"]
             per_fold[person] = {
                 "rule": rule.as_dict(),
                 **{lab: round(_accuracy(c), 4) for lab, c in sorted(res["counts"].items())},
             }
-        out[name] = {
-            "per_class": {
-                lab: {
-                    "frames": c["frames"],
-                    "no_decision": c["no_decision"],
-                    "raw": round(c["raw"] / c["frames"], 4),
-                    "debounced": round(_accuracy(c), 4),
-                }
-                for lab, c in sorted(counts.items())
-            },
-            "device_agrees": {
-                lab: {"frames": c["frames"], "debounced": round(_accuracy(c), 4)}
-                for lab, c in sorted(agreeing.items())
-            },
-            "per_person": per_fold,
-            "fsm_transitions_from_reject_shapes": len(transitions),
-            "fsm_transitions_by_person": dict(Counter(t["person"] for t in transitions)),
-            "fsm_transition_examples": transitions[:10],
-        }
+        out[name] = _figures(counts, agreeing, per_fold, transitions)
         if people == all_people:
             every = [item for p in people for item in outer[p]]
             out[name]["selected_on_all"] = select_decision(

@@ -137,6 +137,60 @@ def test_leap_train_is_reproducible_and_writes_a_report(tmp_path: Path) -> None:
     assert report["label_audit"] == []  # every sequence's skeleton is its label's shape
 
 
+def test_leap_eval_scores_a_model_on_people_it_was_not_trained_on(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from sparsectl.cli import main
+
+    _people(tmp_path / "data")
+    conf = tmp_path / "train.yaml"
+    conf.write_text("classes: {G1: [point], G2: [fist], none: [claw]}\n" + "max_iter: 100\n")
+    model = tmp_path / "m.json"
+    assert (
+        main(["leap-train", str(tmp_path / "data"), "--config", str(conf), "--out", str(model)])
+        == 0
+    )
+    new = tmp_path / "new"  # another person, recorded under the same labels
+    _write(new / "carl" / "point.json", _frames("G1", 1.0, 50), "array")
+    _write(new / "carl" / "fist.json", _frames("G2", 1.0, 51), "array")
+    _write(new / "carl" / "claw.json", _frames("claw", 1.0, 52), "array")
+    capsys.readouterr()
+    # the class map comes from the model's training report
+    assert main(["leap-eval", str(new), "--model", str(model), "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["people"] == ["carl"] and res["people_trained_on"] == []
+    per = res["per_class"]
+    assert set(per) == {"G1", "G2", REJECT} and per["G1"]["frames"] == 60, per
+    assert per["G1"]["debounced"] > 0.8 and per["G2"]["debounced"] > 0.8, per
+    assert res["per_person"]["carl"]["G1"] == per["G1"]["debounced"]
+    assert res["decision"] == TrainConfig().decision.rule().as_dict()  # the model's own rule
+    assert set(res["goals"]) == {
+        "every_gesture_ge_0.90",
+        "reject_ge_0.95",
+        "no_fsm_transition_from_reject",
+    }
+    # on its own training people it says so, in the table too
+    assert main(["leap-eval", str(tmp_path / "data"), "--model", str(model)]) == 0
+    out = capsys.readouterr().out
+    assert "trained on anna, ben: not figures of new users" in out and "G2" in out
+    # recordings whose labels the class map does not know: one line, exit 2
+    _write(tmp_path / "odd" / "dan" / "wave.json", _frames("G4", 0.3, 53), "array")
+    assert main(["leap-eval", str(tmp_path / "odd"), "--model", str(model)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no labelled frames" in err[0] and "wave" in err[0], err
+    assert main(["leap-eval", str(new), "--model", str(tmp_path / "none.json")]) == 2
+    assert "none.json" in capsys.readouterr().err
+
+
+def test_recordings_are_found_through_linked_folders(tmp_path: Path) -> None:
+    _write(tmp_path / "real" / "G1.json", _frames("G1", 0.5, 60), "array")
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "erin").symlink_to(tmp_path / "real", target_is_directory=True)
+    recs, info = collect_recordings([tmp_path / "data"], TrainConfig(**SMALL))
+    assert info["files"] == 1
+    assert [(r.person, r.label, len(r.X)) for r in recs] == [("erin", "G1", 30)]
+
+
 def _recording(label: str, frames: list[LeapFrame], source: str) -> Recording:
     X = np.stack([shape_features(f.hands[0]) for f in frames])
     return Recording("r", label, X, np.arange(len(X)) / 60, len(X), "p", source)
@@ -301,6 +355,16 @@ def test_one_person_left_out(shared_data: Path) -> None:
     assert {k: v["debounced"] for k, v in agrees.items()} == {
         k: v["debounced"] for k, v in per.items()
     }
+
+
+def test_leap_eval_of_the_shipped_model_on_its_own_people(shared_data: Path) -> None:
+    from sparsectl.plugins.inputs.leap.training import evaluate_on_recordings
+
+    res = evaluate_on_recordings([shared_data / "leap_multimodal_users01-12"])
+    assert res["people_trained_on"] == res["people"] and len(res["people"]) == 12
+    assert res["per_class"][REJECT]["frames"] == 5404 and res["goals"]["reject_ge_0.95"]
+    assert res["fsm_transitions_from_reject_shapes"] == 0
+    assert ("user_06", "two") in {(a["person"], a["recorded"]) for a in res["label_audit"]}
 
 
 def _seq(label: str, P: list[list[float]], person: str = "p") -> Recording:
