@@ -27,7 +27,7 @@ import typing
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any, Union
+from typing import Annotated, Any, TypeVar, Union
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, SerializeAsAny, ValidationError
@@ -39,6 +39,7 @@ from sparsectl.registry import registry as default_registry
 SLOTS: tuple[str, ...] = tuple(FAMILIES)
 """Plugin slots of a run config, in build order."""
 
+M = TypeVar("M", bound=BaseModel)
 Location = tuple[str, int]  # (file, 1-based line; 0 when unknown)
 CLI = "<command line>"
 
@@ -402,6 +403,18 @@ def _blame_overrides(
             return problems  # the files' section is wrong by itself
     where = " ".join(f"--set {t}" for t in texts)
     return [Problem(where, 0, p.path, p.message) if p in whole else p for p in problems]
+
+
+def load_settings(path: str | Path, model: type[M]) -> M:
+    """A YAML file of settings validated as ``model`` (a command's own config, not a run's);
+    :class:`ConfigError` names the file, line and field of each problem."""
+    path = Path(path)
+    shown = _display(path)
+    doc = _read_yaml(path, shown)
+    try:
+        return model.model_validate(doc.data)
+    except ValidationError as exc:
+        raise ConfigError(_problems_from(exc, (), doc, shown, model)) from None
 
 
 def _names(events: Iterable[type]) -> str:

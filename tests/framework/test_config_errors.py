@@ -232,3 +232,21 @@ def test_a_section_validator_failing_because_of_a_set_names_the_set(tmp_path):
     with pytest.raises(config.ConfigError) as info:  # wrong in the file already: the file's line
         config.load(bad, ["grasp.step=0.2"], registry=reg)
     assert str(info.value).startswith(f"{bad.resolve()}:"), str(info.value)
+
+
+def test_a_commands_own_settings_file_names_the_line_of_a_nested_field(tmp_path: Path) -> None:
+    class Inner(BaseModel):
+        model_config = ConfigDict(extra="forbid")
+        rate: float = Field(1.0, gt=0)
+
+    class Settings(BaseModel):
+        model_config = ConfigDict(extra="forbid")
+        name: str = "x"
+        inner: Inner = Inner()
+
+    path = write(tmp_path, "s.yaml", "name: a\ninner:\n  rate: 2\n")
+    assert config.load_settings(path, Settings).inner.rate == 2.0
+    path = write(tmp_path, "s.yaml", "name: a\ninner:\n  rate: -1\n")
+    with pytest.raises(config.ConfigError) as exc:
+        config.load_settings(path, Settings)
+    assert re.fullmatch(r".*s\.yaml:3 inner\.rate: .*greater than 0.*", str(exc.value)), exc.value

@@ -34,7 +34,7 @@ from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from sparsectl.cache import Cache
 from sparsectl.errors import UserError
@@ -215,26 +215,16 @@ class TrainConfig(BaseModel):
 
 
 def load_train_config(path: str | Path | None) -> TrainConfig:
-    """The training config of a YAML file (None: the defaults); UserError names the field."""
+    """The training config of a YAML file (None: the defaults); the UserError is one line
+    naming the file, line and field."""
     if path is None:
         return TrainConfig()
-    import yaml
+    from sparsectl.config import ConfigError, load_settings
 
-    p = Path(path)
     try:
-        doc = yaml.safe_load(p.read_text(encoding="utf-8")) or {}
-    except OSError as exc:
-        raise UserError(f"{p}: {exc.strerror or exc}") from None
-    except yaml.YAMLError as exc:
-        raise UserError(f"{p}: not YAML: {str(exc).splitlines()[0]}") from None
-    if not isinstance(doc, dict):
-        raise UserError(f"{p}: expected a mapping of settings")
-    try:
-        return TrainConfig.model_validate(doc)
-    except ValidationError as exc:
-        err = exc.errors()[0]
-        where = ".".join(str(x) for x in err["loc"]) or "(top)"
-        raise UserError(f"{p}: {where}: {err['msg']}") from None
+        return load_settings(path, TrainConfig)
+    except ConfigError as exc:
+        raise UserError(str(exc).splitlines()[0]) from None
 
 
 def _recording_files(path: Path) -> list[tuple[Path, Path]]:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gzip
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -227,12 +228,13 @@ def test_the_label_audit_lists_sequences_whose_skeleton_is_another_shape() -> No
         ("classes: {G10: [x]}", "classes: Value error, unknown outputs ['G10']"),
         ("classes: {G1: [x], G2: [x]}", "'x' is in both G1 and G2"),
         ("label: stem", "label: Value error, label must be file, folder or field:NAME"),
-        ("hiden: [3, 3]", "hiden: Extra inputs are not permitted"),
+        ("hiden: [3, 3]", "hiden: unknown key 'hiden'; did you mean 'hidden'?"),
         ("alpha: -1", "alpha: Input should be greater than or equal to 0"),
-        ("[1, 2", "not YAML"),
+        ("stride: 2\nalpha: -1", ":2 alpha: Input should be greater than or equal to 0"),
+        ("[1, 2", ":1 YAML syntax error"),
     ],
 )
-def test_config_errors_are_one_line_naming_the_file_and_field(
+def test_config_errors_are_one_line_naming_the_file_line_and_field(
     tmp_path: Path, text: str, message: str, capsys: pytest.CaptureFixture[str]
 ) -> None:
     from sparsectl.cli import main
@@ -243,7 +245,8 @@ def test_config_errors_are_one_line_naming_the_file_and_field(
     capsys.readouterr()
     assert main(["leap-train", str(tmp_path / "d"), "--config", str(conf), "--out", "x"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and str(conf) in err[0] and message in err[0], err
+    assert len(err) == 1 and message in err[0], err
+    assert re.search(rf"{re.escape(str(conf))}:[12] ", err[0]), err  # the file and line
 
 
 def test_shape_features_need_no_carp_joints_and_mirror_left_hands() -> None:
