@@ -180,21 +180,15 @@ class MocapOptions(PluginConfig):
 
 def load_map_file(path: str) -> MarkerMap:
     """A marker map from a YAML file (the same keys as an inline map)."""
-    import yaml
-    from pydantic import ValidationError
+    from sparsectl.config import ConfigError, load_settings
 
     p = Path(path).expanduser()
     if not p.is_file():
         raise UserError(f"{p}: no such marker map file")
     try:
-        doc = yaml.safe_load(p.read_text(encoding="utf-8"))
-        return MarkerMap.model_validate(doc)
-    except yaml.YAMLError as exc:
-        raise UserError(f"{p}: not valid YAML ({str(exc).splitlines()[0]})") from None
-    except ValidationError as exc:
-        err = exc.errors()[0]
-        where = ".".join(str(x) for x in err["loc"])
-        raise UserError(f"{p}: marker map {where}: {err['msg']}") from None
+        return load_settings(p, MarkerMap)
+    except ConfigError as exc:  # one line: the file, line and field
+        raise UserError(f"marker map {str(exc).splitlines()[0]}") from None
 
 
 # --------------------------------------------------------------------------- steps

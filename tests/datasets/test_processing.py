@@ -364,7 +364,7 @@ def test_marker_map_from_a_yaml_file(tmp_path, shared_data) -> None:
     bad.write_text("name: lab\ndigits: {}\nframe: {origin: [], distal: [a], radial: [b]}\n")
     with pytest.raises(UserError) as exc:
         C3DDataset({"path": path, "marker_map": str(bad)}).load()
-    assert str(bad) in str(exc.value) and "frame.origin" in str(exc.value)
+    assert f"{bad}:3 frame.origin" in str(exc.value), exc.value  # the file, line and field
     with pytest.raises(UserError, match="no such marker map file"):
         C3DDataset({"path": path, "marker_map": str(tmp_path / "none.yaml")}).load()
 
