@@ -1,6 +1,6 @@
-# The training of the shipped gesture model (plugins/inputs/leap/models/gestures-v3.json):
+# The training of the shipped gesture model (plugins/inputs/leap/models/gestures-v4.json):
 #   sparsectl leap-train ../shared/data/leap_multimodal_users01-12 --config configs/leap_train.yaml \
-#       --out plugins/inputs/leap/models/gestures-v3.json
+#       --out plugins/inputs/leap/models/gestures-v4.json
 # Recordings: ../shared/data/leap_multimodal_users01-12/user_NN/<split>/<shape>.jsonl.gz; the
 # person is the first folder (user_NN), the recorded label the file name (the shape). Which
 # shapes are which of seed 004's nine gestures (docs/leap.md) and which are none of them (the
@@ -46,15 +46,23 @@ decision:
   min_confidence: 0.85
   reject_margin: 0.0
   skip_tracking_failures: true
+  reject_needs_confidence: true
+  inert_min_confidence: 0.6
 # Counted in frames, as seed 004 debounces (n consecutive frames), not in seconds: a hold or a
 # smoothing window in seconds delays every change by that long at any frame rate (the 60 Hz
 # synthetic stream's accuracy fell from 0.993 to 0.46 with 0.3 s + 0.5 s), while on the shared
 # recordings, sampled at about 8 frames/s, n frames already span n/8 s. No confidence floor
 # above 0.85: this network's L2 penalty keeps its top probabilities near 0.93-0.97, and at 0.95
 # 72% of a live synthetic pointing hand's frames are unsure, so G1 is not accepted in 1.5 s.
+# The reject output needs the floor too (v4): when it was a candidate at any probability, a
+# hand the network was unsure of was soon reported as none, and the gesture lost (nested
+# leave-people-out: G2 0.858 -> 0.952, G7 0.874 -> 0.919, still no reject-caused transition).
+# G5..G9, which no state acts on, need 0.6 (v4): a wrong one changes nothing (G5 -> 0.900).
 decision_grid:
   smooth_s: [0.0]
   hold_s: [0.0]
   frames: [3, 4, 5, 6]
   min_confidence: [0.7, 0.85]
   reject_margin: [0.0, 0.3]
+  reject_needs_confidence: [false, true]
+  inert_min_confidence: [null, 0.6, 0.7]

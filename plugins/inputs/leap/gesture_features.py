@@ -22,6 +22,7 @@ from sparsectl.plugins.inputs.leap.frame import LeapHand
 __all__ = [
     "GESTURES",
     "GESTURE_NAMES",
+    "INERT_GESTURES",
     "FEATURE_SETS",
     "skeleton_fingers",
     "NO_HAND",
@@ -83,6 +84,11 @@ GESTURES: dict[str, Gesture] = {
 """The nine gestures in label order."""
 
 GESTURE_NAMES: tuple[str, ...] = tuple(GESTURES)
+
+INERT_GESTURES: tuple[str, ...] = ("G5", "G6", "G7", "G8", "G9")
+"""The gestures that no state of seed 004's machine acts on ("other gestures caused the robot
+to remain in the recognition state", its section 2.3.1): G1 indicates, G2 maps, G3 ends, G4
+opens the gripper. A decision rule may ask less evidence of these (``inert_min_confidence``)."""
 
 N_FEATURES = 10
 """Five bending angles (rad) then five extension flags (0/1), thumb first."""

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from sparsectl.plugins.inputs.leap.gesture_features import REJECT
+from sparsectl.plugins.inputs.leap.gesture_features import INERT_GESTURES, REJECT
 
 # the ufunc behind np.clip (same numbers, without np.clip's Python-level dispatch); numpy 2
 # names its core _core, numpy 1 core, and the stubs name neither
@@ -53,8 +53,13 @@ class DecisionRule:
 
     Per frame the class probabilities are averaged over the last ``smooth_s`` seconds; the top
     class is a *candidate* only if its probability is at least ``min_confidence`` and exceeds
-    the reject output's by ``reject_margin`` (a reject top class is always a candidate: moving
-    towards "none of the nine" is the safe direction). A candidate becomes the output after
+    the reject output's by ``reject_margin``. Two refinements: ``inert_min_confidence`` (None:
+    ``min_confidence``) is the floor instead for the gestures that no state of seed 004's
+    machine acts on (:data:`~.gesture_features.INERT_GESTURES`, G5..G9: a wrong one changes
+    nothing, a missed one is missed); and unless ``reject_needs_confidence``, a reject top
+    class is a candidate at any probability (the old rule: moving towards "none of the nine"
+    looked like the safe direction, but then a hand the network is unsure of is soon reported
+    as none of the nine, and the gesture it shows is lost). A candidate becomes the output after
     ``frames`` consecutive frames spanning at least ``hold_s`` seconds; a frame that is no
     candidate breaks the run, and so does one that shows Leap's occlusion failure when
     ``skip_tracking_failures`` (:func:`~.gesture_features.tracking_failure`; shape features).
@@ -68,6 +73,8 @@ class DecisionRule:
     min_confidence: float = 0.6
     reject_margin: float = 0.0
     skip_tracking_failures: bool = False
+    reject_needs_confidence: bool = False
+    inert_min_confidence: float | None = None
 
     def candidates(
         self, P: NDArray[np.float64], classes: Sequence[str]
@@ -79,7 +86,8 @@ class DecisionRule:
         conf = P[np.arange(len(P)), k]
         r = _reject_index(classes)
         p_reject = P[:, r] if r >= 0 else np.zeros(len(P))
-        return np.where(self._is_candidate(k, conf, p_reject, r), k, -1), conf
+        inert = np.isin(np.asarray(classes)[k], INERT_GESTURES)
+        return np.where(self._is_candidate(k, conf, p_reject, r, inert), k, -1), conf
 
     def candidate(self, p: NDArray[np.float64], classes: Sequence[str]) -> tuple[str | None, float]:
         """:meth:`candidates` of one frame: its label (None: unsure) and top probability.
@@ -95,14 +103,24 @@ class DecisionRule:
         conf = row[k]
         r = _reject_index(classes)
         p_reject = row[r] if r >= 0 else 0.0
-        return (classes[k] if self._is_candidate(k, conf, p_reject, r) else None), conf
+        inert = classes[k] in INERT_GESTURES
+        return (classes[k] if self._is_candidate(k, conf, p_reject, r, inert) else None), conf
 
-    def _is_candidate(self, k: Any, conf: Any, p_reject: Any, r: int) -> Any:
+    def _is_candidate(self, k: Any, conf: Any, p_reject: Any, r: int, inert: Any) -> Any:
         """The rule, on arrays (a row each) or on one frame's numbers alike: the top class
-        ``k`` with probability ``conf`` is a candidate when sure enough and clear enough of the
-        reject output's ``p_reject``, or when it is the reject output ``r`` itself."""
-        sure = (conf >= self.min_confidence) & (conf - p_reject >= self.reject_margin)
-        return sure | (k == r)
+        ``k`` with probability ``conf`` is a candidate when sure enough (its floor: ``inert``
+        says it is one of the gestures no state acts on) and clear enough of the reject
+        output's ``p_reject``; the reject output ``r`` itself also when unsure, unless
+        ``reject_needs_confidence``."""
+        floor: Any = self.min_confidence
+        if self.inert_min_confidence is None:
+            pass
+        elif isinstance(inert, bool):  # one frame: plain floats (an array costs more)
+            floor = self.inert_min_confidence if inert else floor
+        else:
+            floor = np.where(inert, self.inert_min_confidence, floor)
+        sure = (conf >= floor) & (conf - p_reject >= self.reject_margin)
+        return sure if self.reject_needs_confidence else sure | (k == r)
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -290,6 +290,18 @@ class LeapInput(InputDevice["LeapInput.Config"]):
             description="Frames showing Leap's occlusion failure decide nothing (shape "
             "features); None: the model's.",
         )
+        reject_needs_confidence: bool | None = Field(
+            None,
+            description="The reject output, too, needs min_confidence (else it is a candidate "
+            "at any probability); None: the model's.",
+        )
+        inert_min_confidence: float | None = Field(
+            None,
+            ge=0,
+            le=1,
+            description="The floor for G5..G9, which seed 004's state machine does not act on "
+            "(a state machine that does: set it to min_confidence); None: the model's.",
+        )
         loop: bool = Field(False, description="replay/synthetic: start again at the end.")
 
         @model_validator(mode="after")
@@ -379,6 +391,8 @@ class LeapInput(InputDevice["LeapInput.Config"]):
             "min_confidence": cfg.min_confidence,
             "reject_margin": cfg.reject_margin,
             "skip_tracking_failures": cfg.skip_tracking_failures,
+            "reject_needs_confidence": cfg.reject_needs_confidence,
+            "inert_min_confidence": cfg.inert_min_confidence,
         }
         self._rule = replace(
             self.model.decision or DecisionRule(),

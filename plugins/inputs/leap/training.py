@@ -113,6 +113,15 @@ class DecisionConfig(BaseModel):
     skip_tracking_failures: bool = Field(
         True, description="Frames of Leap's occlusion failure (tracking_failure) decide nothing."
     )
+    reject_needs_confidence: bool = Field(
+        False, description="The reject output, too, needs min_confidence to be a candidate."
+    )
+    inert_min_confidence: float | None = Field(
+        None,
+        ge=0,
+        le=1,
+        description="The floor for G5..G9, which no state acts on (null: min_confidence).",
+    )
 
     def rule(self) -> DecisionRule:
         return DecisionRule(**self.model_dump())
@@ -128,10 +137,25 @@ class DecisionGrid(BaseModel):
     frames: list[int] = Field([2], min_length=1)
     min_confidence: list[float] = Field([0.5, 0.7, 0.85], min_length=1)
     reject_margin: list[float] = Field([0.0, 0.3], min_length=1)
+    reject_needs_confidence: list[bool] = Field([False], min_length=1)
+    inert_min_confidence: list[float | None] = Field([None], min_length=1)
 
     def rules(self, skip_tracking_failures: bool) -> list[DecisionRule]:
-        axes = (self.smooth_s, self.hold_s, self.frames, self.min_confidence, self.reject_margin)
-        return [DecisionRule(*v, skip_tracking_failures) for v in itertools.product(*axes)]
+        names = (
+            "smooth_s",
+            "hold_s",
+            "frames",
+            "min_confidence",
+            "reject_margin",
+            "reject_needs_confidence",
+            "inert_min_confidence",
+        )
+        return [
+            DecisionRule(
+                **dict(zip(names, v, strict=True)), skip_tracking_failures=skip_tracking_failures
+            )
+            for v in itertools.product(*(getattr(self, n) for n in names))
+        ]
 
 
 class TrainConfig(BaseModel):

@@ -32,6 +32,15 @@ from sparsectl.plugins.inputs.leap.udp import encode_frame
 
 STAGES = ("parse", "features", "probs", "event", "decision", "command")
 
+V3_RULE = {
+    "debounce_frames": 5,
+    "min_confidence": 0.85,
+    "reject_needs_confidence": False,
+    "inert_min_confidence": 0.85,
+}
+"""The decision rule the digests were made with (model v3's); v4 has v3's network and another
+rule, whose parts test_training.py checks."""
+
 
 def _put(h: Any, *values: Any) -> None:
     for v in values:
@@ -67,7 +76,7 @@ def chain_digests(
     """Run messages through the chain the latency benchmark times; digests of every output."""
     h = {s: hashlib.sha256() for s in STAGES}
     malformed: dict[str, int] = {}
-    leap = LeapInput(config or {}, rng=np.random.default_rng(0))
+    leap = LeapInput({**V3_RULE, **(config or {})}, rng=np.random.default_rng(0))
     leap.open()
     try:
         planner = GestureMapping().open()
@@ -304,7 +313,12 @@ def test_varied_frames_give_the_previous_implementations_numbers_and_drops() -> 
 
 
 def test_v1_rule_with_smoothing_is_the_previous_implementations_to_the_bit() -> None:
-    config = {"debounce_frames": 4, "min_confidence": 0.6, "smooth_s": 0.1}
+    config = {
+        "debounce_frames": 4,
+        "min_confidence": 0.6,
+        "inert_min_confidence": 0.6,
+        "smooth_s": 0.1,
+    }
     _check("smoothed", chain_digests(synthetic_messages(4, 1800), config))
 
 

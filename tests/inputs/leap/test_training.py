@@ -16,6 +16,7 @@ from sparsectl.plugins.inputs.leap.frame import LeapFrame, LeapHand, frame_to_js
 from sparsectl.plugins.inputs.leap.gesture_eval import Recording
 from sparsectl.plugins.inputs.leap.gesture_features import (
     GESTURE_NAMES,
+    INERT_GESTURES,
     REJECT,
     shape_features,
     skeleton_fingers,
@@ -317,7 +318,7 @@ def test_unknown_shapes_never_change_the_state_machine() -> None:
 def test_reproduces_the_shipped_model_bit_for_bit(shared_data: Path, tmp_path: Path) -> None:
     from sparsectl.cli import main
 
-    out = tmp_path / "gestures-v3.json"
+    out = tmp_path / "gestures-v4.json"
     args = [
         "leap-train",
         str(shared_data / "leap_multimodal_users01-12"),
@@ -386,6 +387,31 @@ def test_the_decision_rule_holds_confident_non_reject_candidates() -> None:
     labels, skipped = decided_labels(P, _seq("G1", P.tolist()), classes, rule)
     # the unsure third frame breaks the run; G1 after three frames spanning 0.2 s
     assert labels == [None, None, None, None, None, "G1", "G1"] and not skipped.any()
+    strict = DecisionRule(min_confidence=0.6, reject_needs_confidence=True)
+    assert strict.candidate(np.array([0.2, 0.3, 0.5]), classes) == (None, 0.5)
+    assert strict.candidate(np.array([0.1, 0.1, 0.8]), classes)[0] == REJECT
+
+
+def test_gestures_no_state_acts_on_may_need_less_evidence() -> None:
+    classes = ("G1", "G5", REJECT)
+    rule = DecisionRule(min_confidence=0.85, inert_min_confidence=0.6)
+    assert rule.candidate(np.array([0.1, 0.7, 0.2]), classes)[0] == "G5"
+    assert rule.candidate(np.array([0.7, 0.1, 0.2]), classes)[0] is None  # G1 acts: 0.85
+    k, _ = rule.candidates(np.array([[0.1, 0.7, 0.2], [0.7, 0.1, 0.2]]), classes)
+    assert k.tolist() == [1, -1]
+
+
+def test_the_inert_gestures_change_nothing_in_the_state_machine() -> None:
+    from sparsectl.plugins.grasp.gestures.fsm import ModeFSM
+
+    for lead in (None, "G1", "G2"):  # recognition, indicative, mapping
+        fsm = ModeFSM()
+        if lead:
+            fsm.step(0.0, lead)
+        n0 = len(fsm.transitions)
+        for i, g in enumerate(INERT_GESTURES * 3):
+            assert fsm.step(0.1 * (i + 1), g) == []
+        assert fsm.transitions[n0:] == [], lead
 
 
 def test_tracking_failures_decide_nothing() -> None:
@@ -561,8 +587,13 @@ def test_forward_pass_is_the_plain_formulas_to_the_bit_and_scikit_learns() -> No
 def test_one_frames_decision_is_the_rows_rule() -> None:
     """DecisionRule.candidate (the input's, once a frame) gives candidates' answer."""
     rng = np.random.default_rng(2)
-    for classes in (("G1", "G2", REJECT), ("G1", "G2", "G3")):
-        for rule in (DecisionRule(), DecisionRule(min_confidence=0.85, reject_margin=0.3)):
+    rules = (
+        DecisionRule(),
+        DecisionRule(min_confidence=0.85, reject_margin=0.3),
+        DecisionRule(min_confidence=0.85, reject_needs_confidence=True, inert_min_confidence=0.5),
+    )
+    for classes in (("G1", "G2", REJECT), ("G1", "G2", "G3"), ("G5", "G1", REJECT)):
+        for rule in rules:
             P = rng.dirichlet(np.ones(3) * 0.7, 500)
             P[:5] = 1 / 3  # ties
             k, conf = rule.candidates(P, classes)
