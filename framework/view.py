@@ -370,7 +370,7 @@ class WebViewer:
     url: str
 
     def stop(self) -> None:
-        """End the viewer and its child (the `rerun` script starts the binary as a child)."""
+        """End the viewer and anything it started (its process group)."""
         if self.process.poll() is None:
             os.killpg(self.process.pid, signal.SIGTERM)
             try:
@@ -380,16 +380,47 @@ class WebViewer:
                 self.process.wait()
 
 
+def _viewer_binary() -> str:
+    """The viewer's binary itself, not the `rerun` script that starts it as a child (as that
+    script finds it: ``RERUN_CLI_PATH``, else next to the ``rerun_cli`` package), so that the
+    process we start is the one that serves; the script when the binary is not found."""
+    if "RERUN_CLI_PATH" in os.environ:
+        return os.environ["RERUN_CLI_PATH"]
+    try:
+        import rerun_cli
+    except ImportError:
+        return rerun_exe()
+    binary = Path(rerun_cli.__file__).parent / ("rerun.exe" if os.name == "nt" else "rerun")
+    return str(binary) if binary.is_file() else rerun_exe()
+
+
+def _die_with_parent() -> None:
+    """In the viewer's process before it runs (Linux): a SIGTERM when its parent dies, even by
+    SIGKILL or a closed terminal's SIGHUP, where no cleanup of ours runs; in a session of its
+    own, it would go on serving (and drawing a core) with nobody to stop it."""
+    import ctypes
+
+    parent = os.getppid()
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    if os.getppid() != parent:  # the parent died before the prctl
+        os._exit(1)
+
+
 def serve_web(rrds: list[Path], port: int | None = None, timeout_s: float = 30.0) -> WebViewer:
     """Serve ``rrds`` with the web viewer on 127.0.0.1:``port`` (gRPC on a free port)."""
     from urllib.parse import quote
 
     web = port or free_port()
     grpc = free_port()
-    cmd = [rerun_exe(), "--serve-web", "--bind", "127.0.0.1"]
+    cmd = [_viewer_binary(), "--serve-web", "--bind", "127.0.0.1"]
     cmd += ["--web-viewer-port", str(web), "--port", str(grpc), *map(str, rrds)]
     proc = subprocess.Popen(
-        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+        cmd,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,  # a Ctrl-C is ours to handle: we stop it, then clean up
+        preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
     )
     url = f"http://127.0.0.1:{web}/?url=" + quote(f"rerun+http://127.0.0.1:{grpc}/proxy", "")
     viewer = WebViewer(proc, url)

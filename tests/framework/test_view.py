@@ -9,6 +9,7 @@ import json
 import shutil
 import subprocess
 import sys
+import time
 import urllib.request
 from pathlib import Path
 
@@ -92,6 +93,38 @@ def test_the_web_viewer_serves_on_loopback_only(quickstart_run):
     finally:
         viewer.stop()
     assert viewer.process.poll() is not None
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the parent-death signal")
+def test_the_web_viewer_ends_when_view_is_killed(quickstart_run, tmp_path):
+    """`sparsectl view --web` killed outright (SIGKILL, a closed terminal): no cleanup of ours
+    runs, and the viewer, in a session of its own, must not go on serving."""
+    import os
+    import signal
+
+    from sparsectl.view import _accepts
+
+    env = {**os.environ}
+    env.pop("DISPLAY", None)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sparsectl", "view", str(quickstart_run), "--web"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+        env=env,
+    )
+    try:
+        assert proc.stdout is not None
+        url = next(line for line in proc.stdout if line.startswith("web viewer: "))
+        port = int(url.split("http://127.0.0.1:")[1].split("/")[0])
+        assert _accepts(port)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(30)
+    deadline = time.monotonic() + 20
+    while _accepts(port) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not _accepts(port), "the viewer outlived `sparsectl view`"
 
 
 def test_view_serves_several_runs_side_by_side_until_interrupted(quickstart_run, tmp_path):
