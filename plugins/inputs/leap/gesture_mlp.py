@@ -109,18 +109,18 @@ class DecisionRule:
     def _is_candidate(self, k: Any, conf: Any, p_reject: Any, r: int, inert: Any) -> Any:
         """The rule, on arrays (a row each) or on one frame's numbers alike: the top class
         ``k`` with probability ``conf`` is a candidate when sure enough (its floor: ``inert``
-        says it is one of the gestures no state acts on) and clear enough of the reject
-        output's ``p_reject``; the reject output ``r`` itself also when unsure, unless
+        says it is one of the gestures no state acts on) and, a gesture, clear enough of the
+        reject output's ``p_reject``; the reject output ``r`` itself also when unsure, unless
         ``reject_needs_confidence``."""
         floor: Any = self.min_confidence
-        if self.inert_min_confidence is None:
-            pass
-        elif isinstance(inert, bool):  # one frame: plain floats (an array costs more)
-            floor = self.inert_min_confidence if inert else floor
-        else:
-            floor = np.where(inert, self.inert_min_confidence, floor)
-        sure = (conf >= floor) & (conf - p_reject >= self.reject_margin)
-        return sure if self.reject_needs_confidence else sure | (k == r)
+        if self.inert_min_confidence is not None:
+            if isinstance(inert, bool):  # one frame: plain floats (an array costs more)
+                floor = self.inert_min_confidence if inert else floor
+            else:
+                floor = np.where(inert, self.inert_min_confidence, floor)
+        is_reject = k == r
+        sure = (conf >= floor) & ((conf - p_reject >= self.reject_margin) | is_reject)
+        return sure if self.reject_needs_confidence else sure | is_reject
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -34,7 +34,7 @@ from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from sparsectl.cache import Cache
 from sparsectl.errors import UserError
@@ -56,7 +56,7 @@ from sparsectl.plugins.inputs.leap.gesture_mlp import (
     GestureMLP,
     ProbabilitySmoother,
 )
-from sparsectl.plugins.inputs.leap.model_store import DEFAULT_MODEL
+from sparsectl.plugins.inputs.leap.model_store import DEFAULT_MODEL, load_model
 from sparsectl.plugins.inputs.leap.recordings import RECORDING_SUFFIXES, load_recording
 
 __all__ = [
@@ -752,8 +752,6 @@ def evaluate_on_recordings(
     (None: the config in the model's training report, so the shipped model reads recordings
     laid out as the data it was trained on). Says which of the recordings' people the model
     was trained on (from that report): their figures are not those of new users."""
-    from sparsectl.plugins.inputs.leap.model_store import load_model
-
     try:
         m = load_model(model)
     except ValueError as exc:
@@ -763,7 +761,13 @@ def evaluate_on_recordings(
     if config is not None:
         cfg = load_train_config(config)
     elif "config" in report:
-        cfg = TrainConfig.model_validate(report["config"])
+        try:
+            cfg = TrainConfig.model_validate(report["config"])
+        except ValidationError:
+            raise UserError(
+                f"{report_path}: its training config is not one this version reads: give "
+                "the class map with --config"
+            ) from None
     else:
         cfg = TrainConfig()
     recs, info = collect_recordings(paths, cfg.model_copy(update={"features": m.features}))

@@ -387,8 +387,9 @@ def test_the_decision_rule_holds_confident_non_reject_candidates() -> None:
     labels, skipped = decided_labels(P, _seq("G1", P.tolist()), classes, rule)
     # the unsure third frame breaks the run; G1 after three frames spanning 0.2 s
     assert labels == [None, None, None, None, None, "G1", "G1"] and not skipped.any()
-    strict = DecisionRule(min_confidence=0.6, reject_needs_confidence=True)
+    strict = DecisionRule(min_confidence=0.6, reject_margin=0.3, reject_needs_confidence=True)
     assert strict.candidate(np.array([0.2, 0.3, 0.5]), classes) == (None, 0.5)
+    # sure of none of the nine: a candidate (the margin is a gesture's over the reject output)
     assert strict.candidate(np.array([0.1, 0.1, 0.8]), classes)[0] == REJECT
 
 
