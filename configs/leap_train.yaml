@@ -56,7 +56,7 @@ decision:
 # 72% of a live synthetic pointing hand's frames are unsure, so G1 is not accepted in 1.5 s.
 # The reject output needs the floor too (v4): when it was a candidate at any probability, a
 # hand the network was unsure of was soon reported as none, and the gesture lost (nested
-# leave-people-out: G2 0.858 -> 0.952, G7 0.874 -> 0.919, still no reject-caused transition).
+# leave-people-out: G2 0.858 -> 0.949, G7 0.874 -> 0.919, still no reject-caused transition).
 # G5..G9, which no state acts on, need 0.6 (v4): a wrong one changes nothing (G5 -> 0.900).
 decision_grid:
   smooth_s: [0.0]
