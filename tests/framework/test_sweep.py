@@ -8,6 +8,7 @@ import json
 import os
 import sys
 import threading
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -247,13 +248,29 @@ list:
   loop.duration_s: [0.1, 60, 61, 62, 63]
 """
     sweep = load_sweep(_files(tmp_path, text))
-    # Ctrl-C once the short run is done and two long ones are running
-    timer = threading.Timer(4.0, _thread.interrupt_main)
-    timer.start()
+    out = tmp_path / "sweeps"
+    stop = threading.Event()
+
+    def ctrl_c_when_running() -> None:
+        # Ctrl-C once the short run is done and two long ones have started (waiting for that,
+        # not a fixed delay: on a loaded machine the runs' workers start late)
+        deadline = time.monotonic() + 50
+        while not stop.is_set() and time.monotonic() < deadline:
+            done = list(out.glob("*/*/*/metrics.json"))
+            started = [d for d in out.glob("*/*/*") if d.is_dir()] if out.is_dir() else []
+            if done and len(started) >= 3:
+                time.sleep(1.0)
+                _thread.interrupt_main()
+                return
+            time.sleep(0.1)
+
+    watcher = threading.Thread(target=ctrl_c_when_running, daemon=True)
+    watcher.start()
     try:
-        res = run_sweep(sweep, tmp_path / "sweeps", show=False)
+        res = run_sweep(sweep, out, show=False)
     finally:
-        timer.cancel()
+        stop.set()
+        watcher.join()
     assert res.interrupted and res.exit_code == 130
     statuses = [o.status for o in res.outcomes]
     assert statuses[0] == "ok"

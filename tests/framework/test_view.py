@@ -95,24 +95,30 @@ def test_the_web_viewer_serves_on_loopback_only(quickstart_run):
     assert viewer.process.poll() is not None
 
 
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the parent-death signal")
-def test_the_web_viewer_ends_when_view_is_killed(quickstart_run, tmp_path):
-    """`sparsectl view --web` killed outright (SIGKILL, a closed terminal): no cleanup of ours
-    runs, and the viewer, in a session of its own, must not go on serving."""
+def _start_view(args: list[str], **env: str) -> subprocess.Popen[str]:
+    """`sparsectl view ARGS` in a process of its own, stdout piped, without a display (the web
+    viewer, whatever the machine)."""
     import os
-    import signal
 
-    from sparsectl.view import _accepts
-
-    env = {**os.environ}
-    env.pop("DISPLAY", None)
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "sparsectl", "view", str(quickstart_run), "--web"],
+    env = {k: v for k, v in {**os.environ, **env}.items() if k != "DISPLAY"}
+    return subprocess.Popen(
+        [sys.executable, "-m", "sparsectl", "view", *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
         text=True,
         env=env,
     )
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the parent-death signal")
+def test_the_web_viewer_ends_when_view_is_killed(quickstart_run, tmp_path):
+    """`sparsectl view --web` killed outright (SIGKILL, a closed terminal): no cleanup of ours
+    runs, and the viewer, in a session of its own, must not go on serving."""
+    import signal
+
+    from sparsectl.view import _accepts
+
+    proc = _start_view([str(quickstart_run), "--web"])
     try:
         assert proc.stdout is not None
         url = next(line for line in proc.stdout if line.startswith("web viewer: "))
@@ -130,29 +136,13 @@ def test_the_web_viewer_ends_when_view_is_killed(quickstart_run, tmp_path):
 def test_view_serves_several_runs_side_by_side_until_interrupted(quickstart_run, tmp_path):
     """`sparsectl view A B --web`: the metrics table, the URL of a web viewer on 127.0.0.1
     serving the comparison recording; Ctrl-C stops the viewer and removes that recording."""
-    import os
     import signal
 
     for name in ("seed-1", "seed-2"):
         shutil.copytree(quickstart_run, tmp_path / name)
     scratch = tmp_path / "scratch"
     scratch.mkdir()
-    env = {**os.environ, "TMPDIR": str(scratch)}
-    env.pop("DISPLAY", None)  # the web viewer, whatever the machine
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "sparsectl",
-            "view",
-            str(tmp_path / "seed-1"),
-            str(tmp_path / "seed-2"),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-    )
+    proc = _start_view([str(tmp_path / "seed-1"), str(tmp_path / "seed-2")], TMPDIR=str(scratch))
     try:
         assert proc.stdout is not None
         lines = []
