@@ -726,13 +726,21 @@ def evaluate_model(
         (r, model.predict_proba(r.X), model.classes_) for r in recordings if len(r.X)
     ]
     audit = label_audit(recordings, model.features)
-    res = _score(preds, rule)
     agreeing = _score(_uncontradicted(preds, audit), rule)["counts"]
+    # scored person by person and summed (as leave_people_out sums its folds): the whole is
+    # the sum of its people, so scoring it once more would replay everything twice
+    counts: dict[str, Counter[str]] = defaultdict(Counter)
+    transitions: list[dict[str, Any]] = []
     per_person = {}
     for person in sorted({r.person for r, _, _ in preds}):
-        own = _score([it for it in preds if it[0].person == person], rule)["counts"]
-        per_person[person] = {lab: round(_accuracy(c), 4) for lab, c in sorted(own.items())}
-    figures = _figures(res["counts"], agreeing, per_person, res["transitions"])
+        res = _score([it for it in preds if it[0].person == person], rule)
+        for lab, c in res["counts"].items():
+            counts[lab].update(c)
+        transitions += res["transitions"]
+        per_person[person] = {
+            lab: round(_accuracy(c), 4) for lab, c in sorted(res["counts"].items())
+        }
+    figures = _figures(counts, agreeing, per_person, transitions)
     return {
         "model": model.provenance.get("file", ""),
         "features": model.features,
