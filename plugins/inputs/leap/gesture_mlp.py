@@ -86,8 +86,11 @@ class DecisionRule:
         conf = P[np.arange(len(P)), k]
         r = _reject_index(classes)
         p_reject = P[:, r] if r >= 0 else np.zeros(len(P))
-        inert = np.isin(np.asarray(classes)[k], INERT_GESTURES)
-        return np.where(self._is_candidate(k, conf, p_reject, r, inert), k, -1), conf
+        floor: Any = self.min_confidence
+        if self.inert_min_confidence is not None:
+            inert = np.isin(np.asarray(classes)[k], INERT_GESTURES)
+            floor = np.where(inert, self.inert_min_confidence, floor)
+        return np.where(self._is_candidate(k, conf, p_reject, r, floor), k, -1), conf
 
     def candidate(self, p: NDArray[np.float64], classes: Sequence[str]) -> tuple[str | None, float]:
         """:meth:`candidates` of one frame: its label (None: unsure) and top probability.
@@ -103,21 +106,17 @@ class DecisionRule:
         conf = row[k]
         r = _reject_index(classes)
         p_reject = row[r] if r >= 0 else 0.0
-        inert = classes[k] in INERT_GESTURES
-        return (classes[k] if self._is_candidate(k, conf, p_reject, r, inert) else None), conf
+        floor = self.min_confidence
+        if self.inert_min_confidence is not None and classes[k] in INERT_GESTURES:
+            floor = self.inert_min_confidence
+        return (classes[k] if self._is_candidate(k, conf, p_reject, r, floor) else None), conf
 
-    def _is_candidate(self, k: Any, conf: Any, p_reject: Any, r: int, inert: Any) -> Any:
+    def _is_candidate(self, k: Any, conf: Any, p_reject: Any, r: int, floor: Any) -> Any:
         """The rule, on arrays (a row each) or on one frame's numbers alike: the top class
-        ``k`` with probability ``conf`` is a candidate when sure enough (its floor: ``inert``
-        says it is one of the gestures no state acts on) and, a gesture, clear enough of the
-        reject output's ``p_reject``; the reject output ``r`` itself also when unsure, unless
-        ``reject_needs_confidence``."""
-        floor: Any = self.min_confidence
-        if self.inert_min_confidence is not None:
-            if isinstance(inert, bool):  # one frame: plain floats (an array costs more)
-                floor = self.inert_min_confidence if inert else floor
-            else:
-                floor = np.where(inert, self.inert_min_confidence, floor)
+        ``k`` with probability ``conf`` is a candidate when at least its ``floor``
+        (``min_confidence``, or ``inert_min_confidence`` for a gesture no state acts on) and,
+        a gesture, clear enough of the reject output's ``p_reject``; the reject output ``r``
+        itself also when unsure, unless ``reject_needs_confidence``."""
         is_reject = k == r
         sure = (conf >= floor) & ((conf - p_reject >= self.reject_margin) | is_reject)
         return sure if self.reject_needs_confidence else sure | is_reject
