@@ -11,6 +11,12 @@ Prints JSON with:
   >= 0.95 rejected); the state machine's transitions and actions caused by replaying all
   reject shapes (goal: none); the rule chosen on all 12 (``selected_on_all``: the shipped one).
   The fold models are cached (``--no-cache``: refit all 78).
+- ``seeds``: how much the figures depend on the network's initialisation: the same
+  leave-people-out (not nested: the shipped decision rule, tracking failures as no decision)
+  with the network trained from seeds 0..4 (``--seeds``; ``--quick``: two folds). Per seed the
+  decided accuracy per class and the reject shapes' transitions, and per class the spread
+  over the seeds (``seeds_no_reject_transitions_every_seed``: whether the safety goal holds
+  for every seed, not for the shipped one only). The fold models are cached as ``people``'s.
 - ``unseen``: the shipped model (``--model``: another), with its decision rule, on labelled
   recordings of people it was not trained on (``--unseen PATH...``, laid out as the shared
   data, whose class map it reads from the model's training report; ``sparsectl leap-eval``
@@ -50,24 +56,35 @@ from typing import Any
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
+SHARED_PEOPLE = "leap_multimodal_users01-12"  # the folder under --data
 
 
-def people_out(data: Path, quick: bool, use_cache: bool) -> dict[str, Any]:
-    from sparsectl.cache import Cache
+def _shared_people(data: Path) -> tuple[Any, list[Any], dict[str, Any], list[Any]] | None:
+    """configs/leap_train.yaml, the shared 12 people's recordings (with what was read) and the
+    synthetic frames; None without the shared data."""
     from sparsectl.plugins.inputs.leap.training import (
         collect_recordings,
-        leave_people_out,
         load_train_config,
         synthetic_recordings,
     )
 
-    folder = data / "leap_multimodal_users01-12"
+    folder = data / SHARED_PEOPLE
     if not folder.is_dir():
-        return {"skipped": f"{folder} not found"}
+        return None
     cfg = load_train_config(REPO / "configs" / "leap_train.yaml")
     recs, info = collect_recordings([folder], cfg)
     assert cfg.synthetic is not None
-    synth = synthetic_recordings(cfg.synthetic, info["features"])
+    return cfg, recs, info, synthetic_recordings(cfg.synthetic, info["features"])
+
+
+def people_out(data: Path, quick: bool, use_cache: bool) -> dict[str, Any]:
+    from sparsectl.cache import Cache
+    from sparsectl.plugins.inputs.leap.training import leave_people_out
+
+    shared = _shared_people(data)
+    if shared is None:
+        return {"skipped": f"{data / SHARED_PEOPLE} not found"}
+    cfg, recs, info, synth = shared
     people = sorted({r.person for r in recs})
     res = leave_people_out(
         recs,
@@ -81,6 +98,52 @@ def people_out(data: Path, quick: bool, use_cache: bool) -> dict[str, Any]:
     res["shipped_decision"] = cfg.decision.model_dump()
     res["synthetic_frames"] = int(sum(len(r.X) for r in synth))
     return res
+
+
+def seed_spread(data: Path, quick: bool, use_cache: bool, seeds: list[int]) -> dict[str, Any]:
+    """Non-nested leave-people-out with the shipped rule, the network trained from each of
+    ``seeds``: what of the figures is the initialisation's rather than the method's."""
+    from sparsectl.cache import Cache
+    from sparsectl.plugins.inputs.leap.training import leave_people_out
+
+    shared = _shared_people(data)
+    if shared is None:
+        return {"skipped": f"{data / SHARED_PEOPLE} not found"}
+    cfg, recs, info, synth = shared
+    people = sorted({r.person for r in recs})
+    by_seed: dict[str, Any] = {}
+    for seed in seeds:
+        res = leave_people_out(
+            recs,
+            cfg.model_copy(update={"seed": seed}),
+            info["features"],
+            synth,
+            people[:2] if quick else None,
+            nested=False,
+            cache=Cache("leap-folds", enabled=use_cache),
+        )["with_check"]
+        by_seed[str(seed)] = {
+            "debounced": {k: v["debounced"] for k, v in res["per_class"].items()},
+            "fsm_transitions_from_reject_shapes": res["fsm_transitions_from_reject_shapes"],
+            "fsm_transitions_by_person": res["fsm_transitions_by_person"],
+        }
+    classes = sorted({k for r in by_seed.values() for k in r["debounced"]})
+    safe = [s for s, r in by_seed.items() if r["fsm_transitions_from_reject_shapes"] == 0]
+    return {
+        "folds": 2 if quick else len(people),
+        "rule": cfg.decision.model_dump(),
+        "by_seed": by_seed,
+        "spread": {
+            k: round(
+                max(r["debounced"][k] for r in by_seed.values())
+                - min(r["debounced"][k] for r in by_seed.values()),
+                4,
+            )
+            for k in classes
+        },
+        "seeds_without_reject_transitions": safe,
+        "every_seed_without_reject_transitions": len(safe) == len(by_seed),
+    }
 
 
 def unseen_people(paths: list[str], model: str | None) -> dict[str, Any]:
@@ -332,11 +395,11 @@ def latency_websocket(seed: int, n: int) -> dict[str, Any]:
             assert server.stdout is not None
             line = server.stdout.readline()  # "listening on ws://...": bound
             if "listening on" not in line:
-                return {"skipped": f"leap-serve did not start: {line!r}"}
+                return {"failed": f"leap-serve did not start: {line!r}"}
             rx = WebSocketReceiver(f"ws://127.0.0.1:{port}/v6.json").open()
             try:
                 if not rx.wait_connected(10.0):
-                    return {"skipped": f"no connection to port {port}: {rx.last_error}"}
+                    return {"failed": f"no connection to port {port}: {rx.last_error}"}
 
                 def received() -> Any:
                     got = 0
@@ -403,6 +466,7 @@ VARIANTS = ("without_check", "with_check")
 
 PARTS = (
     "people",
+    "seeds",
     "unseen",
     "synthetic",
     "filter",
@@ -436,6 +500,14 @@ def main() -> None:
     )
     ap.add_argument("--model", help="the model for --unseen (default: the shipped one)")
     ap.add_argument(
+        "--seeds",
+        nargs="+",
+        type=int,
+        default=[0, 1, 2, 3, 4],
+        metavar="SEED",
+        help="the network's training seeds for the seeds part (default: 0 1 2 3 4)",
+    )
+    ap.add_argument(
         "--only",
         nargs="+",
         choices=PARTS,
@@ -446,6 +518,7 @@ def main() -> None:
     n = 2000 if args.quick else 6000
     runs = {
         "people": lambda: people_out(Path(args.data), args.quick, not args.no_cache),
+        "seeds": lambda: seed_spread(Path(args.data), args.quick, not args.no_cache, args.seeds),
         "unseen": lambda: unseen_people(args.unseen, args.model),
         "synthetic": lambda: synthetic_accuracy(40 if args.quick else 200, args.seed),
         "filter": lambda: filter_jitter(args.seed),
@@ -484,10 +557,19 @@ def main() -> None:
         "p99_lt_1ms": ("latency", lambda r: r["p99_ms"] < 1.0),
         "cpu_p99_lt_1ms": ("latency", lambda r: r["cpu_p99_ms"] < 1.0),
         "malformed_all_counted": ("malformed", lambda r: r["counted_malformed"] == 10_000),
+        # not an issue goal: whether "no reject-caused transition" is the method's or a seed's
+        "seeds_no_reject_transitions_every_seed": (
+            "seeds",
+            lambda r: r["every_seed_without_reject_transitions"],
+        ),
     }
     out["goals"] = {
         **goals,
-        **{name: check(out[part]) for name, (part, check) in checks.items() if part in out},
+        **{
+            name: check(out[part])
+            for name, (part, check) in checks.items()
+            if part in out and "skipped" not in out[part]  # no data: not judged ("failed" is)
+        },
     }
     import os
 
