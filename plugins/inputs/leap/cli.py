@@ -5,8 +5,10 @@
   UDP port, one LeapJS JSON frame per datagram, paced by the frames' timestamps or ``--rate``.
 - ``sparsectl leap-serve FILE... [--port 6437]`` serves recordings (one after the other) as
   the Leap service's v6 WebSocket does (:mod:`.ws`), for demos and tests.
-- ``sparsectl leap-record --port P FILE`` writes the valid frames arriving on a port to a
-  JSON-lines file (malformed datagrams are counted and skipped).
+- ``sparsectl leap-record FILE (--port P | --url [URL])`` writes the valid frames arriving on
+  a loopback UDP port, or from the Leap service's WebSocket (a real device; ``--url`` alone:
+  ``ws://127.0.0.1:6437/v6.json``), to a JSON-lines file as they come (malformed messages are
+  counted and skipped; Ctrl-C ends it and keeps what came).
 - ``sparsectl leap-train PATH... --out model.json [--config FILE]`` trains the gesture
   classifier on labelled recordings in any layout (see :mod:`.training`) and writes the model
   and its training report.
@@ -44,7 +46,9 @@ def _pacing_options(p: argparse.ArgumentParser) -> None:
 
 
 def register(sub: Any) -> None:
-    """Add the two subcommands to the ``sparsectl`` parser."""
+    """Add the Leap subcommands to the ``sparsectl`` parser."""
+    from sparsectl.plugins.inputs.leap.ws import LEAP_WS_URL
+
     p = sub.add_parser("leap-send", help="stream Leap frames (file or synthetic) to a UDP port")
     p.add_argument("source", help="a recording (LeapJS JSON or lines, .gz, .lmr) or 'synthetic'")
     p.add_argument("--port", type=_port, required=True, help="destination port on 127.0.0.1")
@@ -59,10 +63,21 @@ def register(sub: Any) -> None:
     _pacing_options(p)
     p.set_defaults(func=serve_main)
 
-    p = sub.add_parser("leap-record", help="record Leap frames arriving on a UDP port")
+    p = sub.add_parser(
+        "leap-record", help="record Leap frames from a UDP port or the Leap service (WebSocket)"
+    )
     p.add_argument("file", help="JSON-lines file to write")
-    p.add_argument("--port", type=_port, required=True, help="port to listen on (127.0.0.1)")
-    p.add_argument("--host", default="127.0.0.1", help="address to listen on (loopback)")
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--port", type=_port, help="UDP port to listen on (127.0.0.1)")
+    where.add_argument(
+        "--url",
+        nargs="?",
+        const=LEAP_WS_URL,
+        metavar="URL",
+        help=f"the Leap service's WebSocket (without URL: {LEAP_WS_URL}, a real device)",
+    )
+    p.add_argument("--host", default="127.0.0.1", help="UDP: address to listen on (loopback)")
+    p.add_argument("--overwrite", action="store_true", help="replace FILE if it exists")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     p.add_argument("--frames", type=int, metavar="N", help="stop after N frames")
     p.add_argument(
@@ -205,18 +220,46 @@ def serve_main(args: argparse.Namespace) -> int:
 
 
 def record_main(args: argparse.Namespace) -> int:
-    """Run ``leap-record``; returns the exit code."""
-    from sparsectl.plugins.inputs.leap.udp import record_stream
+    """Run ``leap-record``; returns the exit code (2: the service could not be reached)."""
+    from sparsectl.errors import UserError
+    from sparsectl.plugins.inputs.leap.recordings import MessageSource, record_stream
+    from sparsectl.plugins.inputs.leap.udp import UdpReceiver
+    from sparsectl.plugins.inputs.leap.ws import WebSocketReceiver
 
-    counts = record_stream(
-        args.port,
-        args.file,
-        host=args.host,
-        duration_s=args.duration,
-        max_frames=args.frames,
-        idle_timeout_s=args.idle_timeout,
+    out = Path(args.file)
+    if out.exists() and not args.overwrite:
+        raise UserError(f"{out} exists: give another name, or --overwrite to replace it")
+    rx: UdpReceiver | WebSocketReceiver
+    if args.url is None:
+        rx = UdpReceiver(args.host, args.port).open()
+        where = f"udp://{args.host}:{rx.port}"
+    else:
+        rx = WebSocketReceiver(args.url).open()
+        where = args.url
+    source: MessageSource = rx
+    try:
+        print(f"recording from {where} to {args.file} (Ctrl-C ends it)", flush=True)
+        counts = record_stream(
+            source,
+            args.file,
+            duration_s=args.duration,
+            max_frames=args.frames,
+            idle_timeout_s=args.idle_timeout,
+        )
+    finally:
+        rx.close()
+    print(
+        f"recorded {counts['frames']} frames to {args.file} ({counts['malformed']} malformed, "
+        f"{counts['protocol_messages']} service messages)"
     )
-    print(f"recorded {counts['frames']} frames to {args.file} ({counts['malformed']} malformed)")
+    if isinstance(rx, WebSocketReceiver) and not rx.counts["connections"]:
+        out.unlink()  # empty: it would only stand in the way of the next try
+        print(
+            f"leap-record: error: no connection to {args.url} ({rx.last_error or 'no answer'}): "
+            "is the Leap service (or leap-serve) running?",
+            file=sys.stderr,
+        )
+        return 2
     return 0
 
 

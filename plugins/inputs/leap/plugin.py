@@ -44,10 +44,7 @@ from sparsectl.plugins.inputs.leap.frame import (
     JITTER_MM,
     LeapFrame,
     MalformedFrame,
-    decode_message,
-    parse_frame,
     pick_hand,
-    scan_datagram,
 )
 from sparsectl.plugins.inputs.leap.gesture_features import (
     FEATURE_SETS,
@@ -62,7 +59,7 @@ from sparsectl.plugins.inputs.leap.gesture_mlp import (
     GestureMLP,
     ProbabilitySmoother,
 )
-from sparsectl.plugins.inputs.leap.recordings import is_protocol_message, read_recording
+from sparsectl.plugins.inputs.leap.recordings import parse_message, read_recording
 from sparsectl.plugins.inputs.leap.synth import SynthConfig, SyntheticLeap
 from sparsectl.plugins.inputs.leap.ws import LEAP_WS_URL
 from sparsectl.types import Event
@@ -530,13 +527,10 @@ class LeapInput(InputDevice["LeapInput.Config"]):
                 self.counts["datagrams"] += 1
                 t0 = time.perf_counter()
                 try:
-                    frame = scan_datagram(data, cfg.max_datagram_bytes)
-                    if frame is None:  # not a plain valid frame: the general path decides
-                        obj = decode_message(data, cfg.max_datagram_bytes)
-                        if is_protocol_message(obj):  # a service's version or device event
-                            self.counts["protocol_messages"] += 1
-                            continue
-                        frame = parse_frame(obj)
+                    frame = parse_message(data, cfg.max_datagram_bytes)
+                    if frame is None:  # a service's version or device event
+                        self.counts["protocol_messages"] += 1
+                        continue
                     frames.append(frame)
                     parse_s.append(time.perf_counter() - t0)
                 except MalformedFrame as exc:

@@ -7,7 +7,7 @@ One reader serves ``leap-send``, ``leap-serve``, ``source: replay``, ``send: fil
 - a JSON document: an array of LeapJS frames, an object with the frames under a key (``frames``,
   ``data`` or any key holding a list of frame objects, the shape LeapJS-based tools save), or a
   single frame;
-- JSON lines: one frame object per line (what ``leap-record`` writes);
+- JSON lines: one frame object per line (what ``leap-record`` writes: :func:`record_stream`);
 - the LeapGesture ``.lmr`` text format (by its suffix, before any ``.gz``: it is not JSON).
 
 Protocol messages that a WebSocket capture contains (the service's ``{"serviceVersion": ...,
@@ -21,17 +21,22 @@ from __future__ import annotations
 import gzip
 import io
 import json
+import threading
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from sparsectl.plugins.inputs.leap.frame import (
     LeapFrame,
     MalformedFrame,
+    decode_message,
+    frame_to_json,
     parse_frame,
     parse_lmr_line,
     reject_json_constant,
+    scan_datagram,
 )
 
 __all__ = [
@@ -40,7 +45,9 @@ __all__ = [
     "Recording",
     "is_protocol_message",
     "load_recording",
+    "parse_message",
     "read_recording",
+    "record_stream",
 ]
 
 FRAME_KEYS = ("frames", "data")
@@ -68,6 +75,76 @@ def is_protocol_message(obj: Any) -> bool:
     return (
         isinstance(obj, dict) and "hands" not in obj and ("serviceVersion" in obj or "event" in obj)
     )
+
+
+def parse_message(data: bytes | str, max_bytes: int) -> LeapFrame | None:
+    """One live message (a UDP datagram, a WebSocket message) as a frame; None for the
+    service's own messages (its version, device events), which are not frames.
+
+    Plain valid frames take the compiled scan; anything else the general path, which raises
+    :class:`MalformedFrame` naming what is wrong."""
+    frame = scan_datagram(data, max_bytes)
+    if frame is not None:
+        return frame
+    obj = decode_message(data, max_bytes)
+    return None if is_protocol_message(obj) else parse_frame(obj)
+
+
+class MessageSource(Protocol):
+    """What :func:`record_stream` reads: ``UdpReceiver`` or ``WebSocketReceiver``."""
+
+    def wait(self, timeout: float) -> bool: ...
+
+    def drain(self) -> list[bytes] | list[bytes | str]: ...
+
+
+def record_stream(
+    rx: MessageSource,
+    path: str | Path,
+    duration_s: float | None = None,
+    max_frames: int | None = None,
+    stop: threading.Event | None = None,
+    idle_timeout_s: float | None = None,
+    max_bytes: int = 1 << 20,
+) -> dict[str, int]:
+    """Write the valid frames an opened receiver gets to a JSON-lines file, as they come.
+
+    Malformed messages are counted and skipped, the service's own messages counted. Stops
+    after ``duration_s``, ``max_frames`` frames, ``idle_timeout_s`` without a frame, when
+    ``stop`` is set, or on Ctrl-C: what was recorded stays, line by line. Returns counts
+    ``{"frames", "malformed", "protocol_messages"}``.
+    """
+    counts = {"frames": 0, "malformed": 0, "protocol_messages": 0}
+    start = last = time.monotonic()
+    with open(path, "w", encoding="utf-8") as fh:
+        try:
+            while True:
+                now = time.monotonic()
+                if duration_s is not None and now - start >= duration_s:
+                    break
+                if idle_timeout_s is not None and now - last >= idle_timeout_s:
+                    break
+                if stop is not None and stop.is_set():
+                    break
+                if not rx.wait(0.05):
+                    continue
+                for data in rx.drain():
+                    try:
+                        frame = parse_message(data, max_bytes)
+                    except MalformedFrame:
+                        counts["malformed"] += 1
+                        continue
+                    if frame is None:
+                        counts["protocol_messages"] += 1
+                        continue
+                    last = time.monotonic()
+                    fh.write(json.dumps(frame_to_json(frame), separators=(",", ":")) + "\n")
+                    counts["frames"] += 1
+                    if max_frames is not None and counts["frames"] >= max_frames:
+                        return counts
+        except KeyboardInterrupt:  # the user's way to end a recording: keep what came
+            pass
+    return counts
 
 
 def _raw_bytes(path: Path) -> bytes:
@@ -123,6 +200,8 @@ def _entries(path: Path) -> tuple[Iterator[tuple[str, Any]], dict[str, Any]]:
         text = raw.decode("utf-8-sig")  # tools on Windows write a BOM
     except UnicodeDecodeError as exc:
         raise MalformedFrame("not_utf8", str(exc), str(path)) from None
+    if not text.strip():  # JSON lines with no line yet: a recording of no frames
+        return iter(()), {}
     try:
         doc = json.loads(text, parse_constant=reject_json_constant)
     except json.JSONDecodeError as exc:

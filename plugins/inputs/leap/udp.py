@@ -1,4 +1,4 @@
-"""Loopback UDP transport of LeapJS frames: a non-blocking receiver, a sender, a recorder.
+"""Loopback UDP transport of LeapJS frames: a non-blocking receiver and a sender.
 
 One JSON frame per datagram (what Leap WebSocket-to-UDP bridges and seed 004's Unity program
 send). Everything binds to 127.0.0.1 only: nothing here broadcasts or leaves the machine.
@@ -11,11 +11,10 @@ import socket
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
-from pathlib import Path
 
 from sparsectl.plugins.inputs.leap.frame import LeapFrame, frame_to_json
 
-__all__ = ["UdpReceiver", "LeapSender", "encode_frame", "record_stream", "schedule"]
+__all__ = ["UdpReceiver", "LeapSender", "encode_frame", "schedule"]
 
 LOOPBACK = "127.0.0.1"
 MAX_UDP = 65535
@@ -181,50 +180,3 @@ class LeapSender:
         if self._thread is not None:
             self._thread.join(timeout)
             self._thread = None
-
-
-def record_stream(
-    port: int,
-    path: str | Path,
-    host: str = LOOPBACK,
-    duration_s: float | None = None,
-    max_frames: int | None = None,
-    stop: threading.Event | None = None,
-    idle_timeout_s: float | None = None,
-) -> dict[str, int]:
-    """Record valid frames arriving on a port to a JSON-lines file (malformed ones counted).
-
-    Stops after ``duration_s``, ``max_frames`` frames, ``idle_timeout_s`` without data, or when
-    ``stop`` is set. Returns counts ``{"frames": n, "malformed": m}``.
-    """
-    from sparsectl.plugins.inputs.leap.frame import MalformedFrame, parse_datagram
-
-    rx = UdpReceiver(host, port).open()
-    counts = {"frames": 0, "malformed": 0}
-    start = last = time.monotonic()
-    try:
-        with open(path, "w", encoding="utf-8") as fh:
-            while True:
-                now = time.monotonic()
-                if duration_s is not None and now - start >= duration_s:
-                    break
-                if idle_timeout_s is not None and now - last >= idle_timeout_s:
-                    break
-                if stop is not None and stop.is_set():
-                    break
-                if not rx.wait(0.05):
-                    continue
-                for data in rx.drain():
-                    last = time.monotonic()
-                    try:
-                        frame = parse_datagram(data)
-                    except MalformedFrame:
-                        counts["malformed"] += 1
-                        continue
-                    fh.write(json.dumps(frame_to_json(frame), separators=(",", ":")) + "\n")
-                    counts["frames"] += 1
-                    if max_frames is not None and counts["frames"] >= max_frames:
-                        return counts
-    finally:
-        rx.close()
-    return counts

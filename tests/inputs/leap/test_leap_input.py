@@ -16,9 +16,9 @@ from sparsectl.plugins.inputs.leap import gesture_eval
 from sparsectl.plugins.inputs.leap.frame import frame_to_json
 from sparsectl.plugins.inputs.leap.gesture_eval import load_gesture_recordings, time_block_accuracy
 from sparsectl.plugins.inputs.leap.plugin import LeapInput
-from sparsectl.plugins.inputs.leap.recordings import read_recording
+from sparsectl.plugins.inputs.leap.recordings import read_recording, record_stream
 from sparsectl.plugins.inputs.leap.synth import Segment, SynthConfig, SyntheticLeap
-from sparsectl.plugins.inputs.leap.udp import LeapSender, encode_frame, record_stream
+from sparsectl.plugins.inputs.leap.udp import LeapSender, UdpReceiver, encode_frame
 
 SYNTH = {"n_segments": 30}
 # the decision before v2: a change within 4 frames at >= 0.6. The shipped rule (5 frames at
@@ -232,25 +232,21 @@ def test_sender_recorder_and_jsonl_replay(tmp_path: Path) -> None:
     rng = np.random.default_rng(4)
     gen = SyntheticLeap(SynthConfig(n_segments=3, drop_prob=0.0), rng)
     frames = [s.frame for s in gen.samples() if s.frame is not None][:120]
-    # pick a free port for the recorder, then hand it to the sender
-    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    probe.bind(("127.0.0.1", 0))
-    port = probe.getsockname()[1]
-    probe.close()
+    rx = UdpReceiver().open()  # on a free port, bound before the sender starts
     out = tmp_path / "rec.jsonl"
     result: dict = {}
     rec = threading.Thread(
         target=lambda: result.update(
-            record_stream(port, out, max_frames=len(frames), idle_timeout_s=3.0)
+            record_stream(rx, out, max_frames=len(frames), idle_timeout_s=3.0)
         )
     )
     rec.start()
-    import time
-
-    time.sleep(0.2)
-    LeapSender(lambda: iter(frames), port, rate_hz=600).run()
-    rec.join(10)
-    assert result == {"frames": len(frames), "malformed": 0}
+    try:
+        LeapSender(lambda: iter(frames), rx.port, rate_hz=600).run()
+        rec.join(10)
+    finally:
+        rx.close()
+    assert result == {"frames": len(frames), "malformed": 0, "protocol_messages": 0}
     back = read_recording(out)
     assert [f.id for f in back] == [f.id for f in frames]
     np.testing.assert_allclose(back[-1].hands[0].joints, frames[-1].hands[0].joints, atol=1e-6)

@@ -159,3 +159,10 @@ def test_leap_send_reads_a_document_and_fails_cleanly(tmp_path: Path, capsys) ->
     assert main(["leap-send", str(bad), "--port", "5005"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].endswith("bad.jsonl:2: missing: frame.timestamp")
+    # an empty file (a recording that got no frame) is a recording of no frames, not bad JSON
+    empty = tmp_path / "empty.jsonl"
+    for text in ("", "\n \n"):
+        empty.write_text(text)
+        assert read_recording(empty) == []
+        assert main(["leap-send", str(empty), "--port", "5005"]) == 2
+        assert capsys.readouterr().err.strip().endswith("empty.jsonl: no frames in the recording")

@@ -248,6 +248,49 @@ def test_leap_serve_command(tmp_path: Path) -> None:
     assert main(["leap-serve", str(tmp_path / "missing.jsonl")]) == 2
 
 
+def test_leap_record_from_the_service(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A Leap owner records their own hands from the service (here leap-serve's protocol, with
+    a device event among the frames): every frame as the service sent it, in order, to a file
+    that leap-train and replay read; without a service, one line and exit 2."""
+    from sparsectl.cli import main
+    from sparsectl.plugins.inputs.leap.recordings import read_recording
+
+    frames = _frames("G2", 1.0)
+    sent = [encode_frame(f).decode() for f in frames]
+    device = json.dumps({"event": {"type": "deviceEvent", "state": {"streaming": True}}})
+
+    def handler(conn: Any) -> None:
+        conn.send(json.dumps({"serviceVersion": "5.7.2", "version": 6}))
+        for _ in range(3):
+            conn.recv()  # the client's hello
+        for i, msg in enumerate(sent):
+            conn.send(msg)
+            if i == 10:
+                conn.send(device)
+        conn.recv()  # until the client leaves
+
+    out = tmp_path / "mine.jsonl"
+    with raw_server(handler) as port:
+        url = f"ws://127.0.0.1:{port}/v6.json"
+        args = ["leap-record", str(out), "--url", url, "--frames", str(len(frames))]
+        assert main([*args, "--duration", "20"]) == 0
+    printed = capsys.readouterr().out
+    assert f"recording from {url}" in printed
+    assert f"recorded {len(frames)} frames" in printed and "1 service messages" in printed
+    back = read_recording(out)
+    assert [f.id for f in back] == [f.id for f in frames]
+    np.testing.assert_allclose(back[-1].hands[0].joints, frames[-1].hands[0].joints, atol=1e-6)
+    # an existing recording is not replaced unless asked
+    assert main(["leap-record", str(out), "--url", url, "--duration", "0.5"]) == 2
+    assert "--overwrite" in capsys.readouterr().err and len(read_recording(out)) == len(frames)
+    # nothing listens on the port any more: one line, exit 2, no empty file left behind
+    none = tmp_path / "none.jsonl"
+    assert main(["leap-record", str(none), "--url", url, "--duration", "0.5"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"no connection to {url}" in err[0], err
+    assert not none.exists()
+
+
 def test_the_input_says_where_it_listens_when_it_opens(capsys: pytest.CaptureFixture[str]) -> None:
     with LeapInput({"source": "udp"}, rng=np.random.default_rng(0)) as leap:
         err = capsys.readouterr().err
