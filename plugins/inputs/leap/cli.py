@@ -222,7 +222,7 @@ def serve_main(args: argparse.Namespace) -> int:
 def record_main(args: argparse.Namespace) -> int:
     """Run ``leap-record``; returns the exit code (2: the service could not be reached)."""
     from sparsectl.errors import UserError
-    from sparsectl.plugins.inputs.leap.recordings import MessageSource, record_stream
+    from sparsectl.plugins.inputs.leap.recordings import record_stream
     from sparsectl.plugins.inputs.leap.udp import UdpReceiver
     from sparsectl.plugins.inputs.leap.ws import WebSocketReceiver
 
@@ -236,11 +236,10 @@ def record_main(args: argparse.Namespace) -> int:
     else:
         rx = WebSocketReceiver(args.url).open()
         where = args.url
-    source: MessageSource = rx
     try:
         print(f"recording from {where} to {args.file} (Ctrl-C ends it)", flush=True)
         counts = record_stream(
-            source,
+            rx,
             args.file,
             duration_s=args.duration,
             max_frames=args.frames,
