@@ -299,7 +299,11 @@ class LeapInput(InputDevice["LeapInput.Config"]):
             description="The floor for G5..G9, which seed 004's state machine does not act on "
             "(a state machine that does: set it to min_confidence); None: the model's.",
         )
-        loop: bool = Field(False, description="replay/synthetic: start again at the end.")
+        loop: bool = Field(
+            False,
+            description="replay/synthetic: start again at the end (a recording's ids and "
+            "timestamps go on from the last pass).",
+        )
 
         @model_validator(mode="after")
         def _check(self) -> LeapInput.Config:
@@ -457,32 +461,41 @@ class LeapInput(InputDevice["LeapInput.Config"]):
     # ------------------------------------------------------------------ sources
 
     def _synth_iter(self) -> Iterator[tuple[float, LeapFrame]]:
+        offset_t, offset_id = 0.0, 0  # a new stream each pass, going on from the last
         while True:
             gen = self._synth
             for i in range(len(gen)):
                 s = gen.sample(i)
                 if s.frame is None:
                     continue
-                self._truth[s.frame.id] = s
+                f = s.frame
+                if offset_id:
+                    f = LeapFrame(
+                        id=f.id + offset_id, timestamp=f.timestamp + offset_t, hands=f.hands
+                    )
+                self._truth[f.id] = s
                 if len(self._truth) > 512:  # keep the truth of recent frames only
                     self._truth.pop(next(iter(self._truth)))
-                yield s.t, s.frame
+                yield offset_t + s.t, f
             if not self.config.loop:
                 return
+            offset_t, offset_id = offset_t + gen.duration, offset_id + len(gen)
             self._synth = SyntheticLeap(self.config.synthetic, self.rng)
 
     def _file_iter(self) -> Iterator[tuple[float, LeapFrame]]:
         frames = self._file_frames
         if not frames:
             return
-        offset = 0.0
-        while True:
-            t0 = frames[0].timestamp
-            for f in frames:
-                yield offset + (f.timestamp - t0) / self.config.replay_speed, f
+        from sparsectl.plugins.inputs.leap.recordings import loop_pass, loop_period
+
+        t0, period, speed = frames[0].timestamp, loop_period(frames), self.config.replay_speed
+        k = 0
+        while True:  # each pass goes on from the last in ids and timestamps, as a device's do
+            for recorded, f in zip(frames, loop_pass(frames, k), strict=True):
+                yield (k * period + recorded.timestamp - t0) / speed, f
             if not self.config.loop:
                 return
-            offset += (frames[-1].timestamp - t0) / self.config.replay_speed + 1 / 60
+            k += 1
 
     def _due(self, t: float) -> list[LeapFrame]:
         """Frames of the generator/file whose time has come by loop time t."""

@@ -23,7 +23,7 @@ import io
 import json
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -45,6 +45,8 @@ __all__ = [
     "Recording",
     "is_protocol_message",
     "load_recording",
+    "loop_pass",
+    "loop_period",
     "parse_message",
     "read_recording",
     "record_stream",
@@ -75,6 +77,27 @@ def is_protocol_message(obj: Any) -> bool:
     return (
         isinstance(obj, dict) and "hands" not in obj and ("serviceVersion" in obj or "event" in obj)
     )
+
+
+def loop_period(frames: Sequence[LeapFrame]) -> float:
+    """How long one pass of a looped recording lasts in its own time (s): from its first frame
+    to one mean frame interval after its last (1/60 s for a single frame)."""
+    if len(frames) < 2:
+        return 1 / 60
+    span = frames[-1].timestamp - frames[0].timestamp
+    return span + span / (len(frames) - 1) if span > 0 else len(frames) / 60
+
+
+def loop_pass(frames: Sequence[LeapFrame], k: int) -> list[LeapFrame]:
+    """Pass ``k`` (0: as recorded) of a recording played in a loop: ids and timestamps go on
+    from the previous pass, as a device's do. Played again as recorded, a pass would go back
+    in time, and a receiver drops frames that go back by less than a second as stale (a
+    recording shorter than that would be heard once) or reads a restarted stream."""
+    if k == 0 or not frames:
+        return list(frames)
+    dt = k * loop_period(frames)
+    di = k * (max(f.id for f in frames) - min(f.id for f in frames) + 1)
+    return [LeapFrame(id=f.id + di, timestamp=f.timestamp + dt, hands=f.hands) for f in frames]
 
 
 def parse_message(data: bytes | str, max_bytes: int) -> LeapFrame | None:

@@ -10,11 +10,12 @@ import json
 import socket
 import threading
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from typing import Any
 
 from sparsectl.plugins.inputs.leap.frame import LeapFrame, frame_to_json
 
-__all__ = ["UdpReceiver", "LeapSender", "encode_frame", "schedule"]
+__all__ = ["UdpReceiver", "LeapSender", "encode_frame", "looped", "pass_period", "schedule"]
 
 LOOPBACK = "127.0.0.1"
 MAX_UDP = 65535
@@ -91,29 +92,66 @@ def schedule(
     """(due time in s from the start, encoded frame) of a stream, for every sender.
 
     Paced by the frames' own timestamps, or at ``rate_hz`` (also for pre-encoded payloads,
-    which carry no time: 60 Hz when no rate is given). ``loop`` calls ``frames`` again at the
-    end; the next pass starts one frame interval after the last frame.
+    which carry no time: 60 Hz when no rate is given). ``loop`` plays the stream again at the
+    end, one frame interval after its last frame: frames as passes that go on from the last
+    in ids and timestamps (:func:`looped`; the first pass is read as it comes, and kept),
+    pre-encoded payloads by calling ``frames`` again.
     """
-    offset = 0.0
+    kept: list[LeapFrame | bytes] = []
+    yield from _paced(frames(), rate_hz, 0.0, kept)
+    if not loop or not kept:
+        return
+    period = pass_period(kept, rate_hz)
+    k = 1
     while True:
-        t0: float | None = None
-        due = 0.0
-        n = 0
-        for item in frames():
-            if isinstance(item, LeapFrame):
-                ts, data = item.timestamp, encode_frame(item)
-            else:
-                ts, data = float("nan"), item
-            if rate_hz is not None or ts != ts:
-                due = n / (rate_hz or 60.0)
-            else:
-                t0 = ts if t0 is None else t0
-                due = ts - t0
-            n += 1
-            yield offset + due, data
-        if not loop or n == 0:
+        items = looped(kept, k) if _recorded(kept) else list(frames())
+        if not items:
             return
-        offset += due + 1.0 / (rate_hz or 60.0)
+        yield from _paced(items, rate_hz, k * period, [])
+        k += 1
+
+
+def pass_period(items: Sequence[LeapFrame | bytes], rate_hz: float | None) -> float:
+    """How long a pass of a looped stream lasts (s): by the frames' timestamps (``loop_period``)
+    or at ``rate_hz`` (pre-encoded payloads: 60 Hz without one)."""
+    from sparsectl.plugins.inputs.leap.recordings import loop_period
+
+    recorded = _recorded(items)
+    if rate_hz is None and recorded is not None:
+        return loop_period(recorded)
+    return len(items) / (rate_hz or 60.0)
+
+
+def looped(items: Sequence[LeapFrame | bytes], k: int) -> list[LeapFrame | bytes]:
+    """Pass ``k`` of a looped stream: frames going on in ids and timestamps (``loop_pass``);
+    pre-encoded payloads, which carry neither, as they are."""
+    from sparsectl.plugins.inputs.leap.recordings import loop_pass
+
+    recorded = _recorded(items)
+    return list(items) if recorded is None else [*loop_pass(recorded, k)]
+
+
+def _recorded(items: Sequence[LeapFrame | bytes]) -> list[LeapFrame] | None:
+    """The items as frames, or None when any is a pre-encoded payload."""
+    frames = [f for f in items if isinstance(f, LeapFrame)]
+    return frames if len(frames) == len(items) else None
+
+
+def _paced(
+    items: Iterable[LeapFrame | bytes], rate_hz: float | None, offset: float, kept: list[Any]
+) -> Iterator[tuple[float, bytes]]:
+    """One pass of :func:`schedule`, from ``offset`` s; every item is appended to ``kept``."""
+    t0: float | None = None
+    for i, item in enumerate(items):
+        kept.append(item)
+        due = i / (rate_hz or 60.0)
+        if isinstance(item, LeapFrame):
+            t0 = item.timestamp if t0 is None else t0
+            if rate_hz is None:
+                due = item.timestamp - t0
+            yield offset + due, encode_frame(item)
+        else:
+            yield offset + due, item
 
 
 class LeapSender:

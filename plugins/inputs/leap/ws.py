@@ -33,7 +33,7 @@ from collections.abc import Callable, Iterable
 from typing import Any
 
 from sparsectl.plugins.inputs.leap.frame import LeapFrame
-from sparsectl.plugins.inputs.leap.udp import LOOPBACK, schedule
+from sparsectl.plugins.inputs.leap.udp import LOOPBACK, encode_frame, looped, pass_period, schedule
 
 __all__ = [
     "LEAP_WS_URL",
@@ -190,8 +190,9 @@ class LeapServer:
     """A local v6 service streaming frames to every client (``sparsectl leap-serve``).
 
     Every client gets the same stream on one clock, as from a device: a client that connects
-    late joins at the current frame. With ``loop`` the frames repeat; otherwise the server
-    closes each connection (code 1000) after the last frame.
+    late joins at the current frame. With ``loop`` the stream plays again, its ids and
+    timestamps going on from the last pass; otherwise the server closes each connection (code
+    1000) after the last frame.
 
     Parameters
     ----------
@@ -210,13 +211,16 @@ class LeapServer:
         loop: bool = False,
     ) -> None:
         self.host, self.requested_port, self.loop = host, int(port), loop
-        # encoded once: every client gets the same messages, and joining late is a bisection
-        sched = list(schedule(frames, rate_hz, loop=False))
-        if not sched:
+        # the first pass encoded once (every client gets the same messages, and joining late
+        # is a bisection in the pass of the moment); the next ones as they are sent (_pass)
+        self._items = list(frames())
+        if not self._items:
             raise ValueError("leap-serve: no frames to serve")
+        sched = list(schedule(lambda: self._items, rate_hz, loop=False))
         self._due = [due for due, _ in sched]
         self._data = [data.decode("utf-8") for _, data in sched]
-        self.period = self._due[-1] + 1.0 / (rate_hz or 60.0)
+        self._passes: dict[int, list[LeapFrame | bytes]] = {}
+        self.period = pass_period(self._items, rate_hz)
         self.port = 0
         self.counts: Counter[str] = Counter()
         self.client_messages: list[Any] = []
@@ -224,6 +228,24 @@ class LeapServer:
         self._thread: threading.Thread | None = None
         self._start = 0.0
         self._lock = threading.Lock()
+
+    def _pass(self, k: int) -> Callable[[int], str]:
+        """Message ``i`` of pass ``k`` of a looped stream: its ids and timestamps go on from
+        the last pass's, as a device's do (:func:`~.udp.looped`). Encoded as it is sent:
+        encoding a long recording's pass at once would stall the stream at every pass."""
+        if k == 0:
+            return self._data.__getitem__
+        with self._lock:
+            if k not in self._passes:  # kept while clients are in it
+                kept = {j: p for j, p in self._passes.items() if j >= k - 1}
+                self._passes = {**kept, k: looped(self._items, k)}
+            items = self._passes[k]
+
+        def message(i: int) -> str:
+            item = items[i]
+            return (encode_frame(item) if isinstance(item, LeapFrame) else item).decode("utf-8")
+
+        return message
 
     @property
     def n_frames(self) -> int:
@@ -277,11 +299,13 @@ class LeapServer:
         i = bisect.bisect_left(self._due, elapsed - n_pass * self.period)
         try:
             conn.send(json.dumps({"serviceVersion": SERVICE_VERSION, "version": PROTOCOL_VERSION}))
+            message = self._pass(n_pass)
             while True:
                 if i == len(self._data):
                     if not self.loop:
                         break
                     n_pass, i = n_pass + 1, 0
+                    message = self._pass(n_pass)
                 due = n_pass * self.period + self._due[i]
                 while True:  # answer the client's messages until the frame is due
                     wait = self._start + due - time.perf_counter()
@@ -303,7 +327,7 @@ class LeapServer:
                 if focused is False and not background:
                     self.counts["withheld"] += 1
                     continue
-                conn.send(self._data[i - 1])
+                conn.send(message(i - 1))
                 self.counts["sent"] += 1
         except ConnectionClosed:
             return

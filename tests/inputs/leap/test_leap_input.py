@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import socket
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -333,6 +335,74 @@ def test_thread_sender_at_wall_clock_rate() -> None:
     assert m["frames"] == 30 and m["malformed"] == 0  # 0.5 s at 60 Hz
     assert elapsed >= 0.45  # paced by the frames' timestamps, not sent in a burst
     assert gestures[-1] == "G4"
+
+
+def test_a_loop_goes_on_in_ids_and_timestamps_and_every_pass_is_heard(tmp_path: Path) -> None:
+    """A recording shorter than a second played in a loop, by leap-send, by the input's own
+    replay and sender, and the synthetic stream: each pass goes on from the last (as a
+    device's frames do), so the receiver takes every frame instead of dropping the passes
+    after the first as stale (or, for the synthetic stream, hanging on a clock that went
+    back)."""
+    from sparsectl.plugins.inputs.leap.udp import looped, pass_period, schedule
+
+    gen = SyntheticLeap(
+        SynthConfig(drop_prob=0.0, script=[Segment(gesture="G4", duration_s=0.5)]),
+        np.random.default_rng(1),
+    )
+    frames = [s.frame for s in gen.samples() if s.frame is not None]
+    n = len(frames)
+    sched = list(itertools.islice(schedule(lambda: iter(frames), loop=True), 3 * n))
+    sent = [json.loads(data) for _, data in sched]
+    assert [f["id"] for f in sent] == list(range(3 * n))  # ids 0..n-1, then on
+    assert all(b["timestamp"] > a["timestamp"] for a, b in zip(sent, sent[1:], strict=False))
+    dues = [due for due, _ in sched]
+    period = pass_period(frames, None)
+    assert period == pytest.approx(n / 60) and dues[n] == pytest.approx(period)
+    assert dues == sorted(dues) and dues[2 * n + 5] == pytest.approx(2 * period + dues[5])
+    payloads = [b"a", b"b"]  # pre-encoded messages carry no time: the same, pass after pass
+    assert [d for _, d in itertools.islice(schedule(lambda: payloads, loop=True), 5)] == [
+        b"a",
+        b"b",
+        b"a",
+        b"b",
+        b"a",
+    ]
+    assert looped(payloads, 3) == payloads
+    # over UDP from a sender, and from the input's own replay and sender
+    rec = tmp_path / "short.jsonl"
+    rec.write_text("".join(json.dumps(frame_to_json(f)) + "\n" for f in frames))
+    with LeapInput({"source": "udp"}, rng=np.random.default_rng(0)) as leap:
+        sender = LeapSender(lambda: iter(frames), leap.port, rate_hz=600, loop=True)
+        thread = threading.Thread(target=lambda: sender.run(), daemon=True)
+        thread.start()
+        deadline = time.monotonic() + 10
+        while leap.metrics()["frames"] < 3 * n and time.monotonic() < deadline:
+            leap._rx.wait(0.05)
+            leap.poll(0.0)
+        sender.request_stop()
+        thread.join(5)
+        m = leap.metrics()
+    assert m["frames"] >= 3 * n and m["stale_frames"] == 0, m
+    for cfg in ({"source": "replay"}, {"source": "udp", "send": "file"}, {"source": "synthetic"}):
+        extra = (
+            {"file": str(rec)}
+            if "source" in cfg and cfg["source"] != "synthetic"
+            else {"synthetic": {"script": [{"gesture": "G4", "duration_s": 0.5}], "drop_prob": 0.0}}
+        )
+        leap = LeapInput({**cfg, **extra, "loop": True, **FAST}, rng=np.random.default_rng(0))
+        result: dict = {}
+
+        def drive(leap: LeapInput = leap, result: dict = result) -> None:
+            with leap:
+                for i in range(int(2.0 * 60)):  # 2 s: four passes
+                    leap.poll(i / 60)
+                result.update(leap.metrics())
+
+        worker = threading.Thread(target=drive, daemon=True)
+        worker.start()
+        worker.join(30)
+        assert not worker.is_alive(), f"{cfg}: the loop hangs"
+        assert result["frames"] >= 3 * n and result["stale_frames"] == 0, (cfg, result)
 
 
 def test_cli_send_and_record(tmp_path: Path) -> None:

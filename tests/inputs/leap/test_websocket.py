@@ -248,6 +248,33 @@ def test_leap_serve_command(tmp_path: Path) -> None:
     assert main(["leap-serve", str(tmp_path / "missing.jsonl")]) == 2
 
 
+def test_a_looping_server_goes_on_in_ids_and_timestamps() -> None:
+    """leap-serve --loop: a client that stays through several passes of a short recording
+    sees every pass, its ids and timestamps going on from the last, as from a device (and the
+    input, which drops frames that go back in time, takes them all)."""
+    frames = _frames("G4", 0.2)
+    with LeapServer(lambda: frames, port=0, loop=True) as server:
+        cfg = {"source": "websocket", "url": server.url, **FAST}
+        with LeapInput(cfg, rng=np.random.default_rng(0)) as leap:
+            _poll_until(leap, lambda: leap.metrics()["frames"] >= 3 * len(frames))
+            m = leap.metrics()
+        rx = WebSocketReceiver(server.url).open()
+        try:
+            assert rx.wait_connected(5.0)
+            got: list = []
+            deadline = time.perf_counter() + 10
+            while len(got) < 3 * len(frames) and time.perf_counter() < deadline:
+                rx.wait(0.1)
+                got += [json.loads(msg) for msg in rx.drain()]
+        finally:
+            rx.close()
+    assert m["frames"] >= 3 * len(frames) and m["stale_frames"] == 0, m
+    ids = [g["id"] for g in got]
+    stamps = [g["timestamp"] for g in got]
+    assert len(ids) >= 3 * len(frames) and ids == sorted(set(ids)) and stamps == sorted(stamps)
+    assert ids[-1] - ids[0] == len(ids) - 1  # no id left out at a pass's end
+
+
 def test_leap_record_from_the_service(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """A Leap owner records their own hands from the service (here leap-serve's protocol, with
     a device event among the frames): every frame as the service sent it, in order, to a file
