@@ -435,7 +435,7 @@ cdef bint hand(Scan *s, Hand *h) noexcept:
 
 cdef bint pointable(Scan *s, Hand *hands, int n_hands) noexcept:
     cdef const unsigned char *k
-    cdef int n, i, f, ext = 1
+    cdef int n, i, f, ext = 1, tool = 0
     cdef long long hand_id = 0, ftype = 0
     cdef unsigned int seen = 0
     cdef double rows[7][3]   # in POINTABLE_KEYS order
@@ -459,6 +459,9 @@ cdef bint pointable(Scan *s, Hand *hands, int n_hands) noexcept:
         elif is_key(k, n, b"extended"):
             once(s, &seen, 4)
             boolean(s, &ext)
+        elif is_key(k, n, b"tool"):  # a tool is no finger: the general path leaves it out
+            boolean(s, &tool)
+            s.bad = s.bad or tool
         else:
             for i in range(7):
                 if is_key(k, n, POINTABLE_KEYS[i]):

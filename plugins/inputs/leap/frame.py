@@ -265,7 +265,9 @@ def parse_frame(obj: Any) -> LeapFrame:
     ``tipPosition``. Optional with defaults: ``palmVelocity`` (0), ``grabStrength`` and
     ``pinchStrength`` (0), hand ``type`` ('unknown'), pointable ``direction`` (NaN),
     ``extended`` (True, as the old SDKs only reported visible fingers), the joint positions
-    (NaN). ``pointables`` may be missing. Pointables of an unknown hand are ignored.
+    (NaN). ``pointables`` may be missing. Pointables of an unknown hand are ignored, and so
+    are tools (``"tool": true``, which SDK v2 sends for a pen or stick in view, with or without
+    a ``type``).
 
     Raises
     ------
@@ -357,6 +359,8 @@ def _parse_frame(obj: Any, slow: bool) -> LeapFrame:
     if len(raw_pointables) > MAX_POINTABLES:
         raise MalformedFrame("too_many", f"{len(raw_pointables)} pointables")
     for i, p in enumerate(raw_pointables):
+        if type(p) is dict and p.get("tool") is True:  # SDK v2 tracks a pen held in view: no finger
+            continue
         # A valid pointable's checks first, without naming it (about 40 pointables a second
         # per finger: the name is made only for an error, or on the slow pass)
         if (

@@ -238,3 +238,39 @@ def test_mutated_messages_never_disagree() -> None:
         taken += check(bytes(m))
     # most edits break the frame; those that do not (a digit changed) take the scan
     assert 100 < taken < 6000
+
+
+def test_tools_are_no_fingers() -> None:
+    """SDK v2 sends a pen or stick in view as a pointable with ``"tool": true`` (with or
+    without a finger type, held by a listed hand or by none): the frame is the frame without
+    it, on the scan and the general path alike, not a malformed one."""
+    base = next(f for f in map(json.loads, synthetic(3, 300)) if f["hands"])
+    hand_id = base["hands"][0]["id"]
+    tool = {"id": 99, "tool": True, "tipPosition": [5.0, 150.0, -20.0], "direction": [0, 0, -1]}
+    tool.update(length=80.0, width=6.0, touchZone="none", timeVisible=0.5)
+    variants = [
+        {**tool, "handId": -1},
+        {**tool, "handId": hand_id},
+        {**tool, "handId": hand_id, "type": 1, "extended": True},
+    ]
+    want = general(json.dumps(base))
+    assert isinstance(want, LeapFrame)
+    for extra in variants:
+        for where in (0, len(base["pointables"])):  # first or last
+            frame = dict(base, pointables=[*base["pointables"]])
+            frame["pointables"].insert(where, extra)
+            data = json.dumps(frame)
+            assert scan_datagram(data) is None  # declined: the general path leaves it out
+            got = parse_datagram(data)
+            assert_same(got, want)
+    # held by the hand in the place of a finger the hand lacks: still no finger
+    ringless = dict(base, pointables=[p for p in base["pointables"] if p["type"] != 3])
+    want = general(json.dumps(ringless))
+    assert isinstance(want, LeapFrame) and scan_datagram(json.dumps(ringless)) is not None
+    frame = dict(ringless, pointables=[*ringless["pointables"], {**variants[2], "type": 3}])
+    assert scan_datagram(json.dumps(frame)) is None
+    assert_same(parse_datagram(json.dumps(frame)), want)
+    # a pointable that says it is no tool is a finger as before, and needs its type
+    no_type = {**tool, "tool": False, "handId": hand_id}
+    frame = dict(base, pointables=[*base["pointables"], no_type])
+    assert general(json.dumps(frame)) == "missing"
