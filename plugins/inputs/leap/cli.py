@@ -81,7 +81,7 @@ def register(sub: Any) -> None:
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     p.add_argument("--frames", type=int, metavar="N", help="stop after N frames")
     p.add_argument(
-        "--idle-timeout", type=float, metavar="S", help="stop after S seconds without data"
+        "--idle-timeout", type=float, metavar="S", help="stop after S seconds without a frame"
     )
     p.set_defaults(func=record_main)
 

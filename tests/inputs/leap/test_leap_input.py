@@ -384,11 +384,8 @@ def test_a_loop_goes_on_in_ids_and_timestamps_and_every_pass_is_heard(tmp_path: 
         m = leap.metrics()
     assert m["frames"] >= 3 * n and m["stale_frames"] == 0, m
     for cfg in ({"source": "replay"}, {"source": "udp", "send": "file"}, {"source": "synthetic"}):
-        extra = (
-            {"file": str(rec)}
-            if "source" in cfg and cfg["source"] != "synthetic"
-            else {"synthetic": {"script": [{"gesture": "G4", "duration_s": 0.5}], "drop_prob": 0.0}}
-        )
+        short = {"script": [{"gesture": "G4", "duration_s": 0.5}], "drop_prob": 0.0}
+        extra = {"synthetic": short} if cfg["source"] == "synthetic" else {"file": str(rec)}
         leap = LeapInput({**cfg, **extra, "loop": True, **FAST}, rng=np.random.default_rng(0))
         result: dict = {}
 
