@@ -817,14 +817,19 @@ def leave_people_out(
     tell a classifier's misses from labels the device did not see. ``cache`` keeps the fold
     models (:func:`fit_model`).
     """
+    from sparsectl.progress import progress
+
     all_people = sorted({r.person for r in recordings})
     people = all_people if people is None else list(people)
     models: dict[frozenset[str], GestureMLP] = {}
+    pairs = {frozenset((p, q)) for p in people for q in all_people if q != p} if nested else ()
+    bar = progress(total=len(people) + len(pairs), desc="leave-people-out fold models")
 
     def held_out(excluded: frozenset[str]) -> Predictions:
         if excluded not in models:
             train_set = [r for r in recordings if r.person not in excluded]
             models[excluded] = fit_model(train_set + list(synthetic), cfg, features, cache)
+            bar.update()
         m = models[excluded]
         return [
             (r, m.predict_proba(r.X), m.classes_)
@@ -876,4 +881,5 @@ def leave_people_out(
             out[name]["selected_on_all"] = select_decision(
                 every, cfg.decision_grid.rules(check)
             ).as_dict()
+    bar.close()
     return out

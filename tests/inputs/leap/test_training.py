@@ -610,3 +610,34 @@ def test_tracking_failure_of_one_row_is_its_row_of_many() -> None:
     assert 10 < many.sum() < 2990
     assert [bool(tracking_failure(x)) for x in X] == many.tolist()
     assert tracking_failure(X.reshape(30, 100, 67)).shape == (30, 100)
+
+
+def test_leave_people_out_counts_its_fold_models_on_a_bar(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Nested, three people need 3 models without one person and 3 without two: a bar (shown
+    on a terminal) counts them as they are fitted (the benchmark refits 78, minutes without a
+    word otherwise), and is closed at the end."""
+    import sparsectl.progress
+
+    bars: list[dict] = []
+
+    class Bar:
+        def __init__(self, total: int, desc: str) -> None:
+            bars.append({"total": total, "desc": desc, "done": 0, "closed": False})
+
+        def update(self, n: int = 1) -> None:
+            bars[-1]["done"] += n
+
+        def close(self) -> None:
+            bars[-1]["closed"] = True
+
+    for k, person in enumerate(("anna", "ben", "cleo")):
+        _write(tmp_path / person / "point.json", _frames("G1", 0.4, k), "array")
+        _write(tmp_path / person / "fist.json", _frames("G2", 0.4, 10 + k), "array")
+    cfg = TrainConfig.model_validate({**SMALL, "classes": {"G1": ["point"], "G2": ["fist"]}})
+    recs, info = collect_recordings([tmp_path], cfg)
+    monkeypatch.setattr(sparsectl.progress, "progress", lambda total, desc: Bar(total, desc))
+    res = leave_people_out(recs, cfg, info["features"])
+    assert res["folds"] == 3
+    assert bars == [{"total": 6, "desc": "leave-people-out fold models", "done": 6, "closed": True}]
