@@ -8,7 +8,8 @@
 - ``sparsectl leap-record FILE (--port P | --url [URL])`` writes the valid frames arriving on
   a loopback UDP port, or from the Leap service's WebSocket (a real device; ``--url`` alone:
   ``ws://127.0.0.1:6437/v6.json``), to a JSON-lines file as they come (malformed messages are
-  counted and skipped; Ctrl-C ends it and keeps what came).
+  counted and skipped; Ctrl-C ends it and keeps what came); with ``--shapes`` a guided session
+  records one file per shape into the folder FILE.
 - ``sparsectl leap-train PATH... --out model.json [--config FILE]`` trains the gesture
   classifier on labelled recordings in any layout (see :mod:`.training`) and writes the model
   and its training report.
@@ -66,7 +67,7 @@ def register(sub: Any) -> None:
     p = sub.add_parser(
         "leap-record", help="record Leap frames from a UDP port or the Leap service (WebSocket)"
     )
-    p.add_argument("file", help="JSON-lines file to write")
+    p.add_argument("file", help="JSON-lines file to write (with --shapes: a folder)")
     where = p.add_mutually_exclusive_group(required=True)
     where.add_argument("--port", type=_port, help="UDP port to listen on (127.0.0.1)")
     where.add_argument(
@@ -82,6 +83,17 @@ def register(sub: Any) -> None:
     p.add_argument("--frames", type=int, metavar="N", help="stop after N frames")
     p.add_argument(
         "--idle-timeout", type=float, metavar="S", help="stop after S seconds without a frame"
+    )
+    p.add_argument(
+        "--shapes",
+        nargs="*",
+        metavar="SHAPE",
+        help="a guided session: each shape in turn, after a prompt and --countdown, for "
+        "--duration seconds (default 10), to FILE/<shape>.jsonl; without names the shapes of "
+        "the shipped model's class map (the shared data's: leap-eval and leap-train read them)",
+    )
+    p.add_argument(
+        "--countdown", type=float, default=3.0, metavar="S", help="--shapes: seconds to get ready"
     )
     p.set_defaults(func=record_main)
 
@@ -222,13 +234,18 @@ def serve_main(args: argparse.Namespace) -> int:
 def record_main(args: argparse.Namespace) -> int:
     """Run ``leap-record``; returns the exit code (2: the service could not be reached)."""
     from sparsectl.errors import UserError
-    from sparsectl.plugins.inputs.leap.recordings import record_stream
     from sparsectl.plugins.inputs.leap.udp import UdpReceiver
     from sparsectl.plugins.inputs.leap.ws import WebSocketReceiver
 
-    out = Path(args.file)
-    if out.exists() and not args.overwrite:
-        raise UserError(f"{out} exists: give another name, or --overwrite to replace it")
+    takes: list[tuple[str | None, Path]]
+    if args.shapes is None:
+        takes = [(None, Path(args.file))]
+    else:
+        shapes = args.shapes or _shipped_shapes()
+        takes = [(shape, Path(args.file) / f"{shape}.jsonl") for shape in shapes]
+    existing = [str(out) for _, out in takes if out.exists()]
+    if existing and not args.overwrite:
+        raise UserError(f"{', '.join(existing)} exists: another name, or --overwrite to replace")
     rx: UdpReceiver | WebSocketReceiver
     if args.url is None:
         rx = UdpReceiver(args.host, args.port).open()
@@ -237,22 +254,14 @@ def record_main(args: argparse.Namespace) -> int:
         rx = WebSocketReceiver(args.url).open()
         where = args.url
     try:
-        print(f"recording from {where} to {args.file} (Ctrl-C ends it)", flush=True)
-        counts = record_stream(
-            rx,
-            args.file,
-            duration_s=args.duration,
-            max_frames=args.frames,
-            idle_timeout_s=args.idle_timeout,
-        )
+        for shape, out in takes:
+            if not _record_take(rx, where, shape, out, args):
+                break
     finally:
         rx.close()
-    print(
-        f"recorded {counts['frames']} frames to {args.file} ({counts['malformed']} malformed, "
-        f"{counts['protocol_messages']} service messages)"
-    )
     if isinstance(rx, WebSocketReceiver) and not rx.counts["connections"]:
-        out.unlink()  # empty: it would only stand in the way of the next try
+        for _, out in takes:
+            out.unlink(missing_ok=True)  # empty: they would only stand in the way of a retry
         print(
             f"leap-record: error: no connection to {args.url} ({rx.last_error or 'no answer'}): "
             "is the Leap service (or leap-serve) running?",
@@ -260,6 +269,52 @@ def record_main(args: argparse.Namespace) -> int:
         )
         return 2
     return 0
+
+
+def _record_take(rx: Any, where: str, shape: str | None, out: Path, args: Any) -> bool:
+    """One recording of ``leap-record`` (one shape of a guided session); False when Ctrl-C
+    ended it, which ends the session too."""
+    import time
+
+    from sparsectl.plugins.inputs.leap.recordings import record_stream
+
+    duration = args.duration
+    if shape is not None:
+        duration = 10.0 if duration is None else duration
+        out.parent.mkdir(parents=True, exist_ok=True)
+        print(f"{shape}: show it now, recording in {args.countdown:g} s", flush=True)
+        try:
+            time.sleep(args.countdown)
+        except KeyboardInterrupt:
+            return False
+        rx.drain()  # what came while the hand took the shape is not the shape
+    print(f"recording from {where} to {out} (Ctrl-C ends it)", flush=True)
+    stopped: list[bool] = []  # Ctrl-C
+    counts = record_stream(
+        rx,
+        out,
+        duration_s=duration,
+        max_frames=args.frames,
+        idle_timeout_s=args.idle_timeout,
+        on_interrupt=lambda: stopped.append(True),
+    )
+    print(
+        f"recorded {counts['frames']} frames to {out} ({counts['malformed']} malformed, "
+        f"{counts['protocol_messages']} service messages)",
+        flush=True,
+    )
+    return not stopped
+
+
+def _shipped_shapes() -> list[str]:
+    """The recorded shapes of the shipped model's class map, gestures first."""
+    import json
+
+    from sparsectl.plugins.inputs.leap.model_store import DEFAULT_MODEL
+
+    report = json.loads(Path(DEFAULT_MODEL).with_suffix(".report.json").read_text("utf-8"))
+    classes: dict[str, list[str]] = report["config"]["classes"]
+    return [shape for target in sorted(classes) for shape in classes[target]]
 
 
 def train_main(args: argparse.Namespace) -> int:

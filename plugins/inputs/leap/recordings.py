@@ -23,7 +23,7 @@ import io
 import json
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -129,13 +129,14 @@ def record_stream(
     stop: threading.Event | None = None,
     idle_timeout_s: float | None = None,
     max_bytes: int = 1 << 20,
+    on_interrupt: Callable[[], None] | None = None,
 ) -> dict[str, int]:
     """Write the valid frames an opened receiver gets to a JSON-lines file, as they come.
 
     Malformed messages are counted and skipped, the service's own messages counted. Stops
     after ``duration_s``, ``max_frames`` frames, ``idle_timeout_s`` without a frame, when
-    ``stop`` is set, or on Ctrl-C: what was recorded stays, line by line. Returns counts
-    ``{"frames", "malformed", "protocol_messages"}``.
+    ``stop`` is set, or on Ctrl-C (then ``on_interrupt()`` is called): what was recorded
+    stays, line by line. Returns counts ``{"frames", "malformed", "protocol_messages"}``.
     """
     counts = {"frames": 0, "malformed": 0, "protocol_messages": 0}
     start = last = time.monotonic()
@@ -166,7 +167,8 @@ def record_stream(
                     if max_frames is not None and counts["frames"] >= max_frames:
                         return counts
         except KeyboardInterrupt:  # the user's way to end a recording: keep what came
-            pass
+            if on_interrupt is not None:
+                on_interrupt()
     return counts
 
 

@@ -318,6 +318,29 @@ def test_leap_record_from_the_service(tmp_path: Path, capsys: pytest.CaptureFixt
     assert not none.exists()
 
 
+def test_a_guided_recording_session(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """leap-record FOLDER --shapes: each shape after a prompt, to FOLDER/<shape>.jsonl, which
+    leap-eval reads person by person with the shipped model's class map; without names, that
+    class map's 16 shapes."""
+    from sparsectl.cli import main
+    from sparsectl.plugins.inputs.leap.cli import _shipped_shapes
+    from sparsectl.plugins.inputs.leap.recordings import read_recording
+
+    me = tmp_path / "people" / "me"
+    with LeapServer(lambda: _frames("G1", 0.5), port=0, loop=True) as server:
+        args = ["leap-record", str(me), "--url", server.url, "--shapes", "index", "two"]
+        assert main([*args, "--duration", "0.4", "--countdown", "0.1"]) == 0
+    out = capsys.readouterr().out
+    assert out.index("index: show it now") < out.index("two: show it now"), out
+    for shape in ("index", "two"):
+        assert len(read_recording(me / f"{shape}.jsonl")) > 5
+    assert main(["leap-eval", str(tmp_path / "people"), "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["people"] == ["me"] and {"G1", "G3"} <= set(res["per_class"])
+    shapes = _shipped_shapes()
+    assert len(shapes) == 16 and shapes[:3] == ["index", "fist_moved", "two"]
+
+
 def test_the_input_says_where_it_listens_when_it_opens(capsys: pytest.CaptureFixture[str]) -> None:
     with LeapInput({"source": "udp"}, rng=np.random.default_rng(0)) as leap:
         err = capsys.readouterr().err
