@@ -245,7 +245,8 @@ def record_main(args: argparse.Namespace) -> int:
         takes = [(shape, Path(args.file) / f"{shape}.jsonl") for shape in shapes]
     existing = [str(out) for _, out in takes if out.exists()]
     if existing and not args.overwrite:
-        raise UserError(f"{', '.join(existing)} exists: another name, or --overwrite to replace")
+        names = ", ".join(existing)
+        raise UserError(f"{names} exists: give another name, or --overwrite to replace it")
     rx: UdpReceiver | WebSocketReceiver
     if args.url is None:
         rx = UdpReceiver(args.host, args.port).open()
