@@ -255,7 +255,11 @@ def record_main(args: argparse.Namespace) -> int:
         rx = WebSocketReceiver(args.url).open()
         where = args.url
     try:
-        for shape, out in takes:
+        # a session does not start without the service: 16 shapes would wait in vain
+        session_ready = (
+            args.shapes is None or not isinstance(rx, WebSocketReceiver) or rx.wait_connected(5.0)
+        )
+        for shape, out in takes if session_ready else ():
             if not _record_take(rx, where, shape, out, args):
                 break
     finally:

@@ -339,6 +339,11 @@ def test_a_guided_recording_session(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert res["people"] == ["me"] and {"G1", "G3"} <= set(res["per_class"])
     shapes = _shipped_shapes()
     assert len(shapes) == 16 and shapes[:3] == ["index", "fist_moved", "two"]
+    # no service: the session says so at once instead of going through its shapes
+    args = ["leap-record", str(tmp_path / "none"), "--url", server.url, "--shapes"]
+    assert main(args) == 2
+    assert "no connection" in capsys.readouterr().err
+    assert not (tmp_path / "none").exists() or not any((tmp_path / "none").iterdir())
 
 
 def test_the_input_says_where_it_listens_when_it_opens(capsys: pytest.CaptureFixture[str]) -> None:
