@@ -313,12 +313,9 @@ def _record_take(rx: Any, where: str, shape: str | None, out: Path, args: Any) -
 
 def _shipped_shapes() -> list[str]:
     """The recorded shapes of the shipped model's class map, gestures first."""
-    import json
+    from sparsectl.plugins.inputs.leap.model_store import training_report
 
-    from sparsectl.plugins.inputs.leap.model_store import DEFAULT_MODEL
-
-    report = json.loads(Path(DEFAULT_MODEL).with_suffix(".report.json").read_text("utf-8"))
-    classes: dict[str, list[str]] = report["config"]["classes"]
+    classes: dict[str, list[str]] = training_report()["config"]["classes"]
     return [shape for target in sorted(classes) for shape in classes[target]]
 
 

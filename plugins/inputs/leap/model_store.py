@@ -11,10 +11,11 @@ name the model it used.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from sparsectl.plugins.inputs.leap.gesture_mlp import GestureMLP
 
-__all__ = ["DEFAULT_MODEL", "REPRODUCE", "load_model"]
+__all__ = ["DEFAULT_MODEL", "REPRODUCE", "load_model", "report_path", "training_report"]
 
 MODELS = Path(__file__).resolve().parent / "models"
 DEFAULT_MODEL = MODELS / "gestures-v4.json"
@@ -42,3 +43,16 @@ def load_model(path: str | Path | None = None) -> GestureMLP:
         model = _LOADED[key] = GestureMLP.load(p)
         model.provenance.setdefault("file", p.name)
     return model
+
+
+def report_path(path: str | Path | None = None) -> Path:
+    """Where a saved model's training report is (None: the shipped model's)."""
+    return Path(path if path is not None else DEFAULT_MODEL).with_suffix(".report.json")
+
+
+def training_report(path: str | Path | None = None) -> dict[str, Any]:
+    """A saved model's training report (None: the shipped model's); {} when it has none."""
+    import json
+
+    p = report_path(path)
+    return json.loads(p.read_text("utf-8")) if p.is_file() else {}

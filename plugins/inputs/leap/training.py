@@ -56,7 +56,7 @@ from sparsectl.plugins.inputs.leap.gesture_mlp import (
     GestureMLP,
     ProbabilitySmoother,
 )
-from sparsectl.plugins.inputs.leap.model_store import DEFAULT_MODEL, load_model
+from sparsectl.plugins.inputs.leap.model_store import load_model, report_path, training_report
 from sparsectl.plugins.inputs.leap.recordings import RECORDING_SUFFIXES, load_recording
 
 __all__ = [
@@ -764,8 +764,7 @@ def evaluate_on_recordings(
         m = load_model(model)
     except ValueError as exc:
         raise UserError(str(exc)) from None
-    report_path = Path(model if model is not None else DEFAULT_MODEL).with_suffix(".report.json")
-    report = json.loads(report_path.read_text("utf-8")) if report_path.is_file() else {}
+    report = training_report(model)
     if config is not None:
         cfg = load_train_config(config)
     elif "config" in report:
@@ -773,7 +772,7 @@ def evaluate_on_recordings(
             cfg = TrainConfig.model_validate(report["config"])
         except ValidationError:
             raise UserError(
-                f"{report_path}: its training config is not one this version reads: give "
+                f"{report_path(model)}: its training config is not one this version reads: give "
                 "the class map with --config"
             ) from None
     else:
