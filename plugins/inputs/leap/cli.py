@@ -48,8 +48,6 @@ def _pacing_options(p: argparse.ArgumentParser) -> None:
 
 def register(sub: Any) -> None:
     """Add the Leap subcommands to the ``sparsectl`` parser."""
-    from sparsectl.plugins.inputs.leap.ws import LEAP_WS_URL
-
     p = sub.add_parser("leap-send", help="stream Leap frames (file or synthetic) to a UDP port")
     p.add_argument("source", help="a recording (LeapJS JSON or lines, .gz, .lmr) or 'synthetic'")
     p.add_argument("--port", type=_port, required=True, help="destination port on 127.0.0.1")
@@ -73,9 +71,10 @@ def register(sub: Any) -> None:
     where.add_argument(
         "--url",
         nargs="?",
-        const=LEAP_WS_URL,
+        const="",  # the service's own endpoint (ws.LEAP_WS_URL), resolved when recording
         metavar="URL",
-        help=f"the Leap service's WebSocket (without URL: {LEAP_WS_URL}, a real device)",
+        help="the Leap service's WebSocket (without URL: its v6 endpoint on 127.0.0.1, a real "
+        "device)",
     )
     p.add_argument("--host", default="127.0.0.1", help="UDP: address to listen on (loopback)")
     p.add_argument("--overwrite", action="store_true", help="replace FILE if it exists")
@@ -235,7 +234,7 @@ def record_main(args: argparse.Namespace) -> int:
     """Run ``leap-record``; returns the exit code (2: the service could not be reached)."""
     from sparsectl.errors import UserError
     from sparsectl.plugins.inputs.leap.udp import UdpReceiver
-    from sparsectl.plugins.inputs.leap.ws import WebSocketReceiver
+    from sparsectl.plugins.inputs.leap.ws import LEAP_WS_URL, WebSocketReceiver
 
     takes: list[tuple[str | None, Path]]
     if args.shapes is None:
@@ -252,8 +251,8 @@ def record_main(args: argparse.Namespace) -> int:
         rx = UdpReceiver(args.host, args.port).open()
         where = f"udp://{args.host}:{rx.port}"
     else:
-        rx = WebSocketReceiver(args.url).open()
-        where = args.url
+        where = args.url or LEAP_WS_URL
+        rx = WebSocketReceiver(where).open()
     try:
         # a session does not start without the service: 16 shapes would wait in vain
         session_ready = (
@@ -268,7 +267,7 @@ def record_main(args: argparse.Namespace) -> int:
         for _, out in takes:
             out.unlink(missing_ok=True)  # empty: they would only stand in the way of a retry
         print(
-            f"leap-record: error: no connection to {args.url} ({rx.last_error or 'no answer'}): "
+            f"leap-record: error: no connection to {where} ({rx.last_error or 'no answer'}): "
             "is the Leap service (or leap-serve) running?",
             file=sys.stderr,
         )
