@@ -598,17 +598,21 @@ Predictions = list[tuple[Recording, NDArray[np.float64], tuple[str, ...]]]
 def _score(
     preds: Predictions, rule: DecisionRule, memo: dict[Any, Any] | None = None
 ) -> dict[str, Any]:
-    """Per output class: frames, raw and decided hits, frames without a decision; and every
-    state-machine transition or action that replaying the reject shapes causes.
+    """:func:`_class_counts` and :func:`_reject_transitions` of held-out predictions."""
+    return {
+        "counts": _class_counts(preds, rule, memo),
+        "transitions": _reject_transitions(preds, rule, memo),
+    }
+
+
+def _class_counts(
+    preds: Predictions, rule: DecisionRule, memo: dict[Any, Any] | None = None
+) -> dict[str, Counter[str]]:
+    """Per output class: frames, raw and decided hits, frames without a decision.
 
     Frames before the first accepted label count as wrong for a gesture and as rejected for a
-    reject shape (no gesture was emitted). Reject shapes are replayed through seed 004's state
-    machine from each of its states (entered by G1, G2 or nothing held before).
-    """
-    from sparsectl.plugins.grasp.gestures.fsm import ModeFSM
-
+    reject shape (no gesture was emitted)."""
     counts: dict[str, Counter[str]] = defaultdict(Counter)
-    transitions: list[dict[str, Any]] = []
     for rec, P, classes in preds:
         if not len(P):
             continue
@@ -619,6 +623,18 @@ def _score(
         c["no_decision"] += int(skipped.sum())
         right = (None, REJECT) if rec.label == REJECT else (rec.label,)
         c["ok"] += sum(lab in right for lab, s in zip(labels, skipped, strict=True) if not s)
+    return counts
+
+
+def _reject_transitions(
+    preds: Predictions, rule: DecisionRule, memo: dict[Any, Any] | None = None
+) -> list[dict[str, Any]]:
+    """Every state-machine transition or action that replaying each person's reject shapes
+    causes, through seed 004's machine from each of its states (entered by G1, G2 or nothing
+    held before)."""
+    from sparsectl.plugins.grasp.gestures.fsm import ModeFSM
+
+    transitions: list[dict[str, Any]] = []
     by_person: dict[str, Predictions] = defaultdict(list)
     for item in preds:
         if item[0].label == REJECT:
@@ -637,7 +653,7 @@ def _score(
                         fsm.step(t, lab)
             for tr in fsm.transitions[n0:]:
                 transitions.append({"person": person, "start": start or "", **tr.as_dict()})
-    return {"counts": counts, "transitions": transitions}
+    return transitions
 
 
 def _accuracy(c: Counter[str]) -> float:
@@ -726,7 +742,7 @@ def evaluate_model(
         (r, model.predict_proba(r.X), model.classes_) for r in recordings if len(r.X)
     ]
     audit = label_audit(recordings, model.features)
-    agreeing = _score(_uncontradicted(preds, audit), rule)["counts"]
+    agreeing = _class_counts(_uncontradicted(preds, audit), rule)
     # scored person by person and summed (as leave_people_out sums its folds): the whole is
     # the sum of its people, so scoring it once more would replay everything twice
     counts: dict[str, Counter[str]] = defaultdict(Counter)
@@ -867,7 +883,7 @@ def leave_people_out(
             res = _score(outer[person], rule)
             for lab, c in res["counts"].items():
                 counts[lab].update(c)
-            for lab, c in _score(_uncontradicted(outer[person], audit), rule)["counts"].items():
+            for lab, c in _class_counts(_uncontradicted(outer[person], audit), rule).items():
                 agreeing[lab].update(c)
             transitions += res["transitions"]
             per_fold[person] = {
