@@ -97,14 +97,17 @@ def schedule(
     in ids and timestamps (:func:`looped`; the first pass is read as it comes, and kept),
     pre-encoded payloads by calling ``frames`` again.
     """
+    from sparsectl.plugins.inputs.leap.recordings import loop_pass
+
     kept: list[LeapFrame | bytes] = []
     yield from _paced(frames(), rate_hz, 0.0, kept)
     if not loop or not kept:
         return
+    recorded = _recorded(kept)  # frames go on from pass to pass; payloads come again
     period = pass_period(kept, rate_hz)
     k = 1
     while True:
-        items = looped(kept, k) if _recorded(kept) else list(frames())
+        items = list(frames()) if recorded is None else loop_pass(recorded, k)
         if not items:
             return
         yield from _paced(items, rate_hz, k * period, [])
