@@ -23,12 +23,13 @@ input:
   send_mode: lockstep
   timeout_s: 0.25
   # a scripted synthetic stream of 1 s segments: the decision of the model before v2 (react in
-  # 4 frames at >= 0.6); the shipped rule (5 frames at >= 0.85, chosen on real hands, docs/leap.md)
-  # leaves more of this stream's frames unsure (0.956 of a random stream's frames against 0.993)
+  # 4 frames at >= 0.6, no sooner); the shipped rule (5 frames at >= 0.85 or 2 at >= 0.97, chosen
+  # on real hands, docs/leap.md) leaves more of this stream's frames unsure
   debounce_frames: 4
   smooth_s: 0.0
   hold_s: 0.0
   min_confidence: 0.6
+  sure_frames: 0
   synthetic:
     rate_hz: 60
     drop_prob: 0.02

@@ -1,6 +1,6 @@
-# The training of the shipped gesture model (plugins/inputs/leap/models/gestures-v4.json):
+# The training of the shipped gesture model (plugins/inputs/leap/models/gestures-v5.json):
 #   sparsectl leap-train ../shared/data/leap_multimodal_users01-12 --config configs/leap_train.yaml \
-#       --out plugins/inputs/leap/models/gestures-v4.json
+#       --out plugins/inputs/leap/models/gestures-v5.json
 # Recordings: ../shared/data/leap_multimodal_users01-12/user_NN/<split>/<shape>.jsonl.gz; the
 # person is the first folder (user_NN), the recorded label the file name (the shape). Which
 # shapes are which of seed 004's nine gestures (docs/leap.md) and which are none of them (the
@@ -48,6 +48,8 @@ decision:
   skip_tracking_failures: true
   reject_needs_confidence: true
   inert_min_confidence: 0.6
+  sure_frames: 2
+  sure_confidence: 0.97
 # Counted in frames, as seed 004 debounces (n consecutive frames), not in seconds: a hold or a
 # smoothing window in seconds delays every change by that long at any frame rate (the 60 Hz
 # synthetic stream's accuracy fell from 0.993 to 0.46 with 0.3 s + 0.5 s), while on the shared
@@ -58,11 +60,19 @@ decision:
 # hand the network was unsure of was soon reported as none, and the gesture lost (nested
 # leave-people-out: G2 0.858 -> 0.949, G7 0.874 -> 0.919, still no reject-caused transition).
 # G5..G9, which no state acts on, need 0.6 (v4): a wrong one changes nothing (G5 -> 0.900).
+# A run of 2 frames at 0.97 or more is accepted at once (v5): 5 frames are the evidence an
+# unclear hand needs, not a clear one, and each start of a gesture cost every person 3 of its
+# frames (nested: G1 0.885 -> 0.903, G3 0.895 -> 0.910, G5 0.900 -> 0.914, with no
+# reject-caused transition; with the networks of seeds 1-4 it added none either). The reject
+# output a candidate when unsure (reject_needs_confidence: false) is no longer in the grid:
+# every fold of v4's selection left it out, and the one fold of the larger grid that took it
+# read a fist as none (user_02's, 0.98 -> 0.12).
 decision_grid:
   smooth_s: [0.0]
   hold_s: [0.0]
   frames: [3, 4, 5, 6]
   min_confidence: [0.7, 0.85]
   reject_margin: [0.0, 0.3]
-  reject_needs_confidence: [false, true]
+  reject_needs_confidence: [true]
   inert_min_confidence: [null, 0.6, 0.7]
+  sure: [[0, 1.0], [2, 0.97], [2, 0.98], [2, 0.99]]

@@ -60,10 +60,13 @@ class DecisionRule:
     class is a candidate at any probability (the old rule: moving towards "none of the nine"
     looked like the safe direction, but then a hand the network is unsure of is soon reported
     as none of the nine, and the gesture it shows is lost). A candidate becomes the output after
-    ``frames`` consecutive frames spanning at least ``hold_s`` seconds; a frame that is no
-    candidate breaks the run, and so does one that shows Leap's occlusion failure when
-    ``skip_tracking_failures`` (:func:`~.gesture_features.tracking_failure`; shape features).
-    Seconds, not frames, because devices run at 10-120 frames/s. The values come from
+    ``frames`` consecutive frames spanning at least ``hold_s`` seconds, or sooner, after
+    ``sure_frames`` consecutive frames at ``sure_confidence`` or more (0: never sooner): the
+    evidence a run needs falls with how sure its frames are, so a clear gesture is not kept
+    waiting for the frames an unclear one needs. A frame that is no candidate breaks the run;
+    with ``skip_tracking_failures`` one that shows Leap's occlusion failure
+    (:func:`~.gesture_features.tracking_failure`; shape features) is as one not received.
+    ``hold_s`` is in seconds because devices run at 10-120 frames/s. The values come from
     leave-people-out (``leap-train``'s ``decision``, docs/leap.md).
     """
 
@@ -75,6 +78,12 @@ class DecisionRule:
     skip_tracking_failures: bool = False
     reject_needs_confidence: bool = False
     inert_min_confidence: float | None = None
+    sure_frames: int = 0
+    sure_confidence: float = 1.0
+
+    def debouncer(self) -> Debouncer:
+        """A :class:`Debouncer` counting runs as this rule does (the candidates come decided)."""
+        return Debouncer(self.frames, 0.0, self.hold_s, self.sure_frames, self.sure_confidence)
 
     def candidates(
         self, P: NDArray[np.float64], classes: Sequence[str]
@@ -384,18 +393,31 @@ class ProbabilitySmoother:
 
 
 class Debouncer:
-    """Accepts a new label only after ``n`` consecutive frames spanning ``hold_s`` seconds.
+    """Accepts a new label only after ``n`` consecutive frames spanning ``hold_s`` seconds, or
+    after ``sure_n`` consecutive frames of it at ``sure_confidence`` or more (0: no such path).
 
-    A frame without a label (None: unsure) or below ``min_confidence`` breaks a run. The
+    A frame without a label (None: unsure) or below ``min_confidence`` breaks a run; a frame of
+    the run's label below ``sure_confidence`` only restarts the count of sure frames. The
     accepted label and the mean confidence of the run that established it are reported.
     """
 
-    def __init__(self, n: int = 5, min_confidence: float = 0.6, hold_s: float = 0.0) -> None:
+    def __init__(
+        self,
+        n: int = 5,
+        min_confidence: float = 0.6,
+        hold_s: float = 0.0,
+        sure_n: int = 0,
+        sure_confidence: float = 1.0,
+    ) -> None:
         if n < 1:
             raise ValueError("Debouncer needs n >= 1")
+        if sure_n < 0:
+            raise ValueError("Debouncer needs sure_n >= 0")
         self.n = int(n)
         self.min_confidence = float(min_confidence)
         self.hold_s = float(hold_s)
+        self.sure_n = int(sure_n)
+        self.sure_confidence = float(sure_confidence)
         self.reset()
 
     def reset(self) -> None:
@@ -403,6 +425,7 @@ class Debouncer:
         self.confidence = 0.0
         self._cand: str | None = None
         self._run = 0
+        self._sure_run = 0
         self._t0 = 0.0
         self._conf_sum = 0.0
 
@@ -411,17 +434,22 @@ class Debouncer:
     ) -> tuple[str | None, bool]:
         """Feed one frame at time t (s); returns (accepted label, whether it changed now)."""
         if label is None or confidence < self.min_confidence:
-            self._cand, self._run, self._conf_sum = None, 0, 0.0
+            self._cand, self._run, self._sure_run, self._conf_sum = None, 0, 0, 0.0
             return self.current, False
+        sure = confidence >= self.sure_confidence
         if label == self._cand:
             self._run += 1
+            self._sure_run = self._sure_run + 1 if sure else 0
             self._conf_sum += confidence
         else:
             self._cand, self._run, self._conf_sum, self._t0 = label, 1, confidence, t
+            self._sure_run = int(sure)
         if label == self.current:
             self.confidence = confidence
             return self.current, False
-        if self._run >= self.n and t - self._t0 >= self.hold_s - 1e-9:
+        if (self._run >= self.n and t - self._t0 >= self.hold_s - 1e-9) or (
+            self.sure_n and self._sure_run >= self.sure_n
+        ):
             self.current = label
             self.confidence = self._conf_sum / self._run
             return self.current, True

@@ -1,8 +1,8 @@
 """The shipped gesture model: a versioned data file, loaded (once per process), never retrained.
 
-``models/gestures-v4.json`` is the MLP and its decision rule that ``sparsectl leap-train``
+``models/gestures-v5.json`` is the MLP and its decision rule that ``sparsectl leap-train``
 wrote from the shared real recordings (12 people) and seeded synthetic frames;
-``models/gestures-v4.report.json`` is its training report (data hash, config, frames per class
+``models/gestures-v5.report.json`` is its training report (data hash, config, frames per class
 and person, weights hash). The command that reproduces it bit for bit is in docs/leap.md and
 in :data:`REPRODUCE`. A new training is a new version (a new file name), so a run's metrics
 name the model it used.
@@ -18,10 +18,10 @@ from sparsectl.plugins.inputs.leap.gesture_mlp import GestureMLP
 __all__ = ["DEFAULT_MODEL", "REPRODUCE", "load_model", "report_path", "training_report"]
 
 MODELS = Path(__file__).resolve().parent / "models"
-DEFAULT_MODEL = MODELS / "gestures-v4.json"
+DEFAULT_MODEL = MODELS / "gestures-v5.json"
 REPRODUCE = (
     "sparsectl leap-train ../shared/data/leap_multimodal_users01-12 "
-    "--config configs/leap_train.yaml --out plugins/inputs/leap/models/gestures-v4.json"
+    "--config configs/leap_train.yaml --out plugins/inputs/leap/models/gestures-v5.json"
 )
 
 _LOADED: dict[tuple[str, int, int], GestureMLP] = {}

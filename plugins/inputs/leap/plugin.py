@@ -54,7 +54,6 @@ from sparsectl.plugins.inputs.leap.gesture_features import (
     row_tracking_failure,
 )
 from sparsectl.plugins.inputs.leap.gesture_mlp import (
-    Debouncer,
     DecisionRule,
     GestureMLP,
     ProbabilitySmoother,
@@ -299,6 +298,16 @@ class LeapInput(InputDevice["LeapInput.Config"]):
             description="The floor for G5..G9, which seed 004's state machine does not act on "
             "(a state machine that does: set it to min_confidence); None: the model's.",
         )
+        sure_frames: int | None = Field(
+            None,
+            ge=0,
+            le=120,
+            description="A new gesture is also accepted after this many consecutive frames at "
+            "sure_confidence (0: only after debounce_frames); None: the model's.",
+        )
+        sure_confidence: float | None = Field(
+            None, ge=0, le=1, description="The floor of a sure frame; None: the model's."
+        )
         loop: bool = Field(
             False,
             description="replay/synthetic: start again at the end (a recording's ids and "
@@ -394,13 +403,15 @@ class LeapInput(InputDevice["LeapInput.Config"]):
             "skip_tracking_failures": cfg.skip_tracking_failures,
             "reject_needs_confidence": cfg.reject_needs_confidence,
             "inert_min_confidence": cfg.inert_min_confidence,
+            "sure_frames": cfg.sure_frames,
+            "sure_confidence": cfg.sure_confidence,
         }
         self._rule = replace(
             self.model.decision or DecisionRule(),
             **{k: v for k, v in overrides.items() if v is not None},
         )
         self._check_tracking = self._rule.skip_tracking_failures and self.model.features == "shape"
-        self._deb = Debouncer(self._rule.frames, 0.0, self._rule.hold_s)
+        self._deb = self._rule.debouncer()
         self._smooth = ProbabilitySmoother(self._rule.smooth_s)
         self._featurize = FEATURE_SETS[self.model.features]
         self._deb.current = NO_HAND

@@ -51,7 +51,6 @@ from sparsectl.plugins.inputs.leap.gesture_features import (
     tracking_failure,
 )
 from sparsectl.plugins.inputs.leap.gesture_mlp import (
-    Debouncer,
     DecisionRule,
     GestureMLP,
     ProbabilitySmoother,
@@ -122,6 +121,10 @@ class DecisionConfig(BaseModel):
         le=1,
         description="The floor for G5..G9, which no state acts on (null: min_confidence).",
     )
+    sure_frames: int = Field(
+        0, ge=0, le=120, description="... or this many at sure_confidence (0: frames only)."
+    )
+    sure_confidence: float = Field(1.0, ge=0, le=1, description="The floor of a sure frame.")
 
     def rule(self) -> DecisionRule:
         return DecisionRule(**self.model_dump())
@@ -139,6 +142,11 @@ class DecisionGrid(BaseModel):
     reject_margin: list[float] = Field([0.0, 0.3], min_length=1)
     reject_needs_confidence: list[bool] = Field([False], min_length=1)
     inert_min_confidence: list[float | None] = Field([None], min_length=1)
+    sure: list[tuple[int, float]] = Field(
+        [(0, 1.0)],
+        min_length=1,
+        description="(sure_frames, sure_confidence) pairs: a pair, as the two go together.",
+    )
 
     def rules(self, skip_tracking_failures: bool) -> list[DecisionRule]:
         names = (
@@ -152,9 +160,13 @@ class DecisionGrid(BaseModel):
         )
         return [
             DecisionRule(
-                **dict(zip(names, v, strict=True)), skip_tracking_failures=skip_tracking_failures
+                **dict(zip(names, v, strict=True)),
+                sure_frames=sure_frames,
+                sure_confidence=sure_confidence,
+                skip_tracking_failures=skip_tracking_failures,
             )
             for v in itertools.product(*(getattr(self, n) for n in names))
+            for sure_frames, sure_confidence in self.sure
         ]
 
 
@@ -579,7 +591,7 @@ def decided_labels(
         if memo is not None:
             memo[key] = (S, skipped)
     cand, conf = rule.candidates(S, classes)
-    deb = Debouncer(rule.frames, 0.0, rule.hold_s)
+    deb = rule.debouncer()
     deb.current = start
     out: list[str | None] = []
     for k, c, t, skip in zip(

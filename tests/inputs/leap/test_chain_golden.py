@@ -37,9 +37,10 @@ V3_RULE = {
     "min_confidence": 0.85,
     "reject_needs_confidence": False,
     "inert_min_confidence": 0.85,
+    "sure_frames": 0,
 }
-"""The decision rule the digests were made with (model v3's); v4 has v3's network and another
-rule, whose parts test_training.py checks."""
+"""The decision rule the digests were made with (model v3's); v4 and v5 have v3's network and
+other rules, whose parts test_training.py checks."""
 
 
 def _put(h: Any, *values: Any) -> None:
@@ -317,6 +318,7 @@ def test_v1_rule_with_smoothing_is_the_previous_implementations_to_the_bit() -> 
         "debounce_frames": 4,
         "min_confidence": 0.6,
         "inert_min_confidence": 0.6,
+        "sure_frames": 0,
         "smooth_s": 0.1,
     }
     _check("smoothed", chain_digests(synthetic_messages(4, 1800), config))

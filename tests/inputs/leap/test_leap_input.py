@@ -26,7 +26,13 @@ SYNTH = {"n_segments": 30}
 # the decision before v2: a change within 4 frames at >= 0.6. The shipped rule (5 frames at
 # >= 0.85, chosen on real hands for reject safety) leaves some of the synthetic stream's frames
 # unsure, which the accuracy below counts (docs/leap.md, "Measured")
-FAST = {"debounce_frames": 4, "smooth_s": 0.0, "hold_s": 0.0, "min_confidence": 0.6}
+FAST = {
+    "debounce_frames": 4,
+    "smooth_s": 0.0,
+    "hold_s": 0.0,
+    "min_confidence": 0.6,
+    "sure_frames": 0,
+}
 
 
 _RECORDINGS: dict[Path, list[gesture_eval.Recording]] = {}

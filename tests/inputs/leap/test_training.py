@@ -22,11 +22,12 @@ from sparsectl.plugins.inputs.leap.gesture_features import (
     skeleton_fingers,
     tracking_failure,
 )
-from sparsectl.plugins.inputs.leap.gesture_mlp import DecisionRule, GestureMLP
+from sparsectl.plugins.inputs.leap.gesture_mlp import Debouncer, DecisionRule, GestureMLP
 from sparsectl.plugins.inputs.leap.model_store import DEFAULT_MODEL, load_model
 from sparsectl.plugins.inputs.leap.plugin import LeapInput
 from sparsectl.plugins.inputs.leap.synth import Segment, SynthConfig, SyntheticLeap
 from sparsectl.plugins.inputs.leap.training import (
+    DecisionGrid,
     TrainConfig,
     collect_recordings,
     decided_labels,
@@ -318,7 +319,7 @@ def test_unknown_shapes_never_change_the_state_machine() -> None:
 def test_reproduces_the_shipped_model_bit_for_bit(shared_data: Path, tmp_path: Path) -> None:
     from sparsectl.cli import main
 
-    out = tmp_path / "gestures-v4.json"
+    out = tmp_path / "gestures-v5.json"
     args = [
         "leap-train",
         str(shared_data / "leap_multimodal_users01-12"),
@@ -400,6 +401,54 @@ def test_gestures_no_state_acts_on_may_need_less_evidence() -> None:
     assert rule.candidate(np.array([0.7, 0.1, 0.2]), classes)[0] is None  # G1 acts: 0.85
     k, _ = rule.candidates(np.array([[0.1, 0.7, 0.2], [0.7, 0.1, 0.2]]), classes)
     assert k.tolist() == [1, -1]
+
+
+def test_sure_frames_accept_a_clear_gesture_sooner() -> None:
+    """Five frames at 0.85, or two at 0.97: a clear run is accepted on its second frame, an
+    unclear one on its fifth; a frame of the run's label under 0.97 restarts only the count of
+    sure frames, and an unsure frame breaks both."""
+    classes = ("G1", "G2", REJECT)
+    rule = DecisionRule(frames=5, min_confidence=0.85, sure_frames=2, sure_confidence=0.97)
+    clear, unclear, unsure = [0.98, 0.01, 0.01], [0.9, 0.05, 0.05], [0.5, 0.3, 0.2]
+
+    def decided(*rows: list[float]) -> list[str | None]:
+        P = np.array(rows)
+        return decided_labels(P, _seq("G1", P.tolist()), classes, rule)[0]
+
+    assert decided(clear, clear) == [None, "G1"]
+    assert decided(*[unclear] * 5) == [None] * 4 + ["G1"]
+    # clear, unclear, clear: the sure count restarts; the run is 4 frames, the 4th sure again
+    assert decided(clear, unclear, clear, clear) == [None, None, None, "G1"]
+    assert decided(clear, unsure, clear) == [None, None, None]  # the unsure frame breaks it
+    assert decided(*[unclear] * 4, clear) == [None] * 4 + ["G1"]  # 5 frames at 0.85
+    # off (0): frames only, as before
+    off = DecisionRule(frames=5, min_confidence=0.85)
+    P = np.array([clear] * 4)
+    assert decided_labels(P, _seq("G1", P.tolist()), classes, off)[0] == [None] * 4
+
+
+def test_the_debouncer_reports_a_sure_run_and_rejects_a_negative_count() -> None:
+    deb = Debouncer(5, 0.0, 0.0, sure_n=2, sure_confidence=0.97)
+    assert deb.update("G2", 0.98) == (None, False)
+    assert deb.update("G2", 0.99) == ("G2", True)
+    assert deb.confidence == pytest.approx(0.985)
+    assert deb.update("G2", 0.9) == ("G2", False)  # held: no new change
+    with pytest.raises(ValueError, match="sure_n >= 0"):
+        Debouncer(5, sure_n=-1)
+
+
+def test_the_grid_pairs_sure_frames_with_their_floor() -> None:
+    grid = DecisionGrid(
+        smooth_s=[0.0],
+        hold_s=[0.0],
+        frames=[5],
+        min_confidence=[0.85],
+        reject_margin=[0.0],
+        sure=[(0, 1.0), (2, 0.97)],
+    )
+    rules = grid.rules(True)
+    assert [(r.sure_frames, r.sure_confidence) for r in rules] == [(0, 1.0), (2, 0.97)]
+    assert all(r.skip_tracking_failures for r in rules)
 
 
 def test_the_inert_gestures_change_nothing_in_the_state_machine() -> None:
