@@ -30,7 +30,9 @@ Prints JSON with:
 - ``real``: the LeapGesture recordings of the nine gestures' finger combinations, split by time
   block (5-fold leave-one-block-out; goal: at least 90% of frames).
 - ``latency``: per frame at 120 Hz, parse (JSON datagram) + filter + classify + state machine
-  and mapping, p50/p99/max in ms (goal: p99 under 1 ms); ``latency_websocket``: the same chain
+  and mapping, p50/p99/max in ms (goal: p99 under 1 ms, judged in wall-clock time and in the
+  thread's CPU time, which leaves out the scheduler's preemption by other processes: on a
+  shared machine that is most of the wall-clock tail); ``latency_websocket``: the same chain
   on the messages a WebSocket client receives from a ``leap-serve`` process at 120 Hz on
   127.0.0.1; ``latency_paced``: the chain on datagrams handed over at 120 Hz without a socket
   (the control: ``latency`` runs frames back to back, with warm caches). The timed span is one
@@ -549,6 +551,11 @@ def main() -> None:
             goals.update({pattern.format(k): v for k, v in issue_goals(figures).items()})
     checks = {
         "websocket_p99_lt_1ms": ("latency_websocket", lambda r: r.get("p99_ms", 99) < 1.0),
+        # the chain's own time, without the scheduler's preemption by other processes
+        "websocket_cpu_p99_lt_1ms": (
+            "latency_websocket",
+            lambda r: r.get("cpu_p99_ms", 99) < 1.0,
+        ),
         "synthetic_accuracy_ge_0.98": (
             "synthetic",
             lambda r: r["input_debounced_accuracy"] >= 0.98,

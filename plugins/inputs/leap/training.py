@@ -719,6 +719,30 @@ def _figures(
     }
 
 
+def _summed_figures(
+    folds: Iterable[tuple[str, Predictions, DecisionRule]], audit: Sequence[dict[str, Any]]
+) -> dict[str, Any]:
+    """:func:`_figures` of people scored one by one, each with its own rule, and summed: a
+    sequence's counts are its own, so the whole is the sum of its people and nothing is
+    replayed twice. ``folds``: (person, their held-out predictions, the rule) each."""
+    counts: dict[str, Counter[str]] = defaultdict(Counter)
+    agreeing: dict[str, Counter[str]] = defaultdict(Counter)  # label_audit's others
+    transitions: list[dict[str, Any]] = []
+    per_person: dict[str, dict[str, Any]] = {}
+    for person, preds, rule in folds:
+        res = _score(preds, rule)
+        for lab, c in res["counts"].items():
+            counts[lab].update(c)
+        for lab, c in _class_counts(_uncontradicted(preds, audit), rule).items():
+            agreeing[lab].update(c)
+        transitions += res["transitions"]
+        per_person[person] = {
+            "rule": rule.as_dict(),
+            **{lab: round(_accuracy(c), 4) for lab, c in sorted(res["counts"].items())},
+        }
+    return _figures(counts, agreeing, per_person, transitions)
+
+
 def _uncontradicted(preds: Predictions, audit: Sequence[dict[str, Any]]) -> Predictions:
     """``preds`` without the sequences that the label audit lists."""
     listed = {(a["person"], a["recorded"]) for a in audit}
@@ -754,26 +778,15 @@ def evaluate_model(
         (r, model.predict_proba(r.X), model.classes_) for r in recordings if len(r.X)
     ]
     audit = label_audit(recordings, model.features)
-    agreeing = _class_counts(_uncontradicted(preds, audit), rule)
-    # scored person by person and summed (as leave_people_out sums its folds): the whole is
-    # the sum of its people, so scoring it once more would replay everything twice
-    counts: dict[str, Counter[str]] = defaultdict(Counter)
-    transitions: list[dict[str, Any]] = []
-    per_person = {}
-    for person in sorted({r.person for r, _, _ in preds}):
-        res = _score([it for it in preds if it[0].person == person], rule)
-        for lab, c in res["counts"].items():
-            counts[lab].update(c)
-        transitions += res["transitions"]
-        per_person[person] = {
-            lab: round(_accuracy(c), 4) for lab, c in sorted(res["counts"].items())
-        }
-    figures = _figures(counts, agreeing, per_person, transitions)
+    people = sorted({r.person for r, _, _ in preds})
+    figures = _summed_figures(
+        ((p, [it for it in preds if it[0].person == p], rule) for p in people), audit
+    )
     return {
         "model": model.provenance.get("file", ""),
         "features": model.features,
         "decision": rule.as_dict(),
-        "people": sorted(per_person),
+        "people": people,
         "label_audit": audit,
         **figures,
         "goals": issue_goals(figures),
@@ -850,63 +863,45 @@ def leave_people_out(
     people = all_people if people is None else list(people)
     models: dict[frozenset[str], GestureMLP] = {}
     pairs = {frozenset((p, q)) for p in people for q in all_people if q != p} if nested else ()
-    bar = progress(total=len(people) + len(pairs), desc="leave-people-out fold models")
-
-    def held_out(excluded: frozenset[str]) -> Predictions:
-        if excluded not in models:
-            train_set = [r for r in recordings if r.person not in excluded]
-            models[excluded] = fit_model(train_set + list(synthetic), cfg, features, cache)
-            bar.update()
-        m = models[excluded]
-        return [
-            (r, m.predict_proba(r.X), m.classes_)
-            for r in recordings
-            if r.person in excluded and len(r.X)
-        ]
-
     audit = label_audit(recordings, features)
-    variants = {"without_check": False, "with_check": True}
     out: dict[str, Any] = {
         "people": people,
         "folds": len(people),
         "nested": nested,
         "label_audit": audit,
     }
-    outer: dict[str, Predictions] = {}
-    for name, check in variants.items():
-        counts: dict[str, Counter[str]] = defaultdict(Counter)
-        agreeing: dict[str, Counter[str]] = defaultdict(Counter)  # label_audit's others
-        transitions: list[dict[str, Any]] = []
-        per_fold: dict[str, dict[str, Any]] = {}
-        for person in people:
-            if person not in outer:
-                outer[person] = held_out(frozenset([person]))
-            if nested:
-                inner = [
-                    item
-                    for q in all_people
-                    if q != person
-                    for item in held_out(frozenset([person, q]))
-                    if item[0].person == q
-                ]
-                rule = select_decision(inner, cfg.decision_grid.rules(check))
-            else:
-                rule = replace(cfg.decision.rule(), skip_tracking_failures=check)
-            res = _score(outer[person], rule)
-            for lab, c in res["counts"].items():
-                counts[lab].update(c)
-            for lab, c in _class_counts(_uncontradicted(outer[person], audit), rule).items():
-                agreeing[lab].update(c)
-            transitions += res["transitions"]
-            per_fold[person] = {
-                "rule": rule.as_dict(),
-                **{lab: round(_accuracy(c), 4) for lab, c in sorted(res["counts"].items())},
-            }
-        out[name] = _figures(counts, agreeing, per_fold, transitions)
-        if people == all_people:
-            every = [item for p in people for item in outer[p]]
-            out[name]["selected_on_all"] = select_decision(
-                every, cfg.decision_grid.rules(check)
-            ).as_dict()
-    bar.close()
+    with progress(total=len(people) + len(pairs), desc="leave-people-out fold models") as bar:
+
+        def held_out(excluded: frozenset[str]) -> Predictions:
+            if excluded not in models:
+                train_set = [r for r in recordings if r.person not in excluded]
+                models[excluded] = fit_model(train_set + list(synthetic), cfg, features, cache)
+                bar.update()
+            m = models[excluded]
+            return [
+                (r, m.predict_proba(r.X), m.classes_)
+                for r in recordings
+                if r.person in excluded and len(r.X)
+            ]
+
+        def rule_for(person: str, check: bool) -> DecisionRule:
+            if not nested:
+                return replace(cfg.decision.rule(), skip_tracking_failures=check)
+            inner = [
+                item
+                for q in all_people
+                if q != person
+                for item in held_out(frozenset([person, q]))
+                if item[0].person == q
+            ]
+            return select_decision(inner, cfg.decision_grid.rules(check))
+
+        outer = {p: held_out(frozenset([p])) for p in people}
+        for name, check in {"without_check": False, "with_check": True}.items():
+            out[name] = _summed_figures(((p, outer[p], rule_for(p, check)) for p in people), audit)
+            if people == all_people:
+                every = [item for p in people for item in outer[p]]
+                out[name]["selected_on_all"] = select_decision(
+                    every, cfg.decision_grid.rules(check)
+                ).as_dict()
     return out

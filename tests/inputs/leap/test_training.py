@@ -666,7 +666,8 @@ def test_leave_people_out_counts_its_fold_models_on_a_bar(
 ) -> None:
     """Nested, three people need 3 models without one person and 3 without two: a bar (shown
     on a terminal) counts them as they are fitted (the benchmark refits 78, minutes without a
-    word otherwise), and is closed at the end."""
+    word otherwise), and is closed at the end, also when a fit fails."""
+    import sparsectl.plugins.inputs.leap.training as training
     import sparsectl.progress
 
     bars: list[dict] = []
@@ -681,6 +682,12 @@ def test_leave_people_out_counts_its_fold_models_on_a_bar(
         def close(self) -> None:
             bars[-1]["closed"] = True
 
+        def __enter__(self) -> Bar:
+            return self
+
+        def __exit__(self, *exc: object) -> None:
+            self.close()
+
     for k, person in enumerate(("anna", "ben", "cleo")):
         _write(tmp_path / person / "point.json", _frames("G1", 0.4, k), "array")
         _write(tmp_path / person / "fist.json", _frames("G2", 0.4, 10 + k), "array")
@@ -690,3 +697,11 @@ def test_leave_people_out_counts_its_fold_models_on_a_bar(
     res = leave_people_out(recs, cfg, info["features"])
     assert res["folds"] == 3
     assert bars == [{"total": 6, "desc": "leave-people-out fold models", "done": 6, "closed": True}]
+
+    def interrupted(*args: object, **kw: object) -> GestureMLP:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(training, "fit_model", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        leave_people_out(recs, cfg, info["features"])
+    assert bars[-1]["closed"] and bars[-1]["done"] == 0
