@@ -564,6 +564,8 @@ def main() -> None:
         "p99_lt_1ms": ("latency", lambda r: r["p99_ms"] < 1.0),
         "cpu_p99_lt_1ms": ("latency", lambda r: r["cpu_p99_ms"] < 1.0),
         "malformed_all_counted": ("malformed", lambda r: r["counted_malformed"] == 10_000),
+        # the unseen figures are new users' only if none of them (by name or bytes) was trained on
+        "unseen_not_in_training": ("unseen", lambda r: not r["people_trained_on"]),
         # not an issue goal: whether "no reject-caused transition" is the method's or a seed's
         "seeds_no_reject_transitions_every_seed": (
             "seeds",

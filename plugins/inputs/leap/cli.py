@@ -372,7 +372,13 @@ def eval_main(args: argparse.Namespace) -> int:
         + ", ".join(f"{k} {v}" for k, v in res["decision"].items())
     )
     if res["people_trained_on"]:
-        print(f"trained on {', '.join(res['people_trained_on'])}: not figures of new users")
+        named = ", ".join(res["people_trained_on"])
+        if res["trained_as"] != res["people_trained_on"]:
+            named += f" (in training: {', '.join(res['trained_as'])})"
+        print(
+            f"trained on {named} ({res['files_trained_on']} of these {res['files']} files were "
+            "in its training data): not figures of new users"
+        )
     print(f"{'class':6} {'frames':>7} {'no dec.':>7} {'raw':>6} {'decided':>7}  worst person")
     for lab, v in res["per_class"].items():
         worst = min(((p[lab], q) for q, p in res["per_person"].items() if lab in p), default=None)

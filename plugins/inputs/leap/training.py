@@ -302,6 +302,7 @@ def collect_recordings(
     names: dict[tuple[str, str], list[str]] = defaultdict(list)
     skipped: Counter[str] = Counter()
     digest = hashlib.sha256()
+    owners: dict[str, str] = {}  # each file's SHA-256 -> its person: known under any path
     for root, f in files:
         rel = f.relative_to(root)
         person = rel.parts[0] if cfg.person == "top" and len(rel.parts) > 1 else "all"
@@ -311,7 +312,9 @@ def collect_recordings(
             raise UserError(f"not a Leap recording: {exc}") from None
         except (OSError, UnicodeDecodeError) as exc:
             raise UserError(f"{f}: {exc}") from None
-        digest.update(rel.as_posix().encode() + b"\0" + f.read_bytes())
+        content = f.read_bytes()
+        digest.update(rel.as_posix().encode() + b"\0" + content)
+        owners[hashlib.sha256(content).hexdigest()] = person
         for k, frame in enumerate(rec.frames):
             if field is not None:
                 source = rec.labels[k]
@@ -357,6 +360,7 @@ def collect_recordings(
     info = {
         "files": len(files),
         "data_sha256": digest.hexdigest(),
+        "file_sha256": dict(sorted(owners.items())),
         "features": features,
         "skipped_labels": dict(sorted(skipped.items())),
     }
@@ -825,13 +829,19 @@ def evaluate_on_recordings(
             f"labels {sorted(info['skipped_labels'])}"
         )
     res = evaluate_model(m, recs)
-    trained_on = set(report.get("people", ()))
+    # trained on: a person of the same name, or files with the same bytes under any path (a
+    # person's own folder given, a copy renamed)
+    known: dict[str, str] = report.get("file_sha256", {})
+    seen = {h: person for h, person in info["file_sha256"].items() if h in known}
+    by_name = set(report.get("people", ())) & set(res["people"])
     return {
         **res,
         "files": info["files"],
         "data_sha256": info["data_sha256"],
         "skipped_labels": info["skipped_labels"],
-        "people_trained_on": sorted(trained_on & set(res["people"])),
+        "people_trained_on": sorted(by_name | set(seen.values())),
+        "files_trained_on": len(seen),
+        "trained_as": sorted(set(by_name) | {known[h] for h in seen}),
     }
 
 

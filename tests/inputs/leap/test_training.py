@@ -175,7 +175,16 @@ def test_leap_eval_scores_a_model_on_people_it_was_not_trained_on(
     # on its own training people it says so, in the table too
     assert main(["leap-eval", str(tmp_path / "data"), "--model", str(model)]) == 0
     out = capsys.readouterr().out
-    assert "trained on anna, ben: not figures of new users" in out and "G2" in out
+    assert "trained on anna, ben (10 of these 10 files were in its training data)" in out
+    assert "not figures of new users" in out and "G2" in out
+    # a training person's files under another name are known by their bytes
+    import shutil
+
+    shutil.copytree(tmp_path / "data" / "anna", tmp_path / "copy" / "zed")
+    assert main(["leap-eval", str(tmp_path / "copy"), "--model", str(model), "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["people_trained_on"] == ["zed"] and res["trained_as"] == ["anna"]
+    assert res["files_trained_on"] == res["files"] == 5  # wave.json too: it was read
     # recordings whose labels the class map does not know: one line, exit 2
     _write(tmp_path / "odd" / "dan" / "wave.json", _frames("G4", 0.3, 53), "array")
     assert main(["leap-eval", str(tmp_path / "odd"), "--model", str(model)]) == 2
