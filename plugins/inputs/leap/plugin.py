@@ -497,13 +497,13 @@ class LeapInput(InputDevice["LeapInput.Config"]):
         frames = self._file_frames
         if not frames:
             return
-        from sparsectl.plugins.inputs.leap.recordings import loop_pass, loop_period
+        from sparsectl.plugins.inputs.leap.recordings import loop_pass
 
-        t0, period, speed = frames[0].timestamp, loop_period(frames), self.config.replay_speed
+        t0, speed = frames[0].timestamp, self.config.replay_speed
         k = 0
         while True:  # each pass goes on from the last in ids and timestamps, as a device's do
-            for recorded, f in zip(frames, loop_pass(frames, k), strict=True):
-                yield (k * period + recorded.timestamp - t0) / speed, f
+            for f in loop_pass(frames, k):
+                yield (f.timestamp - t0) / speed, f
             if not self.config.loop:
                 return
             k += 1

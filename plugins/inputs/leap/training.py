@@ -841,7 +841,7 @@ def evaluate_on_recordings(
         "skipped_labels": info["skipped_labels"],
         "people_trained_on": sorted(by_name | set(seen.values())),
         "files_trained_on": len(seen),
-        "trained_as": sorted(set(by_name) | {known[h] for h in seen}),
+        "trained_as": sorted(by_name | {known[h] for h in seen}),
     }
 
 
